@@ -1,0 +1,26 @@
+#pragma once
+// The h3d program's subcommands. Each add_* registers its CLI11 subcommand and the function that runs
+// it; that function returns the exit status: 0 all done, 1 some inputs failed, 2 usage error.
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+namespace h3d::cli {
+
+struct Command {
+  CLI::App* app;
+  std::function<int()> run;
+};
+using Registry = std::vector<Command>;
+
+void add_convert(CLI::App& app, Registry& reg);
+void add_corpus(CLI::App& app, Registry& reg);
+void add_synth(CLI::App& app, Registry& reg);
+
+/// The command line as one string, for summaries.
+std::string joined_command_line();
+
+}  // namespace h3d::cli

@@ -1,0 +1,46 @@
+// h3d: HumanML3D motion -> NAO robot toolkit. See README.md.
+
+#include <cstdio>
+#include <exception>
+
+#include "cli/commands.hpp"
+#include "formats/error.hpp"
+
+namespace {
+std::string g_cmdline;
+}
+
+std::string h3d::cli::joined_command_line() { return g_cmdline; }
+
+int main(int argc, char** argv) {
+  for (int i = 0; i < argc; ++i) {
+    if (i) g_cmdline += ' ';
+    g_cmdline += i == 0 ? "h3d" : argv[i];
+  }
+  CLI::App app{"h3d: HumanML3D motion corpora -> NAO robot joint clips, with conversion, mapping and "
+               "reports.\nExit status: 0 all done, 1 some inputs failed, 2 usage error."};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", "h3d 0.1.0");
+  h3d::cli::Registry reg;
+  h3d::cli::add_convert(app, reg);
+  h3d::cli::add_corpus(app, reg);
+  h3d::cli::add_synth(app, reg);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int rc = app.exit(e);
+    return rc == 0 ? 0 : 2;
+  }
+  try {
+    for (auto& c : reg)
+      if (c.app->parsed()) return c.run();
+  } catch (const h3d::Error& e) {
+    std::fprintf(stderr, "h3d: error: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "h3d: internal error: %s\n", e.what());
+    return 1;
+  }
+  std::fprintf(stderr, "h3d: no subcommand given; see h3d --help\n");
+  return 2;
+}

@@ -1,0 +1,84 @@
+#pragma once
+/// @file
+/// @brief `h3d convert`: one clip at a time (convert_clip) and whole corpora in parallel (run_convert).
+
+#include <cstddef>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "converters/features.hpp"
+#include "formats/batch.hpp"
+#include "formats/corpus.hpp"
+#include "formats/npy.hpp"
+
+namespace h3d::converters {
+
+enum class Target { kJoints, kFeatures };
+
+/// @brief What to do to each clip, in this order: denormalise (features only), cut to `length` frames,
+/// decode (features -> joints), mirror, smooth, encode (when the target is features).
+struct ClipOptions {
+  Target to = Target::kJoints;
+  std::optional<corpus::Normalization> denorm;  ///< applied to feature inputs
+  std::size_t length = 0;                       ///< keep the first N input frames (0 = all)
+  double smooth_sigma = 0;                      ///< frames; Gaussian along time, mode nearest (0 = off)
+  bool mirror = false;
+  EncodeOptions encode;
+  bool check_plausibility = true;  ///< warn about implausible decoded motion
+};
+
+/// @brief Reusable per-thread storage.
+struct ClipWorkspace {
+  npy::Array<double> input;
+  std::vector<double> joints, features, scratch;
+  EncodeWorkspace enc;
+  std::vector<char> file;
+};
+
+/// @brief A converted clip, ready to be written (float32).
+struct ClipOutput {
+  std::vector<std::size_t> shape;
+  std::vector<float> data;
+  std::vector<std::string> warnings;
+  std::size_t frames() const { return shape.empty() ? 0 : shape[0]; }
+};
+
+/// @brief Kind of clip an array holds, told apart by shape: (T, 12J-1) features, (T, J, 3) or
+/// (T, 66) joints; leading dimensions of size 1 are ignored.
+struct ClipShape {
+  bool features = false;
+  std::size_t frames = 0, joints = 0;
+};
+
+/// @brief Classifies an array's shape. @throws h3d::Error ("expected (T, 263) features or (T, 22, 3)
+/// joints, got ...") for anything else.
+ClipShape classify(const std::vector<std::size_t>& shape);
+
+/// @brief Converts one clip held in `ws.input`. @throws h3d::Error (without a file name) on bad or
+/// degenerate input: the caller names the file.
+void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out);
+
+/// @brief A whole `h3d convert` run.
+struct ConvertJob {
+  ClipOptions clip;
+  std::vector<std::string> inputs;
+  std::string output;  ///< output folder
+  int threads = 0;     ///< 0 = all cores
+  bool quiet = false;
+  bool skip_existing = false;
+  bool sync = false;          ///< fsync each output before renaming it into place
+  std::string shard;          ///< "K/N" or ""
+  std::string summary_path;   ///< write the JSON summary here ("" = none)
+  std::string command_line;   ///< recorded in the summary
+};
+
+/// @brief Plans the inputs into jobs (batch::plan with this command's corpus mapping and prefix).
+/// @throws h3d::Error on missing inputs or colliding outputs (a usage error).
+std::vector<batch::Job> plan_convert(const ConvertJob& job, std::vector<std::string>* roots = nullptr);
+
+/// @brief Runs a conversion: every good file converted, every bad one reported with its reason and no
+/// output, outputs written atomically, a summary returned (and written to summary_path).
+batch::Summary run_convert(const ConvertJob& job);
+
+}  // namespace h3d::converters

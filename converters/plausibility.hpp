@@ -1,0 +1,25 @@
+#pragma once
+/// @file
+/// @brief Checks that decoded motion looks like a person: the usual sign of a wrong Mean/Std pair (or of
+/// features that were never normalised) is bones of absurd length and a pelvis far off the floor.
+
+#include <cstddef>
+#include <string>
+#include <vector>
+
+#include "converters/skeleton.hpp"
+
+namespace h3d::converters {
+
+/// @brief Limits of what is plausible.
+struct PlausibilityLimits {
+  double bone_rel_error = 0.30;  ///< median bone length may differ from the target by this fraction
+  double root_min = -0.10;       ///< m, median pelvis height
+  double root_max = 2.00;        ///< m
+};
+
+/// @brief Warnings (empty when plausible) about joints (frames, J, 3) on `skel`.
+std::vector<std::string> plausibility_warnings(const double* joints, std::size_t frames, const Skeleton& skel,
+                                               const PlausibilityLimits& lim = {});
+
+}  // namespace h3d::converters

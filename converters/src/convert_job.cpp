@@ -1,0 +1,232 @@
+#include "converters/convert_job.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+
+#include "converters/motion_ops.hpp"
+#include "converters/plausibility.hpp"
+#include "formats/error.hpp"
+#include "formats/files.hpp"
+
+namespace fs = std::filesystem;
+
+namespace h3d::converters {
+
+ClipShape classify(const std::vector<std::size_t>& shape_in) {
+  std::vector<std::size_t> s = shape_in;
+  while (s.size() > 2 && s.front() == 1) s.erase(s.begin());
+  ClipShape c;
+  if (s.size() == 2 && joints_for_dim(s[1]) != 0) {
+    c.features = true;
+    c.frames = s[0];
+    c.joints = joints_for_dim(s[1]);
+    return c;
+  }
+  if (s.size() == 3 && s[2] == 3 && s[1] >= 2) {
+    c.frames = s[0];
+    c.joints = s[1];
+    return c;
+  }
+  if (s.size() == 2 && s[1] == 66) {
+    c.frames = s[0];
+    c.joints = 22;
+    return c;
+  }
+  throw Error("expected (T, 263) features or (T, 22, 3) joints, got shape " + npy::shape_str(shape_in));
+}
+
+void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out) {
+  const Skeleton& skel = Skeleton::humanml3d();
+  const ClipShape cs = classify(ws.input.shape);
+  out.warnings.clear();
+  if (cs.frames == 0) throw Error("empty clip (0 frames)");
+  const std::size_t J = cs.joints;
+  const std::size_t row = ws.input.size() / cs.frames;
+  for (std::size_t k = 0; k < ws.input.size(); ++k)
+    if (!std::isfinite(ws.input.data[k]))
+      throw Error(std::string(std::isnan(ws.input.data[k]) ? "contains NaN" : "contains infinity") +
+                  " (first at frame " + std::to_string(k / row) + ")");
+  std::size_t T = cs.frames;
+  if (opt.length > 0 && opt.length < T) T = opt.length;
+
+  if (cs.features) {
+    if (J != skel.joints() && (opt.to == Target::kFeatures || opt.mirror))
+      throw Error("features of " + std::to_string(J) + " joints can be decoded but not mirrored or "
+                  "re-encoded (only the 22-joint HumanML3D skeleton is known)");
+    ws.features.assign(ws.input.data.begin(), ws.input.data.begin() + static_cast<long>(T * row));
+    if (opt.denorm) denormalize(ws.features.data(), T, row, *opt.denorm);
+    ws.joints.resize(T * J * 3);
+    decode(ws.features.data(), T, J, ws.joints.data());
+    if (opt.check_plausibility && J == skel.joints())
+      out.warnings = plausibility_warnings(ws.joints.data(), T, skel);
+  } else {
+    if (opt.denorm) throw Error("--denorm applies to features, but this file holds joints");
+    if (J != skel.joints())
+      throw Error("expected 22 joints (HumanML3D skeleton), got " + std::to_string(J));
+    ws.joints.assign(ws.input.data.begin(), ws.input.data.begin() + static_cast<long>(T * J * 3));
+  }
+  if (opt.mirror) mirror_joints(ws.joints.data(), T, skel);
+  if (opt.smooth_sigma > 0) gaussian_filter_time(ws.joints.data(), T, J * 3, opt.smooth_sigma, ws.scratch);
+
+  if (opt.to == Target::kJoints) {
+    out.shape = {T, J, 3};
+    out.data.assign(ws.joints.begin(), ws.joints.begin() + static_cast<long>(T * J * 3));
+    return;
+  }
+  const std::size_t D = feature_dim(J);
+  if (T < 2) throw Error("encoding needs at least 2 frames, the clip has " + std::to_string(T));
+  ws.features.resize((T - 1) * D);
+  encode(ws.joints.data(), T, skel, opt.encode, ws.enc, ws.features.data());
+  out.shape = {T - 1, D};
+  out.data.resize((T - 1) * D);
+  for (std::size_t k = 0; k < out.data.size(); ++k) out.data[k] = static_cast<float>(ws.features[k]);
+}
+
+namespace {
+
+batch::CorpusMapping mapping_for(Target to) {
+  return to == Target::kJoints ? batch::CorpusMapping{corpus::kFeatureDir, corpus::kJointDir}
+                               : batch::CorpusMapping{corpus::kJointDir, corpus::kFeatureDir};
+}
+
+std::string swap_left_right(const std::string& s) {
+  // Mirrored clips' captions swap the words left and right, as the corpus does.
+  std::string out;
+  std::size_t i = 0;
+  auto word_at = [&](const char* w, std::size_t n) {
+    if (s.compare(i, n, w) != 0) return false;
+    const bool before = i == 0 || !std::isalpha(static_cast<unsigned char>(s[i - 1]));
+    const bool after = i + n >= s.size() || !std::isalpha(static_cast<unsigned char>(s[i + n]));
+    return before && after;
+  };
+  while (i < s.size()) {
+    if (word_at("left", 4)) {
+      out += "right";
+      i += 4;
+    } else if (word_at("right", 5)) {
+      out += "left";
+      i += 5;
+    } else {
+      out += s[i++];
+    }
+  }
+  return out;
+}
+
+// Copies a corpus root's captions, id lists and Mean/Std so that OUT is a HumanML3D root too.
+void copy_metadata(const std::string& root, const std::string& out, bool mirror, batch::Progress& prog) {
+  const fs::path r(root), o(out);
+  auto copy = [&](const fs::path& from, const fs::path& to, bool swap) {
+    try {
+      std::string text = files::read_text(from.string());
+      if (swap) text = swap_left_right(text);
+      files::write_atomic(to.string(), text);
+    } catch (const Error& e) {
+      prog.message("warning: metadata not copied: " + std::string(e.what()));
+    }
+  };
+  std::error_code ec;
+  if (fs::is_directory(r / corpus::kTextDir, ec)) {
+    for (const auto& e : fs::directory_iterator(r / corpus::kTextDir, ec)) {
+      const std::string n = e.path().filename().string();
+      if (n.empty() || n[0] == '.' || e.path().extension() != ".txt") continue;
+      copy(e.path(), o / corpus::kTextDir / ((mirror ? "M" : "") + n), mirror);
+    }
+  }
+  if (mirror) return;  // id lists and Mean/Std describe the unmirrored corpus
+  for (const char* split : corpus::kSplits) {
+    const fs::path p = r / (std::string(split) + ".txt");
+    if (fs::exists(p, ec)) copy(p, o / p.filename(), false);
+  }
+  for (const char* f : {"Mean.npy", "Std.npy"}) {
+    if (!fs::exists(r / f, ec)) continue;
+    try {
+      std::vector<char> bytes;
+      files::read_all((r / f).string(), bytes);
+      files::write_atomic((o / f).string(), std::string_view(bytes.data(), bytes.size()));
+    } catch (const Error& e) {
+      prog.message("warning: metadata not copied: " + std::string(e.what()));
+    }
+  }
+}
+
+}  // namespace
+
+std::vector<batch::Job> plan_convert(const ConvertJob& job, std::vector<std::string>* roots) {
+  return batch::plan(job.inputs, mapping_for(job.clip.to), job.clip.mirror ? "M" : "", roots);
+}
+
+batch::Summary run_convert(const ConvertJob& job) {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<std::string> roots;
+  std::vector<batch::Job> jobs = plan_convert(job, &roots);
+  int shard_k = 0, shard_n = 1;
+  if (!job.shard.empty()) {
+    std::tie(shard_k, shard_n) = batch::parse_shard(job.shard);
+    jobs = batch::shard(jobs, shard_k, shard_n);
+  }
+  batch::Summary summary;
+  summary.command = job.command_line.empty()
+                        ? std::string("convert --to ") + (job.clip.to == Target::kJoints ? "joints" : "features")
+                        : job.command_line;
+  summary.shard = job.shard;
+  summary.results.resize(jobs.size());
+  const int threads = batch::thread_count(job.threads);
+  std::vector<ClipWorkspace> ws(static_cast<std::size_t>(threads));
+  std::vector<ClipOutput> outs(static_cast<std::size_t>(threads));
+  batch::Progress progress(jobs.size(), "convert", job.quiet);
+  const std::atomic<bool>& stop = batch::interrupt_flag();
+
+  batch::parallel_for(
+      jobs.size(), threads,
+      [&](std::size_t i, int w) {
+        batch::Result& r = summary.results[i];
+        r.input = jobs[i].input;
+        const std::string out_path = (fs::path(job.output) / jobs[i].output_rel).string();
+        if (job.skip_existing && files::exists(out_path)) {
+          r.status = batch::Result::Status::kSkipped;
+          r.output = out_path;
+          progress.tick(true, 0);
+          return;
+        }
+        ClipWorkspace& cw = ws[static_cast<std::size_t>(w)];
+        ClipOutput& co = outs[static_cast<std::size_t>(w)];
+        try {
+          npy::load(r.input, cw.input, cw.file);
+          try {
+            convert_clip(job.clip, cw, co);
+          } catch (const Error& e) {
+            throw Error(r.input, e.what());
+          }
+          npy::save(out_path, co.shape, co.data.data());
+          r.status = batch::Result::Status::kOk;
+          r.output = out_path;
+          r.frames = co.frames();
+          r.warnings = co.warnings;
+          for (const auto& wmsg : co.warnings) progress.message("warning: " + r.input + ": " + wmsg);
+          progress.tick(true, r.frames);
+        } catch (const Error& e) {
+          r.status = batch::Result::Status::kFailed;
+          r.error = e.what();
+          if (!job.quiet) progress.message("failed: " + r.error);
+          progress.tick(false, 0);
+        } catch (const std::bad_alloc&) {
+          r.status = batch::Result::Status::kFailed;
+          r.error = r.input + ": out of memory while converting";
+          if (!job.quiet) progress.message("failed: " + r.error);
+          progress.tick(false, 0);
+        }
+      },
+      &stop);
+  for (std::size_t i = 0; i < jobs.size(); ++i)
+    if (summary.results[i].input.empty()) summary.results[i].input = jobs[i].input;  // not run
+  if (shard_k == 0)
+    for (const std::string& root : roots) copy_metadata(root, job.output, job.clip.mirror, progress);
+  progress.finish();
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (!job.summary_path.empty()) files::write_atomic(job.summary_path, summary.to_json());
+  return summary;
+}
+
+}  // namespace h3d::converters

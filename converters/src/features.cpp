@@ -1,0 +1,266 @@
+#include "converters/features.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "converters/motion_ops.hpp"
+#include "converters/src/quat.hpp"
+#include "formats/error.hpp"
+
+namespace h3d::converters {
+
+using detail::between;
+using detail::cross;
+using detail::load3;
+using detail::mrot;
+using detail::norm;
+using detail::Q;
+using detail::qinv;
+using detail::qmatrix;
+using detail::qmul;
+using detail::qrot;
+using detail::store3;
+using detail::V3;
+
+// --- Decoding (humanml3d.md, "Decoding: features -> 22 joint positions") -------------------------------
+
+void decode(const double* f, std::size_t frames, std::size_t joints, double* out) {
+  const std::size_t D = feature_dim(joints);
+  double theta = 0, px = 0, pz = 0;
+  for (std::size_t t = 0; t < frames; ++t) {
+    const double* row = f + t * D;
+    if (t > 0) theta += f[(t - 1) * D];  // theta[t] = sum_{k<t} f[k,0]
+    // q[t] = (cos theta, 0, sin theta, 0); rotating by q^-1 is a rotation about Y by -2 theta:
+    // x' = C x - S z, z' = S x + C z with C = 1 - 2 sin^2, S = 2 sin cos (the reference's qrot, expanded).
+    const double c = std::cos(theta), s = std::sin(theta);
+    const double C = 1.0 - 2.0 * s * s, S = 2.0 * c * s;
+    if (t > 0) {
+      const double vx = f[(t - 1) * D + 1], vz = f[(t - 1) * D + 2];
+      px += C * vx - S * vz;
+      pz += S * vx + C * vz;
+    }
+    double* o = out + t * joints * 3;
+    o[0] = px;
+    o[1] = row[3];
+    o[2] = pz;
+    const double* ric = row + 4;
+    for (std::size_t j = 1; j < joints; ++j) {
+      const double x = ric[3 * (j - 1)], y = ric[3 * (j - 1) + 1], z = ric[3 * (j - 1) + 2];
+      o[3 * j] = C * x - S * z + px;
+      o[3 * j + 1] = y;
+      o[3 * j + 2] = S * x + C * z + pz;
+    }
+  }
+}
+
+// --- Encoding (humanml3d.md, "Encoding: 22 joint positions -> features") -------------------------------
+
+bool EncodeOptions::IsValid(std::string* why) const {
+  auto no = [why](const char* w) {
+    if (why) *why = w;
+    return false;
+  };
+  if (!(feet_threshold >= 0) || !std::isfinite(feet_threshold)) return no("feet_threshold must be >= 0");
+  if (!(forward_sigma >= 0) || !std::isfinite(forward_sigma)) return no("forward_sigma must be >= 0");
+  return true;
+}
+
+namespace {
+
+[[noreturn]] void degenerate(const std::string& what) { throw Error(what); }
+
+V3 unit(V3 v, const char* what, std::size_t t) {
+  const double n = norm(v);
+  if (!(n > 0) || !std::isfinite(n))
+    degenerate(std::string(what) + " is undefined in frame " + std::to_string(t));
+  return (1.0 / n) * v;
+}
+
+// forward = normalise(Y x across) with across the normalised sum of the hip and shoulder vectors.
+V3 facing(V3 across, std::size_t t) {
+  const V3 a = unit(across, "the facing direction (hips and shoulders coincide)", t);
+  return {a.z, 0.0, -a.x};  // (0,1,0) x a
+}
+
+void cont6d(Q q, double* out) {
+  double m[9];
+  qmatrix(q, m);
+  out[0] = m[0];  // first two columns of R: [R00, R10, R20, R01, R11, R21]
+  out[1] = m[3];
+  out[2] = m[6];
+  out[3] = m[1];
+  out[4] = m[4];
+  out[5] = m[7];
+}
+
+}  // namespace
+
+void encode(const double* joints, std::size_t frames, const Skeleton& skel, const EncodeOptions& opt,
+            EncodeWorkspace& ws, double* out) {
+  std::string why;
+  if (!opt.IsValid(&why)) throw Error("invalid encoder options: " + why);
+  const std::size_t J = skel.joints();
+  const std::size_t T = frames;
+  if (T < 2) throw Error("encoding needs at least 2 frames, the clip has " + std::to_string(T));
+  const FeatureLayout L{J};
+  const std::size_t D = L.dim();
+  for (std::size_t k = 0; k < T * J * 3; ++k)
+    if (!std::isfinite(joints[k]))
+      throw Error("non-finite joint position in frame " + std::to_string(k / (J * 3)));
+
+  ws.pos.resize(T * J * 3);
+  ws.glob.resize(T * J * 3);
+  double* P = ws.pos.data();
+  auto at = [J](double* base, std::size_t t, std::size_t j) { return base + (t * J + j) * 3; };
+  auto cat = [J](const double* base, std::size_t t, std::size_t j) { return base + (t * J + j) * 3; };
+
+  // 1. Uniform skeleton: every bone keeps its direction and takes the target length; the root
+  //    trajectory is scaled by the ratio of the leg lengths (target / source, frame 0).
+  if (opt.uniform_skeleton) {
+    auto bone_len = [&](int j) {
+      const int p = skel.parents[static_cast<std::size_t>(j)];
+      return norm(load3(cat(joints, 0, static_cast<std::size_t>(j))) -
+                  load3(cat(joints, 0, static_cast<std::size_t>(p))));
+    };
+    const double src_leg = bone_len(skel.leg_joints[0]) + bone_len(skel.leg_joints[1]);
+    const double tgt_leg = skel.target_lengths[static_cast<std::size_t>(skel.leg_joints[0])] +
+                           skel.target_lengths[static_cast<std::size_t>(skel.leg_joints[1])];
+    if (!(src_leg > 0)) degenerate("the leg has zero length in frame 0 (cannot scale the skeleton)");
+    const double scale = tgt_leg / src_leg;
+    for (std::size_t t = 0; t < T; ++t) {
+      store3(at(P, t, 0), scale * load3(cat(joints, t, 0)));
+      for (const auto& chain : skel.chains) {
+        for (std::size_t b = 1; b < chain.size(); ++b) {
+          const std::size_t c = static_cast<std::size_t>(chain[b]), p = static_cast<std::size_t>(chain[b - 1]);
+          const V3 d = load3(cat(joints, t, c)) - load3(cat(joints, t, p));
+          const double n = norm(d);
+          if (!(n > 0))
+            degenerate("zero-length bone " + skel.names[p] + " -> " + skel.names[c] + " in frame " +
+                       std::to_string(t));
+          store3(at(P, t, c), load3(at(P, t, p)) + (skel.target_lengths[c] / n) * d);
+        }
+      }
+    }
+  } else {
+    std::copy(joints, joints + T * J * 3, P);
+  }
+
+  // 2. Floor; 3. XZ origin at frame 0's root.
+  double floor_y = std::numeric_limits<double>::infinity();
+  for (std::size_t k = 0; k < T * J; ++k) floor_y = std::min(floor_y, P[3 * k + 1]);
+  const double ox = P[0], oz = P[2];
+  for (std::size_t k = 0; k < T * J; ++k) {
+    P[3 * k] -= ox;
+    P[3 * k + 1] -= floor_y;
+    P[3 * k + 2] -= oz;
+  }
+
+  // 4. Face +Z: across from frame 0 with the right - left order.
+  const auto [rh, lh, rs, ls] = skel.face_joints;
+  auto across_of = [&](const double* base, std::size_t t, bool swapped_hips) {
+    const V3 hips = load3(cat(base, t, static_cast<std::size_t>(rh))) - load3(cat(base, t, static_cast<std::size_t>(lh)));
+    const V3 sh = load3(cat(base, t, static_cast<std::size_t>(rs))) - load3(cat(base, t, static_cast<std::size_t>(ls)));
+    return swapped_hips ? (sh - hips) : (hips + sh);
+  };
+  {
+    const V3 fwd = unit(facing(across_of(P, 0, false), 0), "the facing direction", 0);
+    const Q q0 = between(fwd, V3{0, 0, 1});
+    if (!std::isfinite(q0.w)) degenerate("the facing direction of frame 0 is undefined");
+    double m[9];
+    qmatrix(q0, m);
+    double* G = ws.glob.data();
+    for (std::size_t k = 0; k < T * J; ++k) store3(G + 3 * k, mrot(m, load3(P + 3 * k)));
+  }
+  const double* G = ws.glob.data();
+
+  // 6a. Root rotation per frame: facing direction (quirk: hips swapped), smoothed along time.
+  ws.fwd.resize(T * 3);
+  for (std::size_t t = 0; t < T; ++t) store3(ws.fwd.data() + 3 * t, facing(across_of(G, t, opt.swapped_ik_hips), t));
+  gaussian_filter_time(ws.fwd.data(), T, 3, opt.forward_sigma, ws.fwd_s);
+  ws.root_rot.resize(T * 4);
+  auto rroot = [&](std::size_t t) {
+    const double* r = ws.root_rot.data() + 4 * t;
+    return Q{r[0], r[1], r[2], r[3]};
+  };
+  for (std::size_t t = 0; t < T; ++t) {
+    const V3 f = unit(load3(ws.fwd.data() + 3 * t), "the smoothed facing direction", t);
+    Q r = between(f, V3{0, 0, 1});
+    if (t == 0 && opt.identity_first_root) r = Q{1, 0, 0, 0};
+    if (!std::isfinite(r.w)) degenerate("the root rotation is undefined in frame " + std::to_string(t));
+    double* dst = ws.root_rot.data() + 4 * t;
+    dst[0] = r.w, dst[1] = r.x, dst[2] = r.y, dst[3] = r.z;
+  }
+
+  const std::size_t rows = T - 1;
+  const auto fl = skel.feet_left, fr = skel.feet_right;
+  for (std::size_t t = 0; t < rows; ++t) {
+    double* o = out + t * D;
+    const Q r = rroot(t), r1 = rroot(t + 1);
+    double M[9], M1[9];
+    qmatrix(r, M);
+    qmatrix(r1, M1);
+
+    // 7. Root: angular velocity (arcsin of y of r[t+1] r[t]^-1), linear velocity in r[t+1]'s frame, height.
+    const Q dr = qmul(r1, qinv(r));
+    o[L.root_rot_vel()] = std::asin(std::clamp(dr.y, -1.0, 1.0));
+    const V3 v = mrot(M1, load3(cat(G, t + 1, 0)) - load3(cat(G, t, 0)));
+    o[L.root_lin_vel()] = v.x;
+    o[L.root_lin_vel() + 1] = v.z;
+    o[L.root_height()] = G[(t * J) * 3 + 1];
+
+    // 8. ric: positions relative to the root's x,z, rotated into the root's facing frame.
+    const V3 root = load3(cat(G, t, 0));
+    for (std::size_t j = 1; j < J; ++j) {
+      const V3 p = load3(cat(G, t, j));
+      store3(o + L.ric() + 3 * (j - 1), mrot(M, V3{p.x - root.x, p.y, p.z - root.z}));
+    }
+
+    // 6b. Local rotations by IK along each chain, as 6D (first two matrix columns).
+    for (const auto& chain : skel.chains) {
+      Q R = r;
+      for (std::size_t b = 1; b < chain.size(); ++b) {
+        const std::size_t c = static_cast<std::size_t>(chain[b]), p = static_cast<std::size_t>(chain[b - 1]);
+        const auto& u = skel.raw_offsets[c];
+        const V3 d = load3(cat(G, t, c)) - load3(cat(G, t, p));
+        const double n = norm(d);
+        if (!(n > 0))
+          degenerate("zero-length bone " + skel.names[p] + " -> " + skel.names[c] + " in frame " + std::to_string(t));
+        const Q rot = between(V3{u[0], u[1], u[2]}, (1.0 / n) * d);
+        const Q local = qmul(qinv(R), rot);
+        cont6d(local, o + L.rot() + 6 * (c - 1));
+        R = qmul(R, local);
+      }
+    }
+
+    // Local velocities of all joints, in frame t's facing frame.
+    for (std::size_t j = 0; j < J; ++j)
+      store3(o + L.local_vel() + 3 * j, mrot(M, load3(cat(G, t + 1, j)) - load3(cat(G, t, j))));
+
+    // 5. Foot contacts: squared displacement below the threshold.
+    auto contact = [&](int j) {
+      const V3 d = load3(cat(G, t + 1, static_cast<std::size_t>(j))) - load3(cat(G, t, static_cast<std::size_t>(j)));
+      return detail::dot(d, d) < opt.feet_threshold ? 1.0 : 0.0;
+    };
+    o[L.contacts() + 0] = contact(fl[0]);
+    o[L.contacts() + 1] = contact(fl[1]);
+    o[L.contacts() + 2] = contact(fr[0]);
+    o[L.contacts() + 3] = contact(fr[1]);
+  }
+  for (std::size_t k = 0; k < rows * D; ++k)
+    if (!std::isfinite(out[k])) degenerate("encoding produced a non-finite value in row " + std::to_string(k / D));
+}
+
+std::vector<double> encode(const std::vector<double>& joints, std::size_t frames, const Skeleton& skel,
+                           const EncodeOptions& opt) {
+  if (joints.size() != frames * skel.joints() * 3)
+    throw Error("encode: expected " + std::to_string(frames * skel.joints() * 3) + " values, got " +
+                std::to_string(joints.size()));
+  EncodeWorkspace ws;
+  std::vector<double> out(frames >= 2 ? (frames - 1) * feature_dim(skel.joints()) : 0);
+  encode(joints.data(), frames, skel, opt, ws, out.data());
+  return out;
+}
+
+}  // namespace h3d::converters

@@ -1,0 +1,120 @@
+#pragma once
+/// @file
+/// @brief The plumbing every batch command shares: planning inputs into jobs, stable sharding,
+/// a parallel loop, progress display, per-file results and JSON summaries that merge across shards.
+
+#include <atomic>
+#include <chrono>
+#include <cstddef>
+#include <functional>
+#include <mutex>
+#include <string>
+#include <vector>
+
+namespace h3d::batch {
+
+/// @brief One unit of work: an input file and the output path it becomes (relative to the output root).
+struct Job {
+  std::string input;
+  std::string output_rel;
+};
+
+/// @brief How a folder input that is a HumanML3D root maps onto the output (e.g. "new_joint_vecs" ->
+/// "new_joints"). Empty `from` disables corpus-root handling.
+struct CorpusMapping {
+  std::string from;  ///< sub-folder read below a root
+  std::string to;    ///< sub-folder written below the output
+};
+
+/// @brief Expands command-line inputs into jobs, in a deterministic order.
+///
+/// A file `a/b.npy` becomes `b.npy`; a folder becomes every `*.npy` below it, with its relative path
+/// kept; a HumanML3D root (a folder holding `mapping.from`) becomes `mapping.from/*.npy` written to
+/// `mapping.to/`. `prefix` is put before each output's file name (the "M" of mirrored clips).
+/// @param roots receives the corpus roots found (for copying their metadata).
+/// @throws h3d::Error when an input does not exist or two inputs would write the same output.
+std::vector<Job> plan(const std::vector<std::string>& inputs, const CorpusMapping& mapping,
+                      const std::string& prefix, std::vector<std::string>* roots = nullptr);
+
+/// @brief Stable hash of a job's output path (FNV-1a 64): a file's shard never changes when other
+/// files are added or the order of inputs changes.
+std::uint64_t stable_hash(const std::string& key);
+
+/// @brief Parses "K/N" (0 <= K < N). @throws h3d::Error on a malformed value.
+std::pair<int, int> parse_shard(const std::string& spec);
+
+/// @brief Keeps the jobs whose stable_hash(output_rel) % n == k.
+std::vector<Job> shard(const std::vector<Job>& jobs, int k, int n);
+
+/// @brief Number of worker threads to use for `requested` (0 = all cores).
+int thread_count(int requested);
+
+/// @brief Runs fn(i, worker) for i in [0, n) on `threads` threads with dynamic scheduling. Stops
+/// handing out work once `stop` becomes true. Exceptions from fn are not allowed to escape (fn must
+/// catch its own); a stray one terminates.
+void parallel_for(std::size_t n, int threads, const std::function<void(std::size_t, int)>& fn,
+                  const std::atomic<bool>* stop = nullptr);
+
+/// @brief Installs SIGINT/SIGTERM handlers that set the returned flag (a second signal kills).
+const std::atomic<bool>& interrupt_flag();
+
+/// @brief Outcome of one job.
+struct Result {
+  enum class Status { kOk, kFailed, kSkipped, kNotRun };
+  std::string input;
+  std::string output;  ///< full output path ("" on failure)
+  Status status = Status::kNotRun;
+  std::string error;                  ///< the reason, when failed
+  std::vector<std::string> warnings;  ///< e.g. implausible motion after decoding
+  std::size_t frames = 0;             ///< frames written
+};
+
+const char* status_name(Result::Status s);
+
+/// @brief A progress display on stderr: a bar with rate and ETA on a terminal, a plain line every
+/// 10% (or 10 s) otherwise, nothing when quiet. Thread-safe.
+class Progress {
+ public:
+  Progress(std::size_t total, std::string label, bool quiet);
+  ~Progress();
+  /// @brief Counts one finished job; `frames` feed the rate shown.
+  void tick(bool ok, std::size_t frames);
+  /// @brief Prints a message line without garbling the bar.
+  void message(const std::string& line);
+  void finish();
+
+ private:
+  void draw(bool force);
+  std::mutex mu_;
+  std::size_t total_, done_ = 0, failed_ = 0, frames_ = 0;
+  std::string label_;
+  bool quiet_, tty_, finished_ = false;
+  std::chrono::steady_clock::time_point start_, last_draw_;
+  std::size_t last_decile_ = 0;
+};
+
+/// @brief The summary of a batch command, as written by `--summary FILE`.
+struct Summary {
+  std::string command;  ///< e.g. "convert --to joints"
+  std::string shard;    ///< "K/N" or ""
+  std::vector<Result> results;
+  double seconds = 0;
+
+  std::size_t count(Result::Status s) const;
+  std::size_t frames() const;
+  /// @brief JSON text (results in job order; deterministic apart from `seconds`).
+  std::string to_json() const;
+  /// @brief Reads a summary written by to_json(). @throws h3d::Error naming the file.
+  static Summary from_json_file(const std::string& path);
+  /// @brief Merges shard summaries: results are concatenated and sorted by input; a file present in two
+  /// summaries keeps its last successful outcome. @throws h3d::Error when commands differ.
+  static Summary merge(const std::vector<Summary>& parts);
+};
+
+/// @brief "N ok, M failed, K skipped; F frames in S s" (one line, with its newline).
+std::string summary_line(const Summary& s);
+
+/// @brief One "failed: FILE: REASON" line per failure, at most `max_listed`, then a count of the rest.
+std::string failure_list(const Summary& s, std::size_t max_listed = 50);
+
+}  // namespace h3d::batch

@@ -1,0 +1,1 @@
+# h3d::mapper: see README.md in this folder (later issues).

@@ -1,0 +1,1 @@
+# h3d::sim: see README.md in this folder (later issues).

@@ -1,0 +1,1 @@
+# h3d::validate: see README.md in this folder (later issues).
