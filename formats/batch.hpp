@@ -71,8 +71,8 @@ struct Result {
 
 const char* status_name(Result::Status s);
 
-/// @brief A progress display on stderr: a bar with rate and ETA on a terminal, a plain line every
-/// 10% (or 10 s) otherwise, nothing when quiet. Thread-safe.
+/// @brief A progress display on stderr: a bar with rate and ETA on a terminal; otherwise plain lines
+/// (every 10% step at most once a second, every 10 s, and at the end); nothing when quiet. Thread-safe.
 class Progress {
  public:
   Progress(std::size_t total, std::string label, bool quiet);
@@ -91,6 +91,7 @@ class Progress {
   bool quiet_, tty_, finished_ = false;
   std::chrono::steady_clock::time_point start_, last_draw_;
   std::size_t last_decile_ = 0;
+  std::size_t last_printed_ = static_cast<std::size_t>(-1);
 };
 
 /// @brief The summary of a batch command, as written by `--summary FILE`.

@@ -1,2 +1,57 @@
-# Tests: unit, conformance (vs ../shared/reference), interop (python3-numpy), robustness.
+# Tests: unit (per module), conformance (vs ../shared/reference), interop (Debian's python3-numpy as a
+# peer), robustness (damaged files), end-to-end. Tests needing ../shared/reference skip where it is absent.
 find_package(GTest REQUIRED)
+include(GoogleTest)
+
+get_filename_component(H3D_REFERENCE_DIR "${H3D_ROOT}/../shared/reference" ABSOLUTE)
+set(H3D_TEST_ENV
+    "H3D_REFERENCE_DIR=${H3D_REFERENCE_DIR}"
+    "H3D_BIN=$<TARGET_FILE:h3d>"
+    "H3D_DATA=${H3D_DATA_DIR}"
+    "H3D_SOURCE_DIR=${H3D_ROOT}"
+    "H3D_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp")
+find_program(H3D_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+
+add_library(h3d_test_support STATIC support/test_support.cpp)
+target_include_directories(h3d_test_support PUBLIC ${H3D_ROOT})
+target_link_libraries(h3d_test_support PUBLIC h3d::formats GTest::gtest)
+
+# One GoogleTest binary per folder and module; every *.cpp in it is part of the binary.
+function(h3d_gtest name dir)
+  file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*.cpp)
+  if(NOT srcs)
+    return()
+  endif()
+  add_executable(${name} ${srcs})
+  target_link_libraries(${name} PRIVATE ${ARGN} h3d_test_support GTest::gtest_main h3d_warnings)
+  add_dependencies(${name} h3d)
+  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST PROPERTIES ENVIRONMENT "${H3D_TEST_ENV}")
+endfunction()
+
+# Python-driven tests: each tests/<dir>/test_*.py is one CTest test run by Debian's python3.
+function(h3d_pytests dir)
+  file(GLOB scripts CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/test_*.py)
+  foreach(s ${scripts})
+    get_filename_component(n ${s} NAME_WE)
+    add_test(NAME ${dir}.${n} COMMAND ${H3D_PYTHON} ${s})
+    set_tests_properties(${dir}.${n} PROPERTIES ENVIRONMENT "${H3D_TEST_ENV};H3D_TOOLS_DIR=$<TARGET_FILE_DIR:h3d_npy_tool>"
+                                               SKIP_RETURN_CODE 77 TIMEOUT 900)
+  endforeach()
+endfunction()
+
+# A small tool for interop tests: reads any .npy with h3d's reader and writes it back in a chosen type.
+add_executable(h3d_npy_tool support/npy_tool.cpp)
+target_link_libraries(h3d_npy_tool PRIVATE h3d::formats h3d_warnings)
+
+h3d_gtest(h3d_formats_tests unit/formats h3d::formats)
+h3d_gtest(h3d_converters_tests unit/converters h3d::converters)
+h3d_gtest(h3d_conformance_tests conformance h3d::converters)
+h3d_gtest(h3d_robustness_tests robustness h3d::converters)
+h3d_pytests(interop)
+h3d_pytests(e2e)
+
+add_test(NAME layering COMMAND ${CMAKE_COMMAND} -DROOT=${H3D_ROOT} -P ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.cmake)
+
+if(H3D_BUILD_BENCH AND NOT H3D_SANITIZE)
+  add_subdirectory(bench)
+endif()

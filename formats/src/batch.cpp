@@ -218,12 +218,14 @@ void Progress::draw(bool force) {
     std::fflush(stderr);
     return;
   }
+  // Plain lines: one per 10% step (at most one a second), one every 10 s, and the last one.
   const std::size_t decile = total_ ? 10 * done_ / total_ : 10;
+  const bool step = decile != last_decile_ && now - last_draw_ >= std::chrono::seconds(1);
   const bool time_due = now - last_draw_ >= std::chrono::seconds(10);
-  if (!force && decile == last_decile_ && !time_due) return;
-  if (force && decile == last_decile_ && done_ != total_ && !time_due) return;
+  if (!(force ? done_ != last_printed_ : (step || time_due))) return;
   last_decile_ = decile;
   last_draw_ = now;
+  last_printed_ = done_;
   std::fprintf(stderr, "%s: %zu/%zu files (%d%%), %zu failed, %.0f frames/s, %.1f s elapsed\n",
                label_.c_str(), done_, total_, total_ ? static_cast<int>(100 * done_ / total_) : 100,
                failed_, rate, elapsed);
