@@ -1,0 +1,360 @@
+// Unit tests of the converters: decoding, encoding, their invariants, smoothing, mirroring, the
+// per-clip pipeline, plausibility warnings and the synthetic motions.
+
+#include <cmath>
+#include <random>
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "converters/convert_job.hpp"
+#include "converters/features.hpp"
+#include "converters/motion_ops.hpp"
+#include "converters/plausibility.hpp"
+#include "converters/synth.hpp"
+#include "formats/error.hpp"
+
+using namespace h3d;
+using namespace h3d::converters;
+
+namespace {
+
+const Skeleton& sk() { return Skeleton::humanml3d(); }
+
+std::vector<double> synth_clip(const std::string& id, std::size_t& frames) {
+  for (const auto& m : load_motions(default_motion_dir()))
+    if (m.id == id) return synthesize(m, frames);
+  ADD_FAILURE() << "no bundled motion " << id;
+  return {};
+}
+
+double max_abs_diff(const double* a, const double* b, std::size_t n) {
+  double m = 0;
+  for (std::size_t i = 0; i < n; ++i) m = std::max(m, std::fabs(a[i] - b[i]));
+  return m;
+}
+
+// s * Ry(angle) * p + t for every joint.
+std::vector<double> transform(const std::vector<double>& j, double s, double angle, double tx, double ty,
+                              double tz) {
+  std::vector<double> o(j.size());
+  const double c = std::cos(angle), n = std::sin(angle);
+  for (std::size_t k = 0; k < j.size(); k += 3) {
+    o[k] = s * (c * j[k] + n * j[k + 2]) + tx;
+    o[k + 1] = s * j[k + 1] + ty;
+    o[k + 2] = s * (-n * j[k] + c * j[k + 2]) + tz;
+  }
+  return o;
+}
+
+}  // namespace
+
+TEST(Layout, FeatureColumns) {
+  const FeatureLayout L{22};
+  EXPECT_EQ(L.dim(), 263u);
+  EXPECT_EQ(L.ric(), 4u);
+  EXPECT_EQ(L.rot(), 67u);
+  EXPECT_EQ(L.local_vel(), 193u);
+  EXPECT_EQ(L.contacts(), 259u);
+  EXPECT_EQ(joints_for_dim(263), 22u);
+  EXPECT_EQ(joints_for_dim(251), 21u);
+  EXPECT_EQ(joints_for_dim(264), 0u);
+  EXPECT_EQ(joints_for_dim(66), 0u);
+}
+
+TEST(Decode, StillFramesAreRicPlusRootHeight) {
+  std::vector<double> f(2 * 263, 0.0);
+  for (int t = 0; t < 2; ++t) {
+    f[t * 263 + 3] = 0.9;
+    for (int k = 0; k < 63; ++k) f[t * 263 + 4 + k] = 0.01 * k;
+  }
+  std::vector<double> j(2 * 66);
+  decode(f.data(), 2, 22, j.data());
+  for (int t = 0; t < 2; ++t) {
+    EXPECT_DOUBLE_EQ(j[t * 66 + 0], 0.0);
+    EXPECT_DOUBLE_EQ(j[t * 66 + 1], 0.9);
+    EXPECT_DOUBLE_EQ(j[t * 66 + 2], 0.0);
+    for (int k = 0; k < 63; ++k) EXPECT_NEAR(j[t * 66 + 3 + k], 0.01 * k, 1e-15);
+  }
+}
+
+TEST(Decode, RotationAndTranslationFollowTheSpec) {
+  // f[0,0] = pi/4 (a half angle): frame 1 is turned by -pi/2 about Y; f[0,1:3] = (1, 0) is a step along
+  // the frame-1 facing x axis, i.e. world (cos(pi/2), 0, sin(pi/2)) rotated by q^-1 -> (0, 0, 1).
+  std::vector<double> f(2 * 263, 0.0);
+  f[0] = M_PI / 4;
+  f[1] = 1.0;
+  f[263 + 4] = 1.0;  // joint 1 at ric (1, 0, 0) in frame 1
+  std::vector<double> j(2 * 66);
+  decode(f.data(), 2, 22, j.data());
+  // root of frame 1: step (1,0,0) rotated by -90 deg about Y: x' = cos(-90) x + sin(-90)... = (0, 0, 1)
+  EXPECT_NEAR(j[66 + 0], 0.0, 1e-15);
+  EXPECT_NEAR(j[66 + 2], 1.0, 1e-15);
+  // joint 1 of frame 1: (1,0,0) rotated the same way, plus the root's x, z.
+  EXPECT_NEAR(j[66 + 3], 0.0, 1e-15);
+  EXPECT_NEAR(j[66 + 5], 2.0, 1e-15);
+}
+
+TEST(Decode, SingleFrame) {
+  std::vector<double> f(263, 0.5);
+  std::vector<double> j(66);
+  decode(f.data(), 1, 22, j.data());
+  EXPECT_EQ(j[0], 0.0);
+  EXPECT_EQ(j[1], 0.5);
+  EXPECT_EQ(j[2], 0.0);
+  EXPECT_NEAR(j[3], 0.5, 1e-15);
+}
+
+TEST(Encode, DecodeOfEncodeGivesTheGlobalPositions) {
+  // Synthetic clips are on the target skeleton, on the floor and start at the origin: once turned to
+  // face +Z (their left and right bones differ in length, so they face +Z only nearly) the encoder's
+  // normalisation leaves them as they are, and decoding its features gives them back.
+  for (const char* id : {"h3d_walk_and_turn", "h3d_squat", "h3d_wave_right_hand"}) {
+    SCOPED_TRACE(id);
+    std::size_t T = 0;
+    std::vector<double> j = synth_clip(id, T);
+    double ax = j[3 * 2] - j[3 * 1] + j[3 * 17] - j[3 * 16], az = j[3 * 2 + 2] - j[3 * 1 + 2] + j[3 * 17 + 2] - j[3 * 16 + 2];
+    const double fx = az / std::hypot(ax, az), fz = -ax / std::hypot(ax, az);  // forward = Y x across
+    j = transform(j, 1, std::atan2(-fx, fz), 0, 0, 0);
+    const std::vector<double> f = encode(j, T, sk());
+    ASSERT_EQ(f.size(), (T - 1) * 263);
+    std::vector<double> back((T - 1) * 66);
+    decode(f.data(), T - 1, 22, back.data());
+    EXPECT_LT(max_abs_diff(back.data(), j.data(), back.size()), 1e-9);
+  }
+}
+
+TEST(Encode, InvariantToYawTranslationAndScale) {
+  std::size_t T = 0;
+  const std::vector<double> j = synth_clip("h3d_walk_and_turn", T);
+  const std::vector<double> f0 = encode(j, T, sk());
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(0, 1);
+  for (int k = 0; k < 5; ++k) {
+    const double s = 0.5 + 1.5 * u(rng), a = 2 * M_PI * u(rng);
+    const std::vector<double> jt = transform(j, s, a, 10 * u(rng) - 5, 3 * u(rng) - 1, 10 * u(rng) - 5);
+    const std::vector<double> f1 = encode(jt, T, sk());
+    EXPECT_LT(max_abs_diff(f0.data(), f1.data(), f0.size()), 1e-8) << "scale " << s << " yaw " << a;
+  }
+}
+
+TEST(Encode, ScaleAppliesToTheRootTrajectory) {
+  // Halving a clip halves its legs: the uniform skeleton restores the bones and scales the root path by
+  // 2, so root velocities are those of the original.
+  std::size_t T = 0;
+  const std::vector<double> j = synth_clip("h3d_walk_and_turn", T);
+  const std::vector<double> f = encode(transform(j, 0.5, 0, 0, 0, 0), T, sk());
+  const std::vector<double> g = encode(j, T, sk());
+  EXPECT_LT(max_abs_diff(f.data(), g.data(), f.size()), 1e-9);
+  double travelled = 0;
+  for (std::size_t t = 0; t + 1 < T; ++t) travelled += f[t * 263 + 2];
+  EXPECT_NEAR(travelled, 1.40, 0.05);  // the motion walks 1.4 m forward
+}
+
+TEST(Encode, FootContactsUseTheThreshold) {
+  std::size_t T = 0;
+  const std::vector<double> j = synth_clip("h3d_raise_right_arm", T);
+  const std::vector<double> f = encode(j, T, sk());
+  for (std::size_t t = 0; t + 1 < T; ++t)
+    for (int c = 259; c < 263; ++c) EXPECT_EQ(f[t * 263 + c], 1.0) << "feet do not move in this clip";
+  EncodeOptions never;
+  never.feet_threshold = 0.0;
+  const std::vector<double> g = encode(j, T, sk(), never);
+  for (std::size_t t = 0; t + 1 < T; ++t)
+    for (int c = 259; c < 263; ++c) EXPECT_EQ(g[t * 263 + c], 0.0);
+}
+
+TEST(Encode, FirstRootQuirkOnlyTouchesFrameZeroTerms) {
+  std::size_t T = 0;
+  const std::vector<double> j = synth_clip("h3d_boxing", T);
+  EncodeOptions fixed;
+  fixed.identity_first_root = false;
+  const std::vector<double> a = encode(j, T, sk());
+  const std::vector<double> b = encode(j, T, sk(), fixed);
+  // Rows after the first only depend on r[t >= 1].
+  EXPECT_LT(max_abs_diff(a.data() + 263, b.data() + 263, a.size() - 263), 1e-12);
+}
+
+TEST(Encode, RejectsDegenerateInput) {
+  std::size_t T = 0;
+  std::vector<double> j = synth_clip("h3d_squat", T);
+  EXPECT_THROW(encode(std::vector<double>(j.begin(), j.begin() + 66), 1, sk()), Error);
+  std::vector<double> zero_bone = j;
+  for (int c = 0; c < 3; ++c) zero_bone[5 * 66 + 3 * 4 + c] = zero_bone[5 * 66 + 3 * 1 + c];  // knee on hip
+  try {
+    encode(zero_bone, T, sk());
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("zero-length bone left_hip -> left_knee in frame 5"), std::string::npos)
+        << e.what();
+  }
+  std::vector<double> nan = j;
+  nan[10 * 66 + 7] = std::nan("");
+  EXPECT_THROW(encode(nan, T, sk()), Error);
+  std::vector<double> point(T * 66, 1.0);
+  EXPECT_THROW(encode(point, T, sk()), Error);
+}
+
+TEST(Smoothing, KernelIsScipys) {
+  const std::vector<double> w = gaussian_kernel(1.0);
+  ASSERT_EQ(w.size(), 9u);  // radius int(4 * 1 + 0.5)
+  EXPECT_NEAR(w[4], 3.98943469e-01, 1e-9);
+  EXPECT_NEAR(w[0], 1.33830625e-04, 1e-12);
+  EXPECT_EQ(gaussian_kernel(2.5).size(), 21u);
+  EXPECT_EQ(gaussian_kernel(20).size(), 161u);
+}
+
+TEST(Smoothing, StepWithNearestEdges) {
+  // scipy.ndimage.gaussian_filter1d([0,0,0,0,1,1,1,1], 1, mode='nearest')
+  std::vector<double> x{0, 0, 0, 0, 1, 1, 1, 1}, scratch;
+  gaussian_filter_time(x.data(), 8, 1, 1.0, scratch);
+  const double want[] = {1.33830625e-04, 4.56569224e-03, 5.85568197e-02, 3.00528265e-01,
+                         6.99471735e-01, 9.41443180e-01, 9.95434308e-01, 9.99866169e-01};
+  for (int i = 0; i < 8; ++i) EXPECT_NEAR(x[i], want[i], 1e-9) << i;
+}
+
+TEST(Smoothing, ColumnsAreIndependentAndConstantsStay) {
+  std::vector<double> x(50 * 2), scratch;
+  for (int t = 0; t < 50; ++t) {
+    x[2 * t] = 3.0;
+    x[2 * t + 1] = t;
+  }
+  gaussian_filter_time(x.data(), 50, 2, 2.5, scratch);
+  for (int t = 0; t < 50; ++t) EXPECT_NEAR(x[2 * t], 3.0, 1e-12);
+  EXPECT_NEAR(x[2 * 25 + 1], 25.0, 1e-9);  // a ramp is unchanged away from the edges
+  EXPECT_GT(x[1], 0.0);                     // and pulled inwards at them
+}
+
+TEST(Mirror, IsAnInvolutionAndSwapsSides) {
+  std::size_t T = 0;
+  const std::vector<double> j = synth_clip("h3d_raise_right_arm", T);
+  std::vector<double> m = j;
+  mirror_joints(m.data(), T, sk());
+  // Mid-clip, the mirrored body raises its LEFT wrist (20) to where the right one (21) was, x negated.
+  const std::size_t t = T / 2;
+  EXPECT_NEAR(m[t * 66 + 3 * 20 + 1], j[t * 66 + 3 * 21 + 1], 1e-15);
+  EXPECT_NEAR(m[t * 66 + 3 * 20 + 0], -j[t * 66 + 3 * 21 + 0], 1e-15);
+  mirror_joints(m.data(), T, sk());
+  EXPECT_EQ(m, j);
+}
+
+TEST(ConvertClip, ClassifiesShapes) {
+  EXPECT_TRUE(classify({10, 263}).features);
+  EXPECT_EQ(classify({10, 251}).joints, 21u);
+  EXPECT_FALSE(classify({10, 22, 3}).features);
+  EXPECT_EQ(classify({10, 66}).joints, 22u);
+  EXPECT_EQ(classify({1, 10, 263}).frames, 10u);
+  try {
+    classify({120, 250});
+    ADD_FAILURE();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("got shape (120, 250)"), std::string::npos);
+  }
+  EXPECT_THROW(classify({263}), Error);
+  EXPECT_THROW(classify({10, 22, 2}), Error);
+}
+
+TEST(ConvertClip, PipelineOrderAndChecks) {
+  std::size_t T = 0;
+  const std::vector<double> j = synth_clip("h3d_wave_right_hand", T);
+  ClipWorkspace ws;
+  ClipOutput out;
+  ClipOptions opt;
+  ws.input.shape = {T, 22, 3};
+  ws.input.data = j;
+  opt.to = Target::kFeatures;
+  opt.length = 30;
+  convert_clip(opt, ws, out);
+  EXPECT_EQ(out.shape, (std::vector<std::size_t>{29, 263}));
+  opt.to = Target::kJoints;
+  opt.length = 0;
+  opt.smooth_sigma = 2.5;
+  convert_clip(opt, ws, out);
+  EXPECT_EQ(out.shape, (std::vector<std::size_t>{T, 22, 3}));
+  opt.denorm = corpus::Normalization{std::vector<double>(263, 0.0), std::vector<double>(263, 1.0)};
+  EXPECT_THROW(convert_clip(opt, ws, out), Error);  // --denorm on joints
+  opt.denorm.reset();
+  ws.input.shape = {0, 22, 3};
+  ws.input.data.clear();
+  EXPECT_THROW(convert_clip(opt, ws, out), Error);
+  ws.input.shape = {1, 22, 3};
+  ws.input.data.assign(66, 0.1);
+  opt.to = Target::kFeatures;
+  EXPECT_THROW(convert_clip(opt, ws, out), Error);  // one frame cannot be encoded
+  opt.to = Target::kJoints;
+  ws.input.data[5] = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(convert_clip(opt, ws, out), Error);
+}
+
+TEST(ConvertClip, DenormalisesFeatures) {
+  std::size_t T = 0;
+  const std::vector<double> j = synth_clip("h3d_squat", T);
+  std::vector<double> f = encode(j, T, sk());
+  corpus::Normalization n{std::vector<double>(263), std::vector<double>(263)};
+  for (int c = 0; c < 263; ++c) {
+    n.mean[c] = 0.01 * c;
+    n.std[c] = 0.5 + 0.001 * c;
+  }
+  std::vector<double> fn = f;
+  normalize(fn.data(), T - 1, 263, n);
+  ClipWorkspace ws;
+  ws.input.shape = {T - 1, 263};
+  ws.input.data = fn;
+  ClipOptions opt;
+  opt.denorm = n;
+  ClipOutput out;
+  convert_clip(opt, ws, out);
+  std::vector<double> want((T - 1) * 66);
+  decode(f.data(), T - 1, 22, want.data());
+  for (std::size_t k = 0; k < want.size(); ++k) EXPECT_NEAR(out.data[k], want[k], 1e-6);
+  EXPECT_TRUE(out.warnings.empty());
+}
+
+TEST(Plausibility, FlagsWrongScaleAndHeight) {
+  std::size_t T = 0;
+  const std::vector<double> j = synth_clip("h3d_boxing", T);
+  EXPECT_TRUE(plausibility_warnings(j.data(), T, sk()).empty());
+  const std::vector<double> big = transform(j, 10, 0, 0, 0, 0);
+  EXPECT_FALSE(plausibility_warnings(big.data(), T, sk()).empty());
+  const std::vector<double> high = transform(j, 1, 0, 0, 5, 0);
+  const auto w = plausibility_warnings(high.data(), T, sk());
+  ASSERT_EQ(w.size(), 1u);
+  EXPECT_NE(w[0].find("root height"), std::string::npos);
+}
+
+TEST(Synth, RestPoseAndMotionsAreOnTheTargetSkeleton) {
+  const std::vector<double> rest = rest_pose();
+  for (std::size_t j = 1; j < 22; ++j) {
+    const std::size_t p = static_cast<std::size_t>(sk().parents[j]);
+    const double len = std::hypot(rest[3 * j] - rest[3 * p], rest[3 * j + 1] - rest[3 * p + 1],
+                                  rest[3 * j + 2] - rest[3 * p + 2]);
+    EXPECT_NEAR(len, sk().target_lengths[j], 1e-12) << sk().names[j];
+  }
+  const auto motions = load_motions(default_motion_dir());
+  EXPECT_GE(motions.size(), 5u);
+  for (const auto& m : motions) {
+    std::size_t T = 0;
+    const std::vector<double> j = synthesize(m, T);
+    EXPECT_EQ(T, static_cast<std::size_t>(std::llround(m.duration * 20)) + 1);
+    EXPECT_TRUE(plausibility_warnings(j.data(), T, sk()).empty()) << m.id;
+    double min_y = 1e9;
+    for (std::size_t k = 1; k < j.size(); k += 3) min_y = std::min(min_y, j[k]);
+    EXPECT_NEAR(min_y, 0.0, 1e-12) << m.id << " is not on the floor";
+  }
+}
+
+TEST(Synth, ParseErrorsNameTheFile) {
+  EXPECT_THROW(parse_motion("{", "m.json"), Error);
+  const std::string bad_joint =
+      R"({"id":"x","caption":"c","tokens":"c/NOUN","duration":1,"keys":[{"t":0,"pose":{"elbow":[0,0,0]}}]})";
+  try {
+    parse_motion(bad_joint, "m.json");
+    ADD_FAILURE();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.file(), "m.json");
+    EXPECT_NE(std::string(e.what()).find("unknown joint 'elbow'"), std::string::npos);
+  }
+  const std::string order =
+      R"({"id":"x","caption":"c","tokens":"c/NOUN","duration":2,"keys":[{"t":0},{"t":1.5},{"t":1.0}]})";
+  EXPECT_THROW(parse_motion(order, "m.json"), Error);
+}
