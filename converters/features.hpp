@@ -37,7 +37,7 @@ struct EncodeOptions {
 /// @brief Scratch space of the encoder; reuse one per thread to avoid allocations.
 struct EncodeWorkspace {
   std::vector<double> pos, glob;    // (T, J, 3)
-  std::vector<double> fwd, fwd_s;   // (T, 3)
+  std::vector<double> fwd, fwd_s;   // (T, 2) facing x, z; filter scratch
   std::vector<double> root_rot;     // (T, 4)
 };
 

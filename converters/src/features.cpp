@@ -12,15 +12,11 @@
 namespace h3d::converters {
 
 using detail::between;
-using detail::cross;
 using detail::load3;
-using detail::mrot;
 using detail::norm;
 using detail::Q;
 using detail::qinv;
-using detail::qmatrix;
 using detail::qmul;
-using detail::qrot;
 using detail::store3;
 using detail::V3;
 
@@ -84,15 +80,80 @@ V3 facing(V3 across, std::size_t t) {
   return {a.z, 0.0, -a.x};  // (0,1,0) x a
 }
 
-void cont6d(Q q, double* out) {
-  double m[9];
-  qmatrix(q, m);
-  out[0] = m[0];  // first two columns of R: [R00, R10, R20, R01, R11, R21]
-  out[1] = m[3];
-  out[2] = m[6];
-  out[3] = m[1];
-  out[4] = m[4];
-  out[5] = m[7];
+// A rotation about +Y, as the quaternion (w, 0, y, 0) the facing steps produce: rotating with it is
+// bit-identical to the reference's full matrix (whose other entries are exactly 0 and 1), but cheaper.
+struct YRot {
+  double c = 1, s = 0;  // x' = c x + s z, z' = -s x + c z
+  explicit YRot(Q q) {
+    const double k = 2.0 / (q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z);
+    c = 1 - k * (q.y * q.y);
+    s = k * (q.y * q.w);
+  }
+  V3 operator()(V3 v) const { return {c * v.x + s * v.z, v.y, -s * v.x + c * v.z}; }
+};
+
+// One bone of a chain, with its rest direction as an axis and a sign when it is axis-aligned (all of
+// HumanML3D's are), so that between(rest, v) skips the multiplications by zero (same result).
+struct Bone {
+  std::size_t child, parent;
+  int axis;  // 0..2, or -1: general direction
+  double sign;
+  V3 rest;
+  bool chain_start;
+};
+
+std::vector<Bone> bones_of(const Skeleton& skel) {
+  std::vector<Bone> out;
+  for (const auto& chain : skel.chains) {
+    for (std::size_t b = 1; b < chain.size(); ++b) {
+      Bone bn{};
+      bn.child = static_cast<std::size_t>(chain[b]);
+      bn.parent = static_cast<std::size_t>(chain[b - 1]);
+      const auto& u = skel.raw_offsets[bn.child];
+      bn.rest = V3{u[0], u[1], u[2]};
+      bn.axis = -1;
+      for (int a = 0; a < 3; ++a) {
+        const bool unit_axis = std::fabs(u[static_cast<std::size_t>(a)]) == 1.0 &&
+                               u[static_cast<std::size_t>((a + 1) % 3)] == 0.0 &&
+                               u[static_cast<std::size_t>((a + 2) % 3)] == 0.0;
+        if (unit_axis) {
+          bn.axis = a;
+          bn.sign = u[static_cast<std::size_t>(a)];
+        }
+      }
+      bn.chain_start = b == 1;
+      out.push_back(bn);
+    }
+  }
+  return out;
+}
+
+// between(rest, v) for a unit v.
+Q rest_to(const Bone& b, V3 v) {
+  V3 c;
+  double d;
+  switch (b.axis) {
+    case 0: c = {0.0, -v.z, v.y}, d = v.x; break;
+    case 1: c = {v.z, 0.0, -v.x}, d = v.y; break;
+    case 2: c = {-v.y, v.x, 0.0}, d = v.z; break;
+    default: return between(b.rest, v);
+  }
+  c = b.sign * c;
+  const double w = std::sqrt(detail::dot(v, v)) + b.sign * d;
+  const double n = std::sqrt(w * w + detail::dot(c, c));  // 0 only when v is exactly -rest
+  return {w / n, c.x / n, c.y / n, c.z / n};
+}
+
+// The first two columns of the rotation matrix of q: [R00, R10, R20, R01, R11, R21].
+void cont6d_of(Q q, double* out) {
+  const double r = q.w, i = q.x, j = q.y, k = q.z;
+  const double s = 2.0 / (r * r + i * i + j * j + k * k);
+  out[0] = 1 - s * (j * j + k * k);
+  out[1] = s * (i * j + k * r);
+  out[2] = s * (i * k - j * r);
+  out[3] = s * (i * j - k * r);
+  out[4] = 1 - s * (i * i + k * k);
+  out[5] = s * (j * k + i * r);
 }
 
 }  // namespace
@@ -168,24 +229,27 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
     const V3 fwd = unit(facing(across_of(P, 0, false), 0), "the facing direction", 0);
     const Q q0 = between(fwd, V3{0, 0, 1});
     if (!std::isfinite(q0.w)) degenerate("the facing direction of frame 0 is undefined");
-    double m[9];
-    qmatrix(q0, m);
+    const YRot rot0(q0);
     double* G = ws.glob.data();
-    for (std::size_t k = 0; k < T * J; ++k) store3(G + 3 * k, mrot(m, load3(P + 3 * k)));
+    for (std::size_t k = 0; k < T * J; ++k) store3(G + 3 * k, rot0(load3(P + 3 * k)));
   }
   const double* G = ws.glob.data();
 
   // 6a. Root rotation per frame: facing direction (quirk: hips swapped), smoothed along time.
-  ws.fwd.resize(T * 3);
-  for (std::size_t t = 0; t < T; ++t) store3(ws.fwd.data() + 3 * t, facing(across_of(G, t, opt.swapped_ik_hips), t));
-  gaussian_filter_time(ws.fwd.data(), T, 3, opt.forward_sigma, ws.fwd_s);
+  ws.fwd.resize(T * 2);  // (x, z): the facing direction is horizontal
+  for (std::size_t t = 0; t < T; ++t) {
+    const V3 f = facing(across_of(G, t, opt.swapped_ik_hips), t);
+    ws.fwd[2 * t] = f.x;
+    ws.fwd[2 * t + 1] = f.z;
+  }
+  gaussian_filter_time(ws.fwd.data(), T, 2, opt.forward_sigma, ws.fwd_s);
   ws.root_rot.resize(T * 4);
   auto rroot = [&](std::size_t t) {
     const double* r = ws.root_rot.data() + 4 * t;
     return Q{r[0], r[1], r[2], r[3]};
   };
   for (std::size_t t = 0; t < T; ++t) {
-    const V3 f = unit(load3(ws.fwd.data() + 3 * t), "the smoothed facing direction", t);
+    const V3 f = unit(V3{ws.fwd[2 * t], 0.0, ws.fwd[2 * t + 1]}, "the smoothed facing direction", t);
     Q r = between(f, V3{0, 0, 1});
     if (t == 0 && opt.identity_first_root) r = Q{1, 0, 0, 0};
     if (!std::isfinite(r.w)) degenerate("the root rotation is undefined in frame " + std::to_string(t));
@@ -195,17 +259,16 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
 
   const std::size_t rows = T - 1;
   const auto fl = skel.feet_left, fr = skel.feet_right;
+  const std::vector<Bone> bones = bones_of(skel);
   for (std::size_t t = 0; t < rows; ++t) {
     double* o = out + t * D;
     const Q r = rroot(t), r1 = rroot(t + 1);
-    double M[9], M1[9];
-    qmatrix(r, M);
-    qmatrix(r1, M1);
+    const YRot M(r), M1(r1);
 
     // 7. Root: angular velocity (arcsin of y of r[t+1] r[t]^-1), linear velocity in r[t+1]'s frame, height.
     const Q dr = qmul(r1, qinv(r));
     o[L.root_rot_vel()] = std::asin(std::clamp(dr.y, -1.0, 1.0));
-    const V3 v = mrot(M1, load3(cat(G, t + 1, 0)) - load3(cat(G, t, 0)));
+    const V3 v = M1(load3(cat(G, t + 1, 0)) - load3(cat(G, t, 0)));
     o[L.root_lin_vel()] = v.x;
     o[L.root_lin_vel() + 1] = v.z;
     o[L.root_height()] = G[(t * J) * 3 + 1];
@@ -214,29 +277,30 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
     const V3 root = load3(cat(G, t, 0));
     for (std::size_t j = 1; j < J; ++j) {
       const V3 p = load3(cat(G, t, j));
-      store3(o + L.ric() + 3 * (j - 1), mrot(M, V3{p.x - root.x, p.y, p.z - root.z}));
+      store3(o + L.ric() + 3 * (j - 1), M(V3{p.x - root.x, p.y, p.z - root.z}));
     }
 
-    // 6b. Local rotations by IK along each chain, as 6D (first two matrix columns).
-    for (const auto& chain : skel.chains) {
-      Q R = r;
-      for (std::size_t b = 1; b < chain.size(); ++b) {
-        const std::size_t c = static_cast<std::size_t>(chain[b]), p = static_cast<std::size_t>(chain[b - 1]);
-        const auto& u = skel.raw_offsets[c];
-        const V3 d = load3(cat(G, t, c)) - load3(cat(G, t, p));
-        const double n = norm(d);
-        if (!(n > 0))
-          degenerate("zero-length bone " + skel.names[p] + " -> " + skel.names[c] + " in frame " + std::to_string(t));
-        const Q rot = between(V3{u[0], u[1], u[2]}, (1.0 / n) * d);
-        const Q local = qmul(qinv(R), rot);
-        cont6d(local, o + L.rot() + 6 * (c - 1));
-        R = qmul(R, local);
-      }
+    // 6b. Local rotations by IK along each chain, as 6D. The chain's rotation R starts at the root's;
+    // each bone's global rotation is between(rest, v), its local one R^-1 between(rest, v).
+    Q R = r;
+    for (const Bone& b : bones) {
+      if (b.chain_start) R = r;
+      const V3 d = load3(cat(G, t, b.child)) - load3(cat(G, t, b.parent));
+      const double n = norm(d);
+      if (!(n > 0))
+        degenerate("zero-length bone " + skel.names[b.parent] + " -> " + skel.names[b.child] + " in frame " +
+                   std::to_string(t));
+      const Q rot = rest_to(b, (1.0 / n) * d);
+      if (!std::isfinite(rot.w))  // the reference gives NaN here too (0 / 0)
+        degenerate("bone " + skel.names[b.parent] + " -> " + skel.names[b.child] + " points exactly against its "
+                   "rest direction in frame " + std::to_string(t) + ": its rotation is undefined");
+      cont6d_of(qmul(qinv(R), rot), o + L.rot() + 6 * (b.child - 1));
+      R = rot;
     }
 
     // Local velocities of all joints, in frame t's facing frame.
     for (std::size_t j = 0; j < J; ++j)
-      store3(o + L.local_vel() + 3 * j, mrot(M, load3(cat(G, t + 1, j)) - load3(cat(G, t, j))));
+      store3(o + L.local_vel() + 3 * j, M(load3(cat(G, t + 1, j)) - load3(cat(G, t, j))));
 
     // 5. Foot contacts: squared displacement below the threshold.
     auto contact = [&](int j) {
@@ -248,8 +312,6 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
     o[L.contacts() + 2] = contact(fr[0]);
     o[L.contacts() + 3] = contact(fr[1]);
   }
-  for (std::size_t k = 0; k < rows * D; ++k)
-    if (!std::isfinite(out[k])) degenerate("encoding produced a non-finite value in row " + std::to_string(k / D));
 }
 
 std::vector<double> encode(const std::vector<double>& joints, std::size_t frames, const Skeleton& skel,

@@ -21,22 +21,49 @@ std::vector<double> gaussian_kernel(double sigma, double truncate) {
   return w;
 }
 
+namespace {
+
+// One column: out[t] = sum_k w[k] in[clamp(t + k - r)]. The column is first padded with its edge values
+// ("nearest"), then outputs are computed four at a time (independent sums, each in the kernel's order)
+// so that the adds pipeline.
+void filter_column(const double* ext, std::size_t n, const std::vector<double>& w, double* out) {
+  const std::size_t len = w.size();
+  std::size_t t = 0;
+  for (; t + 4 <= n; t += 4) {
+    double a0 = 0, a1 = 0, a2 = 0, a3 = 0;
+    const double* p = ext + t;
+    for (std::size_t k = 0; k < len; ++k) {
+      const double wk = w[k];
+      a0 += wk * p[k];
+      a1 += wk * p[k + 1];
+      a2 += wk * p[k + 2];
+      a3 += wk * p[k + 3];
+    }
+    out[t] = a0, out[t + 1] = a1, out[t + 2] = a2, out[t + 3] = a3;
+  }
+  for (; t < n; ++t) {
+    double acc = 0;
+    for (std::size_t k = 0; k < len; ++k) acc += w[k] * ext[t + k];
+    out[t] = acc;
+  }
+}
+
+}  // namespace
+
 void gaussian_filter_time(double* data, std::size_t frames, std::size_t cols, double sigma,
                           std::vector<double>& scratch) {
   if (!(sigma > 0) || frames == 0 || cols == 0) return;
   const std::vector<double> w = gaussian_kernel(sigma);
-  const long radius = static_cast<long>(w.size() / 2);
-  scratch.assign(data, data + frames * cols);
-  const long last = static_cast<long>(frames) - 1;
-  for (std::size_t t = 0; t < frames; ++t) {
-    double* out = data + t * cols;
-    std::fill(out, out + cols, 0.0);
-    for (long k = -radius; k <= radius; ++k) {
-      const long s = std::clamp(static_cast<long>(t) + k, 0L, last);
-      const double wk = w[static_cast<std::size_t>(k + radius)];
-      const double* in = scratch.data() + static_cast<std::size_t>(s) * cols;
-      for (std::size_t c = 0; c < cols; ++c) out[c] += wk * in[c];
-    }
+  const std::size_t r = w.size() / 2;
+  scratch.resize(frames + 2 * r + frames);
+  double* ext = scratch.data();
+  double* res = scratch.data() + frames + 2 * r;
+  for (std::size_t c = 0; c < cols; ++c) {
+    for (std::size_t i = 0; i < r; ++i) ext[i] = data[c];
+    for (std::size_t t = 0; t < frames; ++t) ext[r + t] = data[t * cols + c];
+    for (std::size_t i = 0; i < r; ++i) ext[r + frames + i] = data[(frames - 1) * cols + c];
+    filter_column(ext, frames, w, res);
+    for (std::size_t t = 0; t < frames; ++t) data[t * cols + c] = res[t];
   }
 }
 
