@@ -1,3 +1,4 @@
+cmake_policy(SET CMP0057 NEW)  # IN_LIST
 # Checks the one-way data flow of pipeline.md section 5 on the includes: a module includes only its own
 # headers and those of modules to its left (formats <- converters <- mapper <- validate <- sim; diffusion
 # may use formats and converters only).

@@ -82,7 +82,7 @@ std::vector<Job> plan(const std::vector<std::string>& inputs, const CorpusMappin
 }
 
 std::uint64_t stable_hash(const std::string& key) {
-  std::uint64_t h = 1469598103934665603ull;
+  std::uint64_t h = 14695981039346656037ull;  // the FNV-1a 64 offset basis
   for (unsigned char c : key) {
     h ^= c;
     h *= 1099511628211ull;
@@ -93,7 +93,11 @@ std::uint64_t stable_hash(const std::string& key) {
 std::pair<int, int> parse_shard(const std::string& spec) {
   const auto slash = spec.find('/');
   try {
-    if (slash == std::string::npos) throw std::invalid_argument("no slash");
+    // Digits only on both sides: std::stoi alone would also take " 1", "+1" or "-0".
+    const bool digits_only = std::all_of(spec.begin(), spec.end(), [](char c) {
+      return c == '/' || (c >= '0' && c <= '9');
+    });
+    if (slash == std::string::npos || !digits_only) throw std::invalid_argument("not K/N");
     std::size_t a = 0, b = 0;
     const int k = std::stoi(spec.substr(0, slash), &a);
     const int n = std::stoi(spec.substr(slash + 1), &b);
@@ -267,7 +271,8 @@ std::string Summary::to_json() const {
     if (!r.warnings.empty()) e["warnings"] = r.warnings;
     arr.push_back(std::move(e));
   }
-  return j.dump(1) + "\n";
+  // File names are bytes and need not be UTF-8: replace what is not, rather than throw.
+  return j.dump(1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
 }
 
 Summary Summary::from_json_file(const std::string& path) {

@@ -211,7 +211,8 @@ std::string CheckReport::to_json() const {
   auto& arr = j["findings"] = nlohmann::ordered_json::array();
   for (const Finding& f : findings)
     arr.push_back({{"level", level_name(f.level)}, {"file", f.file}, {"message", f.message}});
-  return j.dump(1) + "\n";
+  // File names are bytes and need not be UTF-8: replace what is not, rather than throw.
+  return j.dump(1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
 }
 
 std::string CheckReport::to_text(std::size_t max_listed) const {

@@ -48,7 +48,8 @@ void read_all(const std::string& path, std::vector<char>& out) {
   if (::fstat(f.fd, &st) != 0) throw Error(path, "cannot be read: " + errno_text(errno));
   if (S_ISDIR(st.st_mode)) throw Error(path, "is a folder, not a file");
   if (!S_ISREG(st.st_mode)) throw Error(path, "is not a regular file");
-  std::size_t cap = st.st_size > 0 ? static_cast<std::size_t>(st.st_size) : 4096;
+  // One byte more than the file's size, so that reading it whole already meets the end of the file.
+  std::size_t cap = st.st_size > 0 ? static_cast<std::size_t>(st.st_size) + 1 : 4096;
   out.resize(cap);
   std::size_t got = 0;
   for (;;) {

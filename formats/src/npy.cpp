@@ -20,7 +20,11 @@ constexpr std::size_t kMagicLen = 6;
 constexpr std::size_t kMaxHeaderLen = 1 << 20;  // numpy writes < 100 bytes; anything huge is damage
 constexpr std::size_t kMaxRank = 32;            // numpy's NPY_MAXDIMS
 
-[[noreturn]] void fail(const std::string& name, const std::string& problem) {
+// Problems may quote header bytes, which can be anything: they are shown as printable ASCII, so
+// that messages stay readable on a terminal and valid UTF-8 in JSON summaries.
+[[noreturn]] void fail(const std::string& name, std::string problem) {
+  for (char& c : problem)
+    if (static_cast<unsigned char>(c) < 32 || static_cast<unsigned char>(c) > 126) c = '?';
   throw Error(name, problem);
 }
 
@@ -296,13 +300,13 @@ void convert(const DType& dt, const char* src, std::size_t n, T* dst, const std:
     } else {
       if (dt.size == 4) {
         if (!swap && std::is_same_v<T, float>) {
-          std::memcpy(dst, src, n * 4);
+          if (n) std::memcpy(dst, src, n * 4);  // dst is null for an empty array
         } else {
           for (std::size_t i = 0; i < n; ++i) dst[i] = static_cast<T>(load_raw<float>(src + 4 * i, swap));
         }
       } else if (dt.size == 8) {
         if (!swap && std::is_same_v<T, double>) {
-          std::memcpy(dst, src, n * 8);
+          if (n) std::memcpy(dst, src, n * 8);  // dst is null for an empty array
         } else {
           for (std::size_t i = 0; i < n; ++i) dst[i] = static_cast<T>(load_raw<double>(src + 8 * i, swap));
         }
@@ -515,12 +519,25 @@ Header load_header(const std::string& path) {
     fail(path, "not a regular file");
   }
   const std::size_t file_size = static_cast<std::size_t>(st.st_size);
-  std::vector<char> buf(std::min<std::size_t>(file_size, 65536 + 16));
+  // Read the preamble first, then as much as its header length asks for (bounded by the file's size and
+  // by the largest header we accept; parse_header_prefix reports what does not fit).
+  std::vector<char> buf(std::min<std::size_t>(file_size, kMagicLen + 6));
   std::size_t got = 0;
-  while (got < buf.size()) {
-    const ssize_t r = ::read(fd, buf.data() + got, buf.size() - got);
-    if (r <= 0) break;
-    got += static_cast<std::size_t>(r);
+  auto fill = [&] {
+    while (got < buf.size()) {
+      const ssize_t r = ::read(fd, buf.data() + got, buf.size() - got);
+      if (r <= 0) break;
+      got += static_cast<std::size_t>(r);
+    }
+  };
+  fill();
+  if (got == buf.size() && got >= kMagicLen + 4) {
+    const int major = static_cast<unsigned char>(buf[6]);
+    const int len_bytes = major == 1 ? 2 : 4;
+    const std::size_t want = kMagicLen + 2 + static_cast<std::size_t>(len_bytes) +
+                             std::min<std::size_t>(read_le(buf.data() + kMagicLen + 2, len_bytes), kMaxHeaderLen);
+    buf.resize(std::min(file_size, std::max(want, buf.size())));
+    fill();
   }
   ::close(fd);
   return parse_header_prefix(buf.data(), got, file_size, path);
@@ -534,7 +551,9 @@ void encode(const std::vector<std::size_t>& shape, const T* data, std::string& o
                      shape_str(shape) + ", }";
   std::size_t preamble = kMagicLen + 2 + 2;
   int major = 1;
-  if (dict.size() + 1 + preamble + 64 > 65535) {
+  // Version 1.0 unless its 2-byte length cannot hold the padded header.
+  const std::size_t total_v1 = preamble + dict.size() + 1;
+  if (total_v1 + (64 - total_v1 % 64) % 64 - preamble > 65535) {
     major = 2;
     preamble = kMagicLen + 2 + 4;
   }
