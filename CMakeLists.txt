@@ -26,6 +26,8 @@ endif()
 add_library(h3d_warnings INTERFACE)
 target_compile_options(h3d_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion
                                               -Wno-sign-conversion -Wnon-virtual-dtor)
+# sqrt and friends never need to set errno here; without it the compiler emits no error branch.
+add_compile_options(-fno-math-errno)
 if(H3D_SANITIZE)
   add_compile_options(-fsanitize=${H3D_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
   add_link_options(-fsanitize=${H3D_SANITIZE})

@@ -75,11 +75,13 @@ void add_convert(CLI::App& app, Registry& reg) {
                    job.shard = a->shard;
                    job.summary_path = a->summary;
                    job.command_line = std::string("convert --to ") + a->to;
+                   converters::ConvertPlan plan;
                    try {
                      if (!a->denorm.empty())
                        job.clip.denorm = corpus::load_normalization(a->denorm[0], a->denorm[1]);
                      if (!a->shard.empty()) batch::parse_shard(a->shard);
-                     if (converters::plan_convert(job).empty()) {
+                     plan = converters::plan_convert(job);
+                     if (plan.jobs.empty()) {
                        std::fprintf(stderr, "h3d convert: error: no .npy files found in the inputs\n");
                        return 2;
                      }
@@ -87,7 +89,7 @@ void add_convert(CLI::App& app, Registry& reg) {
                      std::fprintf(stderr, "h3d convert: error: %s\n", e.what());
                      return 2;
                    }
-                   const batch::Summary s = converters::run_convert(job);
+                   const batch::Summary s = converters::run_convert(job, std::move(plan));
                    if (a->quiet) std::fputs(batch::failure_list(s).c_str(), stderr);
                    std::fputs(batch::summary_line(s).c_str(), stderr);
                    std::printf("outputs in %s\n", a->output.c_str());

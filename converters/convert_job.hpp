@@ -73,12 +73,22 @@ struct ConvertJob {
   std::string command_line;   ///< recorded in the summary
 };
 
+/// @brief The files of a run (before sharding) and the corpus roots among its inputs.
+struct ConvertPlan {
+  std::vector<batch::Job> jobs;
+  std::vector<std::string> roots;
+};
+
 /// @brief Plans the inputs into jobs (batch::plan with this command's corpus mapping and prefix).
 /// @throws h3d::Error on missing inputs or colliding outputs (a usage error).
-std::vector<batch::Job> plan_convert(const ConvertJob& job, std::vector<std::string>* roots = nullptr);
+ConvertPlan plan_convert(const ConvertJob& job);
 
-/// @brief Runs a conversion: every good file converted, every bad one reported with its reason and no
-/// output, outputs written atomically, a summary returned (and written to summary_path).
+/// @brief Runs a conversion of a plan (sharded here when job.shard is set): every good file
+/// converted, every bad one reported with its reason and no output, outputs written atomically, a
+/// summary returned (and written to summary_path). @throws h3d::Error for a malformed shard.
+batch::Summary run_convert(const ConvertJob& job, ConvertPlan plan);
+
+/// @brief Plans and runs.
 batch::Summary run_convert(const ConvertJob& job);
 
 }  // namespace h3d::converters

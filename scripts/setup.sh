@@ -7,6 +7,7 @@ PACKAGES=(
   libeigen3-dev libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-numpy
+  time
 )
 
 missing=()

@@ -2,6 +2,8 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <filesystem>
 
 #include "converters/motion_ops.hpp"
@@ -36,6 +38,20 @@ ClipShape classify(const std::vector<std::size_t>& shape_in) {
   throw Error("expected (T, 263) features or (T, 22, 3) joints, got shape " + npy::shape_str(shape_in));
 }
 
+namespace {
+// Branch-free test of the exponent bits (all ones for NaN and infinity), so that the loop vectorises.
+bool all_finite(const double* v, std::size_t n) {
+  constexpr std::uint64_t kExp = 0x7FF0000000000000ull;
+  std::uint64_t bad = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    std::uint64_t bits;
+    std::memcpy(&bits, v + i, 8);
+    bad |= static_cast<std::uint64_t>((bits & kExp) == kExp);
+  }
+  return bad == 0;
+}
+}  // namespace
+
 void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out) {
   const Skeleton& skel = Skeleton::humanml3d();
   const ClipShape cs = classify(ws.input.shape);
@@ -43,10 +59,12 @@ void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out) {
   if (cs.frames == 0) throw Error("empty clip (0 frames)");
   const std::size_t J = cs.joints;
   const std::size_t row = ws.input.size() / cs.frames;
-  for (std::size_t k = 0; k < ws.input.size(); ++k)
-    if (!std::isfinite(ws.input.data[k]))
-      throw Error(std::string(std::isnan(ws.input.data[k]) ? "contains NaN" : "contains infinity") +
-                  " (first at frame " + std::to_string(k / row) + ")");
+  if (!all_finite(ws.input.data.data(), ws.input.size())) {
+    std::size_t k = 0;
+    while (std::isfinite(ws.input.data[k])) ++k;
+    throw Error(std::string(std::isnan(ws.input.data[k]) ? "contains NaN" : "contains infinity") +
+                " (first at frame " + std::to_string(k / row) + ")");
+  }
   std::size_t T = cs.frames;
   if (opt.length > 0 && opt.length < T) T = opt.length;
 
@@ -54,10 +72,14 @@ void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out) {
     if (J != skel.joints() && (opt.to == Target::kFeatures || opt.mirror))
       throw Error("features of " + std::to_string(J) + " joints can be decoded but not mirrored or "
                   "re-encoded (only the 22-joint HumanML3D skeleton is known)");
-    ws.features.assign(ws.input.data.begin(), ws.input.data.begin() + static_cast<long>(T * row));
-    if (opt.denorm) denormalize(ws.features.data(), T, row, *opt.denorm);
+    const double* feats = ws.input.data.data();
+    if (opt.denorm) {
+      ws.features.assign(ws.input.data.begin(), ws.input.data.begin() + static_cast<long>(T * row));
+      denormalize(ws.features.data(), T, row, *opt.denorm);
+      feats = ws.features.data();
+    }
     ws.joints.resize(T * J * 3);
-    decode(ws.features.data(), T, J, ws.joints.data());
+    decode(feats, T, J, ws.joints.data());
     if (opt.check_plausibility && J == skel.joints())
       out.warnings = plausibility_warnings(ws.joints.data(), T, skel);
   } else {
@@ -153,14 +175,18 @@ void copy_metadata(const std::string& root, const std::string& out, bool mirror,
 
 }  // namespace
 
-std::vector<batch::Job> plan_convert(const ConvertJob& job, std::vector<std::string>* roots) {
-  return batch::plan(job.inputs, mapping_for(job.clip.to), job.clip.mirror ? "M" : "", roots);
+ConvertPlan plan_convert(const ConvertJob& job) {
+  ConvertPlan p;
+  p.jobs = batch::plan(job.inputs, mapping_for(job.clip.to), job.clip.mirror ? "M" : "", &p.roots);
+  return p;
 }
 
-batch::Summary run_convert(const ConvertJob& job) {
+batch::Summary run_convert(const ConvertJob& job) { return run_convert(job, plan_convert(job)); }
+
+batch::Summary run_convert(const ConvertJob& job, ConvertPlan plan) {
   const auto t0 = std::chrono::steady_clock::now();
-  std::vector<std::string> roots;
-  std::vector<batch::Job> jobs = plan_convert(job, &roots);
+  const std::vector<std::string>& roots = plan.roots;
+  std::vector<batch::Job> jobs = std::move(plan.jobs);
   int shard_k = 0, shard_n = 1;
   if (!job.shard.empty()) {
     std::tie(shard_k, shard_n) = batch::parse_shard(job.shard);

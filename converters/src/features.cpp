@@ -128,32 +128,32 @@ std::vector<Bone> bones_of(const Skeleton& skel) {
   return out;
 }
 
-// between(rest, v) for a unit v.
-Q rest_to(const Bone& b, V3 v) {
+// between(rest, d) for a bone vector d of length n > 0 (between is invariant to the length of d).
+Q rest_to(const Bone& b, V3 d, double n) {
   V3 c;
-  double d;
+  double along;
   switch (b.axis) {
-    case 0: c = {0.0, -v.z, v.y}, d = v.x; break;
-    case 1: c = {v.z, 0.0, -v.x}, d = v.y; break;
-    case 2: c = {-v.y, v.x, 0.0}, d = v.z; break;
-    default: return between(b.rest, v);
+    case 0: c = {0.0, -d.z, d.y}, along = d.x; break;
+    case 1: c = {d.z, 0.0, -d.x}, along = d.y; break;
+    case 2: c = {-d.y, d.x, 0.0}, along = d.z; break;
+    default: return between(b.rest, d);
   }
   c = b.sign * c;
-  const double w = std::sqrt(detail::dot(v, v)) + b.sign * d;
-  const double n = std::sqrt(w * w + detail::dot(c, c));  // 0 only when v is exactly -rest
-  return {w / n, c.x / n, c.y / n, c.z / n};
+  const double w = n + b.sign * along;
+  const double len = std::sqrt(w * w + detail::dot(c, c));  // 0 only when d points exactly against rest
+  const double inv = 1.0 / len;
+  return {w * inv, c.x * inv, c.y * inv, c.z * inv};
 }
 
-// The first two columns of the rotation matrix of q: [R00, R10, R20, R01, R11, R21].
+// The first two columns of the rotation matrix of a unit quaternion q: [R00, R10, R20, R01, R11, R21].
 void cont6d_of(Q q, double* out) {
   const double r = q.w, i = q.x, j = q.y, k = q.z;
-  const double s = 2.0 / (r * r + i * i + j * j + k * k);
-  out[0] = 1 - s * (j * j + k * k);
-  out[1] = s * (i * j + k * r);
-  out[2] = s * (i * k - j * r);
-  out[3] = s * (i * j - k * r);
-  out[4] = 1 - s * (i * i + k * k);
-  out[5] = s * (j * k + i * r);
+  out[0] = 1 - 2 * (j * j + k * k);
+  out[1] = 2 * (i * j + k * r);
+  out[2] = 2 * (i * k - j * r);
+  out[3] = 2 * (i * j - k * r);
+  out[4] = 1 - 2 * (i * i + k * k);
+  out[5] = 2 * (j * k + i * r);
 }
 
 }  // namespace
@@ -290,7 +290,7 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
       if (!(n > 0))
         degenerate("zero-length bone " + skel.names[b.parent] + " -> " + skel.names[b.child] + " in frame " +
                    std::to_string(t));
-      const Q rot = rest_to(b, (1.0 / n) * d);
+      const Q rot = rest_to(b, d, n);
       if (!std::isfinite(rot.w))  // the reference gives NaN here too (0 / 0)
         degenerate("bone " + skel.names[b.parent] + " -> " + skel.names[b.child] + " points exactly against its "
                    "rest direction in frame " + std::to_string(t) + ": its rotation is undefined");

@@ -1,6 +1,7 @@
 #include "converters/plausibility.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 
@@ -11,24 +12,27 @@ std::vector<std::string> plausibility_warnings(const double* joints, std::size_t
   std::vector<std::string> out;
   if (frames == 0) return out;
   const std::size_t J = skel.joints();
-  auto median = [](std::vector<double> v) {
-    const auto mid = v.begin() + static_cast<long>(v.size() / 2);
-    std::nth_element(v.begin(), mid, v.end());
+  // Medians over at most 64 evenly spaced frames: enough to tell a wrong normalisation from a person.
+  const std::size_t n = std::min<std::size_t>(frames, 64);
+  auto frame = [&](std::size_t i) { return n == frames ? i : i * (frames - 1) / (n - 1); };
+  std::array<double, 64> lens{};
+  auto median = [&lens, n] {
+    const auto mid = lens.begin() + static_cast<long>(n / 2);
+    std::nth_element(lens.begin(), mid, lens.begin() + static_cast<long>(n));
     return *mid;
   };
-  std::vector<double> lens(frames);
   double worst = 0;
   std::size_t worst_j = 0;
   double worst_len = 0;
   for (std::size_t j = 1; j < J; ++j) {
     const std::size_t p = static_cast<std::size_t>(skel.parents[j]);
-    for (std::size_t t = 0; t < frames; ++t) {
-      const double* a = joints + (t * J + j) * 3;
-      const double* b = joints + (t * J + p) * 3;
-      lens[t] = std::sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) +
+    for (std::size_t i = 0; i < n; ++i) {
+      const double* a = joints + (frame(i) * J + j) * 3;
+      const double* b = joints + (frame(i) * J + p) * 3;
+      lens[i] = std::sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) +
                           (a[2] - b[2]) * (a[2] - b[2]));
     }
-    const double m = median(lens);
+    const double m = median();
     const double rel = std::fabs(m / skel.target_lengths[j] - 1.0);
     if (!(rel <= worst)) {
       worst = rel;
@@ -45,8 +49,8 @@ std::vector<std::string> plausibility_warnings(const double* joints, std::size_t
                   skel.names[p].c_str(), skel.names[worst_j].c_str(), worst_len, skel.target_lengths[worst_j]);
     out.emplace_back(buf);
   }
-  for (std::size_t t = 0; t < frames; ++t) lens[t] = joints[t * J * 3 + 1];
-  const double h = median(lens);
+  for (std::size_t i = 0; i < n; ++i) lens[i] = joints[frame(i) * J * 3 + 1];
+  const double h = median();
   if (!(h >= lim.root_min && h <= lim.root_max)) {
     std::snprintf(buf, sizeof buf,
                   "implausible motion: median root height %.3g m is outside [%.2f, %.2f] m; wrong Mean/Std "

@@ -290,6 +290,12 @@ void convert_int(const char* src, std::size_t n, bool swap, T* dst, const std::s
   }
 }
 
+// Element-wise conversion with the byte order fixed at compile time, so the loop vectorises.
+template <class S, class T, bool Swap>
+void convert_floats(const char* src, std::size_t n, T* dst) {
+  for (std::size_t i = 0; i < n; ++i) dst[i] = static_cast<T>(load_raw<S>(src + sizeof(S) * i, Swap));
+}
+
 template <class T>
 void convert(const DType& dt, const char* src, std::size_t n, T* dst, const std::string& name) {
   constexpr bool kHostLittle = true;  // x86_64 and aarch64 Linux; checked in a static test
@@ -302,13 +308,13 @@ void convert(const DType& dt, const char* src, std::size_t n, T* dst, const std:
         if (!swap && std::is_same_v<T, float>) {
           if (n) std::memcpy(dst, src, n * 4);  // dst is null for an empty array
         } else {
-          for (std::size_t i = 0; i < n; ++i) dst[i] = static_cast<T>(load_raw<float>(src + 4 * i, swap));
+          swap ? convert_floats<float, T, true>(src, n, dst) : convert_floats<float, T, false>(src, n, dst);
         }
       } else if (dt.size == 8) {
         if (!swap && std::is_same_v<T, double>) {
           if (n) std::memcpy(dst, src, n * 8);  // dst is null for an empty array
         } else {
-          for (std::size_t i = 0; i < n; ++i) dst[i] = static_cast<T>(load_raw<double>(src + 8 * i, swap));
+          swap ? convert_floats<double, T, true>(src, n, dst) : convert_floats<double, T, false>(src, n, dst);
         }
       } else {
         for (std::size_t i = 0; i < n; ++i)
