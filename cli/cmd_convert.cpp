@@ -23,40 +23,53 @@ struct ConvertArgs {
 
 void add_convert(CLI::App& app, Registry& reg) {
   auto a = std::make_shared<ConvertArgs>();
-  CLI::App* c = app.add_subcommand(
-      "convert",
-      "Convert HumanML3D clips: features (T,263) -> joints (T,22,3), or joints -> features (T-1,263).\n"
-      "INPUT is files, folders (every *.npy below, layout kept) or HumanML3D roots (new_joint_vecs/ or\n"
-      "new_joints/ read, the corpus layout mirrored under OUT). Outputs are float32, written atomically.\n"
-      "Per clip: denormalise, cut, decode, mirror, smooth, encode. Exit 0 all converted, 1 some failed,\n"
-      "2 usage error.");
-  c->add_option("--to", a->to, "Target: joints or features")->required()->check(CLI::IsMember({"joints", "features"}));
+  CLI::App* c = app.add_subcommand("convert",
+                                   "Convert HumanML3D clips: features (T,263) -> joints (T,22,3), "
+                                   "or joints -> features (T-1,263).\n"
+                                   "INPUT is files, folders (every *.npy below, layout kept) or "
+                                   "HumanML3D roots (new_joint_vecs/ or\n"
+                                   "new_joints/ read, the corpus layout mirrored under OUT). "
+                                   "Outputs are float32, written atomically.\n"
+                                   "Per clip: denormalise, cut, decode, mirror, smooth, encode. "
+                                   "Exit 0 all converted, 1 some failed,\n"
+                                   "2 usage error.");
+  c->add_option("--to", a->to, "Target: joints or features")
+      ->required()
+      ->check(CLI::IsMember({"joints", "features"}));
   c->add_option("inputs", a->inputs, "Input files, folders or HumanML3D roots")->required();
   c->add_option("-o,--output", a->output, "Output folder")->required();
-  c->add_option("--denorm", a->denorm, "MEAN.npy STD.npy: denormalise feature inputs (generator outputs)")
+  c->add_option("--denorm", a->denorm,
+                "MEAN.npy STD.npy: denormalise feature inputs (generator outputs)")
       ->expected(2);
   c->add_option("--length", a->length, "Keep the first N input frames (0 = all)");
-  c->add_option("--smooth", a->smooth, "Gaussian smoothing of joint trajectories along time, sigma in frames "
-                                       "(the seed paper uses 2.5)")
+  c->add_option("--smooth", a->smooth,
+                "Gaussian smoothing of joint trajectories along time, sigma in frames "
+                "(the seed paper uses 2.5)")
       ->check(CLI::NonNegativeNumber);
   c->add_flag("--mirror", a->mirror, "Mirror (negate x, swap left/right); outputs get an M prefix");
-  c->add_option("-j,--jobs", a->jobs, "Worker threads (default: all cores)")->check(CLI::NonNegativeNumber);
+  c->add_option("-j,--jobs", a->jobs, "Worker threads (default: all cores)")
+      ->check(CLI::NonNegativeNumber);
   c->add_flag("-q,--quiet", a->quiet, "No progress display");
   c->add_option("--summary", a->summary, "Write a JSON summary of every file here");
-  c->add_flag("--skip-existing", a->skip, "Skip inputs whose output exists (resume an interrupted run)");
+  c->add_flag("--skip-existing", a->skip,
+              "Skip inputs whose output exists (resume an interrupted run)");
   c->add_option("--shard", a->shard, "K/N: convert only the stable K-th of N parts (0 <= K < N)");
   c->add_flag("--sync", a->sync, "Flush every output to disk before it is renamed into place");
-  c->add_option("--feet-threshold", a->feet, "Foot-contact threshold of the encoder (m^2 per frame)")
+  c->add_option("--feet-threshold", a->feet,
+                "Foot-contact threshold of the encoder (m^2 per frame)")
       ->check(CLI::NonNegativeNumber);
-  c->add_option("--fix", a->fixes,
-                "Correct a reference quirk of the encoder: ik-hips (facing direction with the hips in the "
-                "right order), first-root (real root rotation in frame 0). Default: reproduce the reference")
+  c->add_option(
+       "--fix", a->fixes,
+       "Correct a reference quirk of the encoder: ik-hips (facing direction with the hips in the "
+       "right order), first-root (real root rotation in frame 0). Default: reproduce the reference")
       ->check(CLI::IsMember({"ik-hips", "first-root"}));
-  c->add_flag("--no-plausibility-check", a->no_check, "Do not warn about implausible decoded motion");
+  c->add_flag("--no-plausibility-check", a->no_check,
+              "Do not warn about implausible decoded motion");
 
   reg.push_back({c, [a]() -> int {
                    converters::ConvertJob job;
-                   job.clip.to = a->to == "joints" ? converters::Target::kJoints : converters::Target::kFeatures;
+                   job.clip.to = a->to == "joints" ? converters::Target::kJoints
+                                                   : converters::Target::kFeatures;
                    job.clip.length = a->length;
                    job.clip.smooth_sigma = a->smooth;
                    job.clip.mirror = a->mirror;
@@ -82,7 +95,8 @@ void add_convert(CLI::App& app, Registry& reg) {
                      if (!a->shard.empty()) batch::parse_shard(a->shard);
                      plan = converters::plan_convert(job);
                      if (plan.jobs.empty()) {
-                       std::fprintf(stderr, "h3d convert: error: no .npy files found in the inputs\n");
+                       std::fprintf(stderr,
+                                    "h3d convert: error: no .npy files found in the inputs\n");
                        return 2;
                      }
                    } catch (const Error& e) {

@@ -29,16 +29,20 @@ void add_corpus(CLI::App& app, Registry& reg) {
   auto a = std::make_shared<CorpusArgs>();
   CLI::App* c = corpus->add_subcommand(
       "check",
-      "Report what is wrong in a HumanML3D tree without changing it: missing feature/joint/text pairs,\n"
-      "damaged, empty or NaN clips, bad shapes, frame counts that disagree, ids in splits without files,\n"
+      "Report what is wrong in a HumanML3D tree without changing it: missing feature/joint/text "
+      "pairs,\n"
+      "damaged, empty or NaN clips, bad shapes, frame counts that disagree, ids in splits without "
+      "files,\n"
       "malformed captions, a bad Mean/Std pair. Exit 0 when no errors, 1 when any.");
   c->add_option("root", a->root, "The HumanML3D root folder")->required();
   c->add_option("--json", a->json, "Also write the findings as JSON to this file");
-  c->add_option("-j,--jobs", a->jobs, "Worker threads (default: all cores)")->check(CLI::NonNegativeNumber);
+  c->add_option("-j,--jobs", a->jobs, "Worker threads (default: all cores)")
+      ->check(CLI::NonNegativeNumber);
   c->add_option("--max-listed", a->max_listed, "List at most this many findings (default 200)");
   reg.push_back({c, [a]() -> int {
                    if (!files::is_directory(a->root)) {
-                     std::fprintf(stderr, "h3d corpus check: error: %s is not a folder\n", a->root.c_str());
+                     std::fprintf(stderr, "h3d corpus check: error: %s is not a folder\n",
+                                  a->root.c_str());
                      return 2;
                    }
                    const corpus::CheckReport rep = corpus::check(a->root, a->jobs);
@@ -55,7 +59,8 @@ void add_corpus(CLI::App& app, Registry& reg) {
   mc->add_option("-o,--output", m->output, "Merged summary file")->required();
   reg.push_back({mc, [m]() -> int {
                    std::vector<batch::Summary> parts;
-                   for (const auto& p : m->parts) parts.push_back(batch::Summary::from_json_file(p));
+                   for (const auto& p : m->parts)
+                     parts.push_back(batch::Summary::from_json_file(p));
                    batch::Summary s = batch::Summary::merge(parts);
                    files::write_atomic(m->output, s.to_json());
                    std::fputs(batch::summary_line(s).c_str(), stdout);

@@ -17,14 +17,17 @@ struct SynthArgs {
 
 void add_synth(CLI::App& app, Registry& reg) {
   auto a = std::make_shared<SynthArgs>();
-  CLI::App* c = app.add_subcommand(
-      "synth",
-      "Write the bundled sample motions (keyframed rotations through the HumanML3D skeleton's forward\n"
-      "kinematics, 20 fps) as a HumanML3D root: new_joints/ID.npy (T,22,3), texts/ID.txt, all.txt.");
+  CLI::App* c = app.add_subcommand("synth",
+                                   "Write the bundled sample motions (keyframed rotations through "
+                                   "the HumanML3D skeleton's forward\n"
+                                   "kinematics, 20 fps) as a HumanML3D root: new_joints/ID.npy "
+                                   "(T,22,3), texts/ID.txt, all.txt.");
   c->add_option("-o,--output", a->output, "Output folder (a HumanML3D root)")->required();
-  c->add_option("--motions", a->motions, "Folder of motion files (*.json); default: the bundled ones");
+  c->add_option("--motions", a->motions,
+                "Folder of motion files (*.json); default: the bundled ones");
   reg.push_back({c, [a]() -> int {
-                   const std::string dir = a->motions.empty() ? converters::default_motion_dir() : a->motions;
+                   const std::string dir =
+                       a->motions.empty() ? converters::default_motion_dir() : a->motions;
                    std::vector<converters::SynthMotion> motions;
                    try {
                      motions = converters::load_motions(dir);

@@ -1,6 +1,6 @@
 #pragma once
-// The h3d program's subcommands. Each add_* registers its CLI11 subcommand and the function that runs
-// it; that function returns the exit status: 0 all done, 1 some inputs failed, 2 usage error.
+// The h3d program's subcommands. Each add_* registers its CLI11 subcommand and the function that
+// runs it; that function returns the exit status: 0 all done, 1 some inputs failed, 2 usage error.
 
 #include <functional>
 #include <string>

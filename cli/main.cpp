@@ -10,15 +10,18 @@ namespace {
 std::string g_cmdline;
 }
 
-std::string h3d::cli::joined_command_line() { return g_cmdline; }
+std::string h3d::cli::joined_command_line() {
+  return g_cmdline;
+}
 
 int main(int argc, char** argv) {
   for (int i = 0; i < argc; ++i) {
     if (i) g_cmdline += ' ';
     g_cmdline += i == 0 ? "h3d" : argv[i];
   }
-  CLI::App app{"h3d: HumanML3D motion corpora -> NAO robot joint clips, with conversion, mapping and "
-               "reports.\nExit status: 0 all done, 1 some inputs failed, 2 usage error."};
+  CLI::App app{
+      "h3d: HumanML3D motion corpora -> NAO robot joint clips, with conversion, mapping and "
+      "reports.\nExit status: 0 all done, 1 some inputs failed, 2 usage error."};
   app.require_subcommand(1);
   app.set_version_flag("--version", "h3d 0.1.0");
   h3d::cli::Registry reg;

@@ -1,6 +1,7 @@
 #pragma once
 /// @file
-/// @brief `h3d convert`: one clip at a time (convert_clip) and whole corpora in parallel (run_convert).
+/// @brief `h3d convert`: one clip at a time (convert_clip) and whole corpora in parallel
+/// (run_convert).
 
 #include <cstddef>
 #include <optional>
@@ -16,13 +17,13 @@ namespace h3d::converters {
 
 enum class Target { kJoints, kFeatures };
 
-/// @brief What to do to each clip, in this order: denormalise (features only), cut to `length` frames,
-/// decode (features -> joints), mirror, smooth, encode (when the target is features).
+/// @brief What to do to each clip, in this order: denormalise (features only), cut to `length`
+/// frames, decode (features -> joints), mirror, smooth, encode (when the target is features).
 struct ClipOptions {
   Target to = Target::kJoints;
   std::optional<corpus::Normalization> denorm;  ///< applied to feature inputs
   std::size_t length = 0;                       ///< keep the first N input frames (0 = all)
-  double smooth_sigma = 0;                      ///< frames; Gaussian along time, mode nearest (0 = off)
+  double smooth_sigma = 0;  ///< frames; Gaussian along time, mode nearest (0 = off)
   bool mirror = false;
   EncodeOptions encode;
   bool check_plausibility = true;  ///< warn about implausible decoded motion
@@ -51,8 +52,8 @@ struct ClipShape {
   std::size_t frames = 0, joints = 0;
 };
 
-/// @brief Classifies an array's shape. @throws h3d::Error ("expected (T, 263) features or (T, 22, 3)
-/// joints, got ...") for anything else.
+/// @brief Classifies an array's shape. @throws h3d::Error ("expected (T, 263) features or (T, 22,
+/// 3) joints, got ...") for anything else.
 ClipShape classify(const std::vector<std::size_t>& shape);
 
 /// @brief Converts one clip held in `ws.input`. @throws h3d::Error (without a file name) on bad or
@@ -67,10 +68,10 @@ struct ConvertJob {
   int threads = 0;     ///< 0 = all cores
   bool quiet = false;
   bool skip_existing = false;
-  bool sync = false;          ///< fsync each output before renaming it into place
-  std::string shard;          ///< "K/N" or ""
-  std::string summary_path;   ///< write the JSON summary here ("" = none)
-  std::string command_line;   ///< recorded in the summary
+  bool sync = false;         ///< fsync each output before renaming it into place
+  std::string shard;         ///< "K/N" or ""
+  std::string summary_path;  ///< write the JSON summary here ("" = none)
+  std::string command_line;  ///< recorded in the summary
 };
 
 /// @brief The files of a run (before sharding) and the corpus roots among its inputs.

@@ -1,7 +1,8 @@
 #pragma once
 /// @file
-/// @brief HumanML3D features <-> joint positions, following humanml3d.md step by step. All arithmetic is
-/// in double whatever the file's dtype; the reference's quirks are the default and each has an option.
+/// @brief HumanML3D features <-> joint positions, following humanml3d.md step by step. All
+/// arithmetic is in double whatever the file's dtype; the reference's quirks are the default and
+/// each has an option.
 
 #include <cstddef>
 #include <string>
@@ -22,8 +23,9 @@ void decode(const double* features, std::size_t frames, std::size_t joints, doub
 struct EncodeOptions {
   double feet_threshold = 0.002;  ///< m^2 per frame: squared foot displacement below it is contact
   double forward_sigma = 20.0;    ///< frames, Gaussian smoothing of the facing direction in the IK
-  /// Reference quirk: the IK's facing direction uses (J_lhip - J_rhip) + (J_rshoulder - J_lshoulder)
-  /// because the reference unpacks its face-joint tuple in the wrong order. false: (J_rhip - J_lhip) + ...
+  /// Reference quirk: the IK's facing direction uses (J_lhip - J_rhip) + (J_rshoulder -
+  /// J_lshoulder) because the reference unpacks its face-joint tuple in the wrong order. false:
+  /// (J_rhip - J_lhip) + ...
   bool swapped_ik_hips = true;
   /// Reference quirk: the root rotation of frame 0 is forced to identity.
   bool identity_first_root = true;
@@ -36,9 +38,9 @@ struct EncodeOptions {
 
 /// @brief Scratch space of the encoder; reuse one per thread to avoid allocations.
 struct EncodeWorkspace {
-  std::vector<double> pos, glob;    // (T, J, 3)
-  std::vector<double> fwd, fwd_s;   // (T, 2) facing x, z; filter scratch
-  std::vector<double> root_rot;     // (T, 4)
+  std::vector<double> pos, glob;   // (T, J, 3)
+  std::vector<double> fwd, fwd_s;  // (T, 2) facing x, z; filter scratch
+  std::vector<double> root_rot;    // (T, 4)
 };
 
 /// @brief Encodes joint positions (T, J, 3) into features (T-1, 12J-1) ("process file").
@@ -47,11 +49,11 @@ struct EncodeWorkspace {
 /// @param out row-major (T-1, 12J-1)
 /// @throws h3d::Error for degenerate input (fewer than 2 frames, zero-length bones, a body whose
 /// facing direction is undefined, non-finite values).
-void encode(const double* joints, std::size_t frames, const Skeleton& skel, const EncodeOptions& opt,
-            EncodeWorkspace& ws, double* out);
+void encode(const double* joints, std::size_t frames, const Skeleton& skel,
+            const EncodeOptions& opt, EncodeWorkspace& ws, double* out);
 
 /// @brief Convenience form: returns (T-1) * (12J-1) values.
-std::vector<double> encode(const std::vector<double>& joints, std::size_t frames, const Skeleton& skel,
-                           const EncodeOptions& opt = {});
+std::vector<double> encode(const std::vector<double>& joints, std::size_t frames,
+                           const Skeleton& skel, const EncodeOptions& opt = {});
 
 }  // namespace h3d::converters

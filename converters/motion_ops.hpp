@@ -1,6 +1,7 @@
 #pragma once
 /// @file
-/// @brief Operations on whole clips: denormalisation, cutting, Gaussian smoothing along time, mirroring.
+/// @brief Operations on whole clips: denormalisation, cutting, Gaussian smoothing along time,
+/// mirroring.
 
 #include <cstddef>
 #include <vector>
@@ -21,12 +22,15 @@ void gaussian_filter_time(double* data, std::size_t frames, std::size_t cols, do
 
 /// @brief x * std + mean per column of a row-major (frames, dim) array.
 /// @throws h3d::Error when the pair's dimension is not `dim`.
-void denormalize(double* features, std::size_t frames, std::size_t dim, const corpus::Normalization& n);
+void denormalize(double* features, std::size_t frames, std::size_t dim,
+                 const corpus::Normalization& n);
 
 /// @brief (x - mean) / std per column.
-void normalize(double* features, std::size_t frames, std::size_t dim, const corpus::Normalization& n);
+void normalize(double* features, std::size_t frames, std::size_t dim,
+               const corpus::Normalization& n);
 
-/// @brief Mirrors joint positions (frames, J, 3) in place: negate x, then swap left and right joints.
+/// @brief Mirrors joint positions (frames, J, 3) in place: negate x, then swap left and right
+/// joints.
 void mirror_joints(double* joints, std::size_t frames, const Skeleton& skel);
 
 }  // namespace h3d::converters

@@ -1,7 +1,8 @@
 #pragma once
 /// @file
-/// @brief Checks that decoded motion looks like a person: the usual sign of a wrong Mean/Std pair (or of
-/// features that were never normalised) is bones of absurd length and a pelvis far off the floor.
+/// @brief Checks that decoded motion looks like a person: the usual sign of a wrong Mean/Std pair
+/// (or of features that were never normalised) is bones of absurd length and a pelvis far off the
+/// floor.
 
 #include <cstddef>
 #include <string>
@@ -19,7 +20,8 @@ struct PlausibilityLimits {
 };
 
 /// @brief Warnings (empty when plausible) about joints (frames, J, 3) on `skel`.
-std::vector<std::string> plausibility_warnings(const double* joints, std::size_t frames, const Skeleton& skel,
+std::vector<std::string> plausibility_warnings(const double* joints, std::size_t frames,
+                                               const Skeleton& skel,
                                                const PlausibilityLimits& lim = {});
 
 }  // namespace h3d::converters

@@ -1,13 +1,15 @@
 #pragma once
 /// @file
-/// @brief `h3d synth`: the project's own sample motions, keyframed joint rotations played through the
-/// forward kinematics of the HumanML3D target skeleton at 20 fps. No motion data from elsewhere.
+/// @brief `h3d synth`: the project's own sample motions, keyframed joint rotations played through
+/// the forward kinematics of the HumanML3D target skeleton at 20 fps. No motion data from
+/// elsewhere.
 ///
-/// A motion file (data/motions/NAME.json) holds an id, a caption, its tokens, a duration and keyframes:
-/// `{"t": seconds, "pose": {"right_shoulder": [x, y, z], ...}, "root": {"offset": [x, y, z], "yaw": deg}}`
-/// where each joint's rotation (degrees, R = Rz(z) Ry(y) Rx(x), in its parent's frame) turns the bones
-/// below that joint. Between keys, rotations are slerped with smoothstep easing; every frame is then
-/// put on the floor (lowest joint at y = 0).
+/// A motion file (data/motions/NAME.json) holds an id, a caption, its tokens, a duration and
+/// keyframes:
+/// `{"t": seconds, "pose": {"right_shoulder": [x, y, z], ...}, "root": {"offset": [x, y, z], "yaw":
+/// deg}}` where each joint's rotation (degrees, R = Rz(z) Ry(y) Rx(x), in its parent's frame) turns
+/// the bones below that joint. Between keys, rotations are slerped with smoothstep easing; every
+/// frame is then put on the floor (lowest joint at y = 0).
 
 #include <array>
 #include <cstddef>
@@ -20,10 +22,10 @@
 namespace h3d::converters {
 
 struct SynthKey {
-  double t = 0;                                       ///< s
+  double t = 0;                                             ///< s
   std::vector<std::pair<int, std::array<double, 3>>> pose;  ///< joint index, Euler XYZ in degrees
-  std::array<double, 3> root_offset{0, 0, 0};         ///< m, added to the rest root position
-  double root_yaw = 0;                                ///< deg about +Y
+  std::array<double, 3> root_offset{0, 0, 0};               ///< m, added to the rest root position
+  double root_yaw = 0;                                      ///< deg about +Y
 };
 
 struct SynthMotion {
@@ -41,14 +43,16 @@ SynthMotion parse_motion(const std::string& json_text, const std::string& name);
 /// @brief All `*.json` motions in a folder, sorted by file name. @throws h3d::Error.
 std::vector<SynthMotion> load_motions(const std::string& dir);
 
-/// @brief Joint positions (frames, 22, 3) of a motion; `frames` receives T = round(duration * fps) + 1.
+/// @brief Joint positions (frames, 22, 3) of a motion; `frames` receives T = round(duration * fps)
+/// + 1.
 std::vector<double> synthesize(const SynthMotion& m, std::size_t& frames);
 
 /// @brief The rest pose (22, 3) of the synthetic body, standing on the floor, facing +Z.
 std::vector<double> rest_pose();
 
 /// @brief Writes a HumanML3D root: new_joints/ID.npy, texts/ID.txt and all.txt. Returns the ids.
-std::vector<std::string> write_synth_corpus(const std::vector<SynthMotion>& motions, const std::string& dir);
+std::vector<std::string> write_synth_corpus(const std::vector<SynthMotion>& motions,
+                                            const std::string& dir);
 
 /// @brief The bundled motions' folder (data/motions of the source tree, or $H3D_DATA/motions).
 std::string default_motion_dir();

@@ -13,14 +13,15 @@
 
 namespace h3d::batch {
 
-/// @brief One unit of work: an input file and the output path it becomes (relative to the output root).
+/// @brief One unit of work: an input file and the output path it becomes (relative to the output
+/// root).
 struct Job {
   std::string input;
   std::string output_rel;
 };
 
-/// @brief How a folder input that is a HumanML3D root maps onto the output (e.g. "new_joint_vecs" ->
-/// "new_joints"). Empty `from` disables corpus-root handling.
+/// @brief How a folder input that is a HumanML3D root maps onto the output (e.g. "new_joint_vecs"
+/// -> "new_joints"). Empty `from` disables corpus-root handling.
 struct CorpusMapping {
   std::string from;  ///< sub-folder read below a root
   std::string to;    ///< sub-folder written below the output
@@ -28,9 +29,10 @@ struct CorpusMapping {
 
 /// @brief Expands command-line inputs into jobs, in a deterministic order.
 ///
-/// A file `a/b.npy` becomes `b.npy`; a folder becomes every `*.npy` below it, with its relative path
-/// kept; a HumanML3D root (a folder holding `mapping.from`) becomes `mapping.from/*.npy` written to
-/// `mapping.to/`. `prefix` is put before each output's file name (the "M" of mirrored clips).
+/// A file `a/b.npy` becomes `b.npy`; a folder becomes every `*.npy` below it, with its relative
+/// path kept; a HumanML3D root (a folder holding `mapping.from`) becomes `mapping.from/*.npy`
+/// written to `mapping.to/`. `prefix` is put before each output's file name (the "M" of mirrored
+/// clips).
 /// @param roots receives the corpus roots found (for copying their metadata).
 /// @throws h3d::Error when an input does not exist or two inputs would write the same output.
 std::vector<Job> plan(const std::vector<std::string>& inputs, const CorpusMapping& mapping,
@@ -71,8 +73,9 @@ struct Result {
 
 const char* status_name(Result::Status s);
 
-/// @brief A progress display on stderr: a bar with rate and ETA on a terminal; otherwise plain lines
-/// (every 10% step at most once a second, every 10 s, and at the end); nothing when quiet. Thread-safe.
+/// @brief A progress display on stderr: a bar with rate and ETA on a terminal; otherwise plain
+/// lines (every 10% step at most once a second, every 10 s, and at the end); nothing when quiet.
+/// Thread-safe.
 class Progress {
  public:
   Progress(std::size_t total, std::string label, bool quiet);
@@ -107,15 +110,16 @@ struct Summary {
   std::string to_json() const;
   /// @brief Reads a summary written by to_json(). @throws h3d::Error naming the file.
   static Summary from_json_file(const std::string& path);
-  /// @brief Merges shard summaries: results are concatenated and sorted by input; a file present in two
-  /// summaries keeps its last successful outcome. @throws h3d::Error when commands differ.
+  /// @brief Merges shard summaries: results are concatenated and sorted by input; a file present in
+  /// two summaries keeps its last successful outcome. @throws h3d::Error when commands differ.
   static Summary merge(const std::vector<Summary>& parts);
 };
 
 /// @brief "N ok, M failed, K skipped; F frames in S s" (one line, with its newline).
 std::string summary_line(const Summary& s);
 
-/// @brief One "failed: FILE: REASON" line per failure, at most `max_listed`, then a count of the rest.
+/// @brief One "failed: FILE: REASON" line per failure, at most `max_listed`, then a count of the
+/// rest.
 std::string failure_list(const Summary& s, std::size_t max_listed = 50);
 
 }  // namespace h3d::batch

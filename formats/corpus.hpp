@@ -72,9 +72,10 @@ struct CheckReport {
   std::string to_text(std::size_t max_listed = 200) const;
 };
 
-/// @brief Checks a HumanML3D tree without changing it: missing feature/joint/text pairs, unreadable or
-/// damaged files, empty clips, NaN or infinite values, bad shapes, frame counts that disagree between
-/// features and joints, ids in splits without files, malformed captions, a bad Mean/Std pair.
+/// @brief Checks a HumanML3D tree without changing it: missing feature/joint/text pairs, unreadable
+/// or damaged files, empty clips, NaN or infinite values, bad shapes, frame counts that disagree
+/// between features and joints, ids in splits without files, malformed captions, a bad Mean/Std
+/// pair.
 /// @param threads worker threads (0 = all cores)
 CheckReport check(const std::string& root, int threads = 0);
 

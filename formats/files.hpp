@@ -1,7 +1,7 @@
 #pragma once
 /// @file
-/// @brief File-system helpers shared by every batch command: whole-file reads with clear errors, atomic
-/// writes (temporary file + rename), and finding the `.npy` files below a folder.
+/// @brief File-system helpers shared by every batch command: whole-file reads with clear errors,
+/// atomic writes (temporary file + rename), and finding the `.npy` files below a folder.
 
 #include <cstddef>
 #include <string>
@@ -17,9 +17,9 @@ void read_all(const std::string& path, std::vector<char>& out);
 /// @brief Reads a whole text file. @throws h3d::Error naming the file.
 std::string read_text(const std::string& path);
 
-/// @brief Writes `bytes` to `path` atomically: a hidden temporary file in the same folder is written,
-/// optionally flushed to disk (`sync`), then renamed over `path`. Parent folders are created. On any
-/// failure the temporary file is removed and nothing appears under `path`.
+/// @brief Writes `bytes` to `path` atomically: a hidden temporary file in the same folder is
+/// written, optionally flushed to disk (`sync`), then renamed over `path`. Parent folders are
+/// created. On any failure the temporary file is removed and nothing appears under `path`.
 /// @throws h3d::Error naming `path`.
 void write_atomic(const std::string& path, std::string_view bytes, bool sync = false);
 
@@ -27,10 +27,12 @@ void write_atomic(const std::string& path, std::string_view bytes, bool sync = f
 bool is_temporary_name(const std::string& name);
 
 /// @brief All regular files below `dir` whose names end in `suffix` (recursively, following the
-/// sorted order of paths, hidden and temporary files skipped). @throws h3d::Error if `dir` is unreadable.
+/// sorted order of paths, hidden and temporary files skipped). @throws h3d::Error if `dir` is
+/// unreadable.
 std::vector<std::string> find_below(const std::string& dir, const std::string& suffix);
 
-/// @brief `path` relative to `base` (both as given, lexically), e.g. ("a/b/c.npy", "a") -> "b/c.npy".
+/// @brief `path` relative to `base` (both as given, lexically), e.g. ("a/b/c.npy", "a") ->
+/// "b/c.npy".
 std::string relative_to(const std::string& path, const std::string& base);
 
 /// @brief File name without folder and without its last extension: "a/b/012314.npy" -> "012314".

@@ -1,8 +1,8 @@
 #pragma once
 /// @file
-/// @brief NumPy `.npy` files: reading (format 1.0, 2.0, 3.0; any byte order, C or Fortran order, any
-/// rank; float16/32/64, signed and unsigned integers, bool) and writing (standard 1.0, or 2.0 when the
-/// header needs it). Every size in a header is checked against the file before it is used.
+/// @brief NumPy `.npy` files: reading (format 1.0, 2.0, 3.0; any byte order, C or Fortran order,
+/// any rank; float16/32/64, signed and unsigned integers, bool) and writing (standard 1.0, or 2.0
+/// when the header needs it). Every size in a header is checked against the file before it is used.
 
 #include <cstddef>
 #include <cstdint>
@@ -57,13 +57,13 @@ std::string shape_str(const std::vector<std::size_t>& shape);
 
 /// @brief Parses and validates a header from the first `size` bytes of a file.
 /// @param name file name used in error messages
-/// @throws h3d::Error on bad magic, unsupported version, truncated or unparsable header, unsupported or
-/// pickled dtype, or a shape that disagrees with `size` (the whole file's size).
+/// @throws h3d::Error on bad magic, unsupported version, truncated or unparsable header,
+/// unsupported or pickled dtype, or a shape that disagrees with `size` (the whole file's size).
 Header parse_header(const char* bytes, std::size_t size, const std::string& name);
 
 /// @brief Decodes a whole `.npy` image held in memory, converting elements to `T` in C order.
-/// Supported T: float, double, std::int64_t, std::int32_t, std::uint8_t. Float data converts only to
-/// float or double; integer and bool data convert to any T.
+/// Supported T: float, double, std::int64_t, std::int32_t, std::uint8_t. Float data converts only
+/// to float or double; integer and bool data convert to any T.
 /// @throws h3d::Error naming `name` on any problem.
 template <class T>
 void decode(const char* bytes, std::size_t size, const std::string& name, Array<T>& out);
@@ -77,18 +77,18 @@ void load(const std::string& path, Array<T>& out, std::vector<char>& scratch);
 template <class T>
 Array<T> load(const std::string& path);
 
-/// @brief Reads only the header of a file (at most the first few kilobytes), checking it against the
-/// file's size. @throws h3d::Error naming the file.
+/// @brief Reads only the header of a file (at most the first few kilobytes), checking it against
+/// the file's size. @throws h3d::Error naming the file.
 Header load_header(const std::string& path);
 
-/// @brief Encodes an array as the bytes of a `.npy` file (little-endian, C order, version 1.0, or 2.0
-/// when the header is longer than 65535 bytes), appended to `out` after clearing it.
+/// @brief Encodes an array as the bytes of a `.npy` file (little-endian, C order, version 1.0,
+/// or 2.0 when the header is longer than 65535 bytes), appended to `out` after clearing it.
 /// Supported T: float, double, std::int64_t, std::int32_t, std::uint8_t, bool.
 template <class T>
 void encode(const std::vector<std::size_t>& shape, const T* data, std::string& out);
 
-/// @brief Writes an array to `path` atomically (temporary file in the same folder, then rename), so that
-/// no partial file is ever left under `path`. Parent folders are created.
+/// @brief Writes an array to `path` atomically (temporary file in the same folder, then rename), so
+/// that no partial file is ever left under `path`. Parent folders are created.
 /// @throws h3d::Error naming the file when it cannot be written.
 template <class T>
 void save(const std::string& path, const std::vector<std::size_t>& shape, const T* data);

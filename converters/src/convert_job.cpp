@@ -35,11 +35,13 @@ ClipShape classify(const std::vector<std::size_t>& shape_in) {
     c.joints = 22;
     return c;
   }
-  throw Error("expected (T, 263) features or (T, 22, 3) joints, got shape " + npy::shape_str(shape_in));
+  throw Error("expected (T, 263) features or (T, 22, 3) joints, got shape " +
+              npy::shape_str(shape_in));
 }
 
 namespace {
-// Branch-free test of the exponent bits (all ones for NaN and infinity), so that the loop vectorises.
+// Branch-free test of the exponent bits (all ones for NaN and infinity), so that the loop
+// vectorises.
 bool all_finite(const double* v, std::size_t n) {
   constexpr std::uint64_t kExp = 0x7FF0000000000000ull;
   std::uint64_t bad = 0;
@@ -70,7 +72,8 @@ void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out) {
 
   if (cs.features) {
     if (J != skel.joints() && (opt.to == Target::kFeatures || opt.mirror))
-      throw Error("features of " + std::to_string(J) + " joints can be decoded but not mirrored or "
+      throw Error("features of " + std::to_string(J) +
+                  " joints can be decoded but not mirrored or "
                   "re-encoded (only the 22-joint HumanML3D skeleton is known)");
     const double* feats = ws.input.data.data();
     if (opt.denorm) {
@@ -89,7 +92,8 @@ void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out) {
     ws.joints.assign(ws.input.data.begin(), ws.input.data.begin() + static_cast<long>(T * J * 3));
   }
   if (opt.mirror) mirror_joints(ws.joints.data(), T, skel);
-  if (opt.smooth_sigma > 0) gaussian_filter_time(ws.joints.data(), T, J * 3, opt.smooth_sigma, ws.scratch);
+  if (opt.smooth_sigma > 0)
+    gaussian_filter_time(ws.joints.data(), T, J * 3, opt.smooth_sigma, ws.scratch);
 
   if (opt.to == Target::kJoints) {
     out.shape = {T, J, 3};
@@ -102,7 +106,8 @@ void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out) {
   encode(ws.joints.data(), T, skel, opt.encode, ws.enc, ws.features.data());
   out.shape = {T - 1, D};
   out.data.resize((T - 1) * D);
-  for (std::size_t k = 0; k < out.data.size(); ++k) out.data[k] = static_cast<float>(ws.features[k]);
+  for (std::size_t k = 0; k < out.data.size(); ++k)
+    out.data[k] = static_cast<float>(ws.features[k]);
 }
 
 namespace {
@@ -137,7 +142,8 @@ std::string swap_left_right(const std::string& s) {
 }
 
 // Copies a corpus root's captions, id lists and Mean/Std so that OUT is a HumanML3D root too.
-void copy_metadata(const std::string& root, const std::string& out, bool mirror, batch::Progress& prog) {
+void copy_metadata(const std::string& root, const std::string& out, bool mirror,
+                   batch::Progress& prog) {
   const fs::path r(root), o(out);
   auto copy = [&](const fs::path& from, const fs::path& to, bool swap) {
     try {
@@ -181,7 +187,9 @@ ConvertPlan plan_convert(const ConvertJob& job) {
   return p;
 }
 
-batch::Summary run_convert(const ConvertJob& job) { return run_convert(job, plan_convert(job)); }
+batch::Summary run_convert(const ConvertJob& job) {
+  return run_convert(job, plan_convert(job));
+}
 
 batch::Summary run_convert(const ConvertJob& job, ConvertPlan plan) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -193,9 +201,10 @@ batch::Summary run_convert(const ConvertJob& job, ConvertPlan plan) {
     jobs = batch::shard(jobs, shard_k, shard_n);
   }
   batch::Summary summary;
-  summary.command = job.command_line.empty()
-                        ? std::string("convert --to ") + (job.clip.to == Target::kJoints ? "joints" : "features")
-                        : job.command_line;
+  summary.command =
+      job.command_line.empty()
+          ? std::string("convert --to ") + (job.clip.to == Target::kJoints ? "joints" : "features")
+          : job.command_line;
   summary.shard = job.shard;
   summary.results.resize(jobs.size());
   const int threads = batch::thread_count(job.threads);
@@ -230,7 +239,8 @@ batch::Summary run_convert(const ConvertJob& job, ConvertPlan plan) {
           r.output = out_path;
           r.frames = co.frames();
           r.warnings = co.warnings;
-          for (const auto& wmsg : co.warnings) progress.message("warning: " + r.input + ": " + wmsg);
+          for (const auto& wmsg : co.warnings)
+            progress.message("warning: " + r.input + ": " + wmsg);
           progress.tick(true, r.frames);
         } catch (const Error& e) {
           r.status = batch::Result::Status::kFailed;
@@ -248,7 +258,8 @@ batch::Summary run_convert(const ConvertJob& job, ConvertPlan plan) {
   for (std::size_t i = 0; i < jobs.size(); ++i)
     if (summary.results[i].input.empty()) summary.results[i].input = jobs[i].input;  // not run
   if (shard_k == 0)
-    for (const std::string& root : roots) copy_metadata(root, job.output, job.clip.mirror, progress);
+    for (const std::string& root : roots)
+      copy_metadata(root, job.output, job.clip.mirror, progress);
   progress.finish();
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (!job.summary_path.empty()) files::write_atomic(job.summary_path, summary.to_json());

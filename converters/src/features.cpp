@@ -20,7 +20,8 @@ using detail::qmul;
 using detail::store3;
 using detail::V3;
 
-// --- Decoding (humanml3d.md, "Decoding: features -> 22 joint positions") -------------------------------
+// --- Decoding (humanml3d.md, "Decoding: features -> 22 joint positions")
+// -------------------------------
 
 void decode(const double* f, std::size_t frames, std::size_t joints, double* out) {
   const std::size_t D = feature_dim(joints);
@@ -29,7 +30,8 @@ void decode(const double* f, std::size_t frames, std::size_t joints, double* out
     const double* row = f + t * D;
     if (t > 0) theta += f[(t - 1) * D];  // theta[t] = sum_{k<t} f[k,0]
     // q[t] = (cos theta, 0, sin theta, 0); rotating by q^-1 is a rotation about Y by -2 theta:
-    // x' = C x - S z, z' = S x + C z with C = 1 - 2 sin^2, S = 2 sin cos (the reference's qrot, expanded).
+    // x' = C x - S z, z' = S x + C z with C = 1 - 2 sin^2, S = 2 sin cos (the reference's qrot,
+    // expanded).
     const double c = std::cos(theta), s = std::sin(theta);
     const double C = 1.0 - 2.0 * s * s, S = 2.0 * c * s;
     if (t > 0) {
@@ -51,21 +53,26 @@ void decode(const double* f, std::size_t frames, std::size_t joints, double* out
   }
 }
 
-// --- Encoding (humanml3d.md, "Encoding: 22 joint positions -> features") -------------------------------
+// --- Encoding (humanml3d.md, "Encoding: 22 joint positions -> features")
+// -------------------------------
 
 bool EncodeOptions::IsValid(std::string* why) const {
   auto no = [why](const char* w) {
     if (why) *why = w;
     return false;
   };
-  if (!(feet_threshold >= 0) || !std::isfinite(feet_threshold)) return no("feet_threshold must be >= 0");
-  if (!(forward_sigma >= 0) || !std::isfinite(forward_sigma)) return no("forward_sigma must be >= 0");
+  if (!(feet_threshold >= 0) || !std::isfinite(feet_threshold))
+    return no("feet_threshold must be >= 0");
+  if (!(forward_sigma >= 0) || !std::isfinite(forward_sigma))
+    return no("forward_sigma must be >= 0");
   return true;
 }
 
 namespace {
 
-[[noreturn]] void degenerate(const std::string& what) { throw Error(what); }
+[[noreturn]] void degenerate(const std::string& what) {
+  throw Error(what);
+}
 
 V3 unit(V3 v, const char* what, std::size_t t) {
   const double n = norm(v);
@@ -81,7 +88,8 @@ V3 facing(V3 across, std::size_t t) {
 }
 
 // A rotation about +Y, as the quaternion (w, 0, y, 0) the facing steps produce: rotating with it is
-// bit-identical to the reference's full matrix (whose other entries are exactly 0 and 1), but cheaper.
+// bit-identical to the reference's full matrix (whose other entries are exactly 0 and 1), but
+// cheaper.
 struct YRot {
   double c = 1, s = 0;  // x' = c x + s z, z' = -s x + c z
   explicit YRot(Q q) {
@@ -92,8 +100,8 @@ struct YRot {
   V3 operator()(V3 v) const { return {c * v.x + s * v.z, v.y, -s * v.x + c * v.z}; }
 };
 
-// One bone of a chain, with its rest direction as an axis and a sign when it is axis-aligned (all of
-// HumanML3D's are), so that between(rest, v) skips the multiplications by zero (same result).
+// One bone of a chain, with its rest direction as an axis and a sign when it is axis-aligned (all
+// of HumanML3D's are), so that between(rest, v) skips the multiplications by zero (same result).
 struct Bone {
   std::size_t child, parent;
   int axis;  // 0..2, or -1: general direction
@@ -133,19 +141,28 @@ Q rest_to(const Bone& b, V3 d, double n) {
   V3 c;
   double along;
   switch (b.axis) {
-    case 0: c = {0.0, -d.z, d.y}, along = d.x; break;
-    case 1: c = {d.z, 0.0, -d.x}, along = d.y; break;
-    case 2: c = {-d.y, d.x, 0.0}, along = d.z; break;
-    default: return between(b.rest, d);
+    case 0:
+      c = {0.0, -d.z, d.y}, along = d.x;
+      break;
+    case 1:
+      c = {d.z, 0.0, -d.x}, along = d.y;
+      break;
+    case 2:
+      c = {-d.y, d.x, 0.0}, along = d.z;
+      break;
+    default:
+      return between(b.rest, d);
   }
   c = b.sign * c;
   const double w = n + b.sign * along;
-  const double len = std::sqrt(w * w + detail::dot(c, c));  // 0 only when d points exactly against rest
+  const double len =
+      std::sqrt(w * w + detail::dot(c, c));  // 0 only when d points exactly against rest
   const double inv = 1.0 / len;
   return {w * inv, c.x * inv, c.y * inv, c.z * inv};
 }
 
-// The first two columns of the rotation matrix of a unit quaternion q: [R00, R10, R20, R01, R11, R21].
+// The first two columns of the rotation matrix of a unit quaternion q: [R00, R10, R20, R01, R11,
+// R21].
 void cont6d_of(Q q, double* out) {
   const double r = q.w, i = q.x, j = q.y, k = q.z;
   out[0] = 1 - 2 * (j * j + k * k);
@@ -158,8 +175,8 @@ void cont6d_of(Q q, double* out) {
 
 }  // namespace
 
-void encode(const double* joints, std::size_t frames, const Skeleton& skel, const EncodeOptions& opt,
-            EncodeWorkspace& ws, double* out) {
+void encode(const double* joints, std::size_t frames, const Skeleton& skel,
+            const EncodeOptions& opt, EncodeWorkspace& ws, double* out) {
   std::string why;
   if (!opt.IsValid(&why)) throw Error("invalid encoder options: " + why);
   const std::size_t J = skel.joints();
@@ -175,7 +192,9 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
   ws.glob.resize(T * J * 3);
   double* P = ws.pos.data();
   auto at = [J](double* base, std::size_t t, std::size_t j) { return base + (t * J + j) * 3; };
-  auto cat = [J](const double* base, std::size_t t, std::size_t j) { return base + (t * J + j) * 3; };
+  auto cat = [J](const double* base, std::size_t t, std::size_t j) {
+    return base + (t * J + j) * 3;
+  };
 
   // 1. Uniform skeleton: every bone keeps its direction and takes the target length; the root
   //    trajectory is scaled by the ratio of the leg lengths (target / source, frame 0).
@@ -188,13 +207,15 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
     const double src_leg = bone_len(skel.leg_joints[0]) + bone_len(skel.leg_joints[1]);
     const double tgt_leg = skel.target_lengths[static_cast<std::size_t>(skel.leg_joints[0])] +
                            skel.target_lengths[static_cast<std::size_t>(skel.leg_joints[1])];
-    if (!(src_leg > 0)) degenerate("the leg has zero length in frame 0 (cannot scale the skeleton)");
+    if (!(src_leg > 0))
+      degenerate("the leg has zero length in frame 0 (cannot scale the skeleton)");
     const double scale = tgt_leg / src_leg;
     for (std::size_t t = 0; t < T; ++t) {
       store3(at(P, t, 0), scale * load3(cat(joints, t, 0)));
       for (const auto& chain : skel.chains) {
         for (std::size_t b = 1; b < chain.size(); ++b) {
-          const std::size_t c = static_cast<std::size_t>(chain[b]), p = static_cast<std::size_t>(chain[b - 1]);
+          const std::size_t c = static_cast<std::size_t>(chain[b]),
+                            p = static_cast<std::size_t>(chain[b - 1]);
           const V3 d = load3(cat(joints, t, c)) - load3(cat(joints, t, p));
           const double n = norm(d);
           if (!(n > 0))
@@ -221,8 +242,10 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
   // 4. Face +Z: across from frame 0 with the right - left order.
   const auto [rh, lh, rs, ls] = skel.face_joints;
   auto across_of = [&](const double* base, std::size_t t, bool swapped_hips) {
-    const V3 hips = load3(cat(base, t, static_cast<std::size_t>(rh))) - load3(cat(base, t, static_cast<std::size_t>(lh)));
-    const V3 sh = load3(cat(base, t, static_cast<std::size_t>(rs))) - load3(cat(base, t, static_cast<std::size_t>(ls)));
+    const V3 hips = load3(cat(base, t, static_cast<std::size_t>(rh))) -
+                    load3(cat(base, t, static_cast<std::size_t>(lh)));
+    const V3 sh = load3(cat(base, t, static_cast<std::size_t>(rs))) -
+                  load3(cat(base, t, static_cast<std::size_t>(ls)));
     return swapped_hips ? (sh - hips) : (hips + sh);
   };
   {
@@ -249,10 +272,12 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
     return Q{r[0], r[1], r[2], r[3]};
   };
   for (std::size_t t = 0; t < T; ++t) {
-    const V3 f = unit(V3{ws.fwd[2 * t], 0.0, ws.fwd[2 * t + 1]}, "the smoothed facing direction", t);
+    const V3 f =
+        unit(V3{ws.fwd[2 * t], 0.0, ws.fwd[2 * t + 1]}, "the smoothed facing direction", t);
     Q r = between(f, V3{0, 0, 1});
     if (t == 0 && opt.identity_first_root) r = Q{1, 0, 0, 0};
-    if (!std::isfinite(r.w)) degenerate("the root rotation is undefined in frame " + std::to_string(t));
+    if (!std::isfinite(r.w))
+      degenerate("the root rotation is undefined in frame " + std::to_string(t));
     double* dst = ws.root_rot.data() + 4 * t;
     dst[0] = r.w, dst[1] = r.x, dst[2] = r.y, dst[3] = r.z;
   }
@@ -265,7 +290,8 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
     const Q r = rroot(t), r1 = rroot(t + 1);
     const YRot M(r), M1(r1);
 
-    // 7. Root: angular velocity (arcsin of y of r[t+1] r[t]^-1), linear velocity in r[t+1]'s frame, height.
+    // 7. Root: angular velocity (arcsin of y of r[t+1] r[t]^-1), linear velocity in r[t+1]'s frame,
+    // height.
     const Q dr = qmul(r1, qinv(r));
     o[L.root_rot_vel()] = std::asin(std::clamp(dr.y, -1.0, 1.0));
     const V3 v = M1(load3(cat(G, t + 1, 0)) - load3(cat(G, t, 0)));
@@ -280,20 +306,22 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
       store3(o + L.ric() + 3 * (j - 1), M(V3{p.x - root.x, p.y, p.z - root.z}));
     }
 
-    // 6b. Local rotations by IK along each chain, as 6D. The chain's rotation R starts at the root's;
-    // each bone's global rotation is between(rest, v), its local one R^-1 between(rest, v).
+    // 6b. Local rotations by IK along each chain, as 6D. The chain's rotation R starts at the
+    // root's; each bone's global rotation is between(rest, v), its local one R^-1 between(rest, v).
     Q R = r;
     for (const Bone& b : bones) {
       if (b.chain_start) R = r;
       const V3 d = load3(cat(G, t, b.child)) - load3(cat(G, t, b.parent));
       const double n = norm(d);
       if (!(n > 0))
-        degenerate("zero-length bone " + skel.names[b.parent] + " -> " + skel.names[b.child] + " in frame " +
-                   std::to_string(t));
+        degenerate("zero-length bone " + skel.names[b.parent] + " -> " + skel.names[b.child] +
+                   " in frame " + std::to_string(t));
       const Q rot = rest_to(b, d, n);
       if (!std::isfinite(rot.w))  // the reference gives NaN here too (0 / 0)
-        degenerate("bone " + skel.names[b.parent] + " -> " + skel.names[b.child] + " points exactly against its "
-                   "rest direction in frame " + std::to_string(t) + ": its rotation is undefined");
+        degenerate("bone " + skel.names[b.parent] + " -> " + skel.names[b.child] +
+                   " points exactly against its "
+                   "rest direction in frame " +
+                   std::to_string(t) + ": its rotation is undefined");
       cont6d_of(qmul(qinv(R), rot), o + L.rot() + 6 * (b.child - 1));
       R = rot;
     }
@@ -304,7 +332,8 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
 
     // 5. Foot contacts: squared displacement below the threshold.
     auto contact = [&](int j) {
-      const V3 d = load3(cat(G, t + 1, static_cast<std::size_t>(j))) - load3(cat(G, t, static_cast<std::size_t>(j)));
+      const V3 d = load3(cat(G, t + 1, static_cast<std::size_t>(j))) -
+                   load3(cat(G, t, static_cast<std::size_t>(j)));
       return detail::dot(d, d) < opt.feet_threshold ? 1.0 : 0.0;
     };
     o[L.contacts() + 0] = contact(fl[0]);
@@ -314,8 +343,8 @@ void encode(const double* joints, std::size_t frames, const Skeleton& skel, cons
   }
 }
 
-std::vector<double> encode(const std::vector<double>& joints, std::size_t frames, const Skeleton& skel,
-                           const EncodeOptions& opt) {
+std::vector<double> encode(const std::vector<double>& joints, std::size_t frames,
+                           const Skeleton& skel, const EncodeOptions& opt) {
   if (joints.size() != frames * skel.joints() * 3)
     throw Error("encode: expected " + std::to_string(frames * skel.joints() * 3) + " values, got " +
                 std::to_string(joints.size()));

@@ -13,7 +13,8 @@ std::vector<double> gaussian_kernel(double sigma, double truncate) {
   std::vector<double> w(static_cast<std::size_t>(2 * radius + 1));
   double sum = 0;
   for (int x = -radius; x <= radius; ++x) {
-    const double v = std::exp(-0.5 / (sigma * sigma) * static_cast<double>(x) * static_cast<double>(x));
+    const double v =
+        std::exp(-0.5 / (sigma * sigma) * static_cast<double>(x) * static_cast<double>(x));
     w[static_cast<std::size_t>(x + radius)] = v;
     sum += v;
   }
@@ -23,9 +24,10 @@ std::vector<double> gaussian_kernel(double sigma, double truncate) {
 
 namespace {
 
-// One column: out[t] = sum_k w[k] in[clamp(t + k - r)]. The column is first padded with its edge values
-// ("nearest"), then outputs are computed four at a time (independent sums, each in the kernel's order)
-// so that the adds pipeline.
+// One column: out[t] = sum_k w[k] in[clamp(t + k - r)]. The column is first padded with its edge
+// values
+// ("nearest"), then outputs are computed four at a time (independent sums, each in the kernel's
+// order) so that the adds pipeline.
 void filter_column(const double* ext, std::size_t n, const std::vector<double>& w, double* out) {
   const std::size_t len = w.size();
   std::size_t t = 0;
@@ -67,18 +69,21 @@ void gaussian_filter_time(double* data, std::size_t frames, std::size_t cols, do
   }
 }
 
-void denormalize(double* features, std::size_t frames, std::size_t dim, const corpus::Normalization& n) {
+void denormalize(double* features, std::size_t frames, std::size_t dim,
+                 const corpus::Normalization& n) {
   if (n.dim() != dim)
-    throw Error("the Mean/Std pair has " + std::to_string(n.dim()) + " entries but the features have " +
-                std::to_string(dim) + " columns");
+    throw Error("the Mean/Std pair has " + std::to_string(n.dim()) +
+                " entries but the features have " + std::to_string(dim) + " columns");
   for (std::size_t t = 0; t < frames; ++t)
-    for (std::size_t c = 0; c < dim; ++c) features[t * dim + c] = features[t * dim + c] * n.std[c] + n.mean[c];
+    for (std::size_t c = 0; c < dim; ++c)
+      features[t * dim + c] = features[t * dim + c] * n.std[c] + n.mean[c];
 }
 
-void normalize(double* features, std::size_t frames, std::size_t dim, const corpus::Normalization& n) {
+void normalize(double* features, std::size_t frames, std::size_t dim,
+               const corpus::Normalization& n) {
   if (n.dim() != dim)
-    throw Error("the Mean/Std pair has " + std::to_string(n.dim()) + " entries but the features have " +
-                std::to_string(dim) + " columns");
+    throw Error("the Mean/Std pair has " + std::to_string(n.dim()) +
+                " entries but the features have " + std::to_string(dim) + " columns");
   for (std::size_t t = 0; t < frames; ++t)
     for (std::size_t c = 0; c < dim; ++c)
       features[t * dim + c] = (features[t * dim + c] - n.mean[c]) / n.std[c];

@@ -7,12 +7,14 @@
 
 namespace h3d::converters {
 
-std::vector<std::string> plausibility_warnings(const double* joints, std::size_t frames, const Skeleton& skel,
+std::vector<std::string> plausibility_warnings(const double* joints, std::size_t frames,
+                                               const Skeleton& skel,
                                                const PlausibilityLimits& lim) {
   std::vector<std::string> out;
   if (frames == 0) return out;
   const std::size_t J = skel.joints();
-  // Medians over at most 64 evenly spaced frames: enough to tell a wrong normalisation from a person.
+  // Medians over at most 64 evenly spaced frames: enough to tell a wrong normalisation from a
+  // person.
   const std::size_t n = std::min<std::size_t>(frames, 64);
   auto frame = [&](std::size_t i) { return n == frames ? i : i * (frames - 1) / (n - 1); };
   std::array<double, 64> lens{};
@@ -43,19 +45,22 @@ std::vector<std::string> plausibility_warnings(const double* joints, std::size_t
   char buf[320];
   if (!(worst <= lim.bone_rel_error)) {
     const std::size_t p = static_cast<std::size_t>(skel.parents[worst_j]);
-    std::snprintf(buf, sizeof buf,
-                  "implausible motion: bone %s -> %s is %.3g m long (median) where the skeleton has %.3g m; "
-                  "wrong Mean/Std pair, or features that need --denorm?",
-                  skel.names[p].c_str(), skel.names[worst_j].c_str(), worst_len, skel.target_lengths[worst_j]);
+    std::snprintf(
+        buf, sizeof buf,
+        "implausible motion: bone %s -> %s is %.3g m long (median) where the skeleton has %.3g m; "
+        "wrong Mean/Std pair, or features that need --denorm?",
+        skel.names[p].c_str(), skel.names[worst_j].c_str(), worst_len,
+        skel.target_lengths[worst_j]);
     out.emplace_back(buf);
   }
   for (std::size_t i = 0; i < n; ++i) lens[i] = joints[frame(i) * J * 3 + 1];
   const double h = median();
   if (!(h >= lim.root_min && h <= lim.root_max)) {
-    std::snprintf(buf, sizeof buf,
-                  "implausible motion: median root height %.3g m is outside [%.2f, %.2f] m; wrong Mean/Std "
-                  "pair, or features that need --denorm?",
-                  h, lim.root_min, lim.root_max);
+    std::snprintf(
+        buf, sizeof buf,
+        "implausible motion: median root height %.3g m is outside [%.2f, %.2f] m; wrong Mean/Std "
+        "pair, or features that need --denorm?",
+        h, lim.root_min, lim.root_max);
     out.emplace_back(buf);
   }
   return out;

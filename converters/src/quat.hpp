@@ -13,18 +13,33 @@ struct Q {
   double w, x, y, z;
 };
 
-inline V3 operator+(V3 a, V3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
-inline V3 operator-(V3 a, V3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
-inline V3 operator*(double s, V3 a) { return {s * a.x, s * a.y, s * a.z}; }
-inline double dot(V3 a, V3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-inline V3 cross(V3 a, V3 b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
-inline double norm(V3 a) { return std::sqrt(dot(a, a)); }
+inline V3 operator+(V3 a, V3 b) {
+  return {a.x + b.x, a.y + b.y, a.z + b.z};
+}
+inline V3 operator-(V3 a, V3 b) {
+  return {a.x - b.x, a.y - b.y, a.z - b.z};
+}
+inline V3 operator*(double s, V3 a) {
+  return {s * a.x, s * a.y, s * a.z};
+}
+inline double dot(V3 a, V3 b) {
+  return a.x * b.x + a.y * b.y + a.z * b.z;
+}
+inline V3 cross(V3 a, V3 b) {
+  return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+inline double norm(V3 a) {
+  return std::sqrt(dot(a, a));
+}
 
 inline Q qmul(Q a, Q b) {
-  return {a.w * b.w - a.x * b.x - a.y * b.y - a.z * b.z, a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y,
-          a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x, a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w};
+  return {
+      a.w * b.w - a.x * b.x - a.y * b.y - a.z * b.z, a.w * b.x + a.x * b.w + a.y * b.z - a.z * b.y,
+      a.w * b.y - a.x * b.z + a.y * b.w + a.z * b.x, a.w * b.z + a.x * b.y - a.y * b.x + a.z * b.w};
 }
-inline Q qinv(Q q) { return {q.w, -q.x, -q.y, -q.z}; }
+inline Q qinv(Q q) {
+  return {q.w, -q.x, -q.y, -q.z};
+}
 
 /// v + 2 (w (u x v) + u x (u x v)), u the vector part (the reference's qrot).
 inline V3 qrot(Q q, V3 v) {
@@ -62,7 +77,9 @@ inline V3 mrot(const double m[9], V3 v) {
           m[6] * v.x + m[7] * v.y + m[8] * v.z};
 }
 
-inline V3 load3(const double* p) { return {p[0], p[1], p[2]}; }
+inline V3 load3(const double* p) {
+  return {p[0], p[1], p[2]};
+}
 inline void store3(double* p, V3 v) {
   p[0] = v.x;
   p[1] = v.y;

@@ -28,31 +28,31 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-// Rest directions of the synthetic body's bones (Y up, facing +Z, left = +X): standing, arms hanging.
-// Chosen by hand for this project; the lengths are the HumanML3D target lengths.
+// Rest directions of the synthetic body's bones (Y up, facing +Z, left = +X): standing, arms
+// hanging. Chosen by hand for this project; the lengths are the HumanML3D target lengths.
 const std::array<std::array<double, 3>, 22> kRestDir = {{
-    {0, 0, 0},                // pelvis
-    {0.55, -0.83, -0.05},     // left_hip
-    {-0.55, -0.83, -0.05},    // right_hip
-    {0, 0.98, -0.2},          // spine1
-    {0.02, -1, 0.03},         // left_knee
-    {-0.02, -1, 0.03},        // right_knee
-    {0, 1, 0.05},             // spine2
-    {0, -1, -0.06},           // left_ankle
-    {0, -1, -0.06},           // right_ankle
-    {0, 1, 0.1},              // spine3
-    {0.05, -0.45, 0.9},       // left_foot
-    {-0.05, -0.45, 0.9},      // right_foot
-    {0, 1, 0.15},             // neck
-    {1, 0.35, -0.1},          // left_collar
-    {-1, 0.35, -0.1},         // right_collar
-    {0, 0.9, 0.45},           // head
-    {1, -0.15, -0.05},        // left_shoulder
-    {-1, -0.15, -0.05},       // right_shoulder
-    {0.12, -1, -0.02},        // left_elbow
-    {-0.12, -1, -0.02},       // right_elbow
-    {0.05, -1, 0.12},         // left_wrist
-    {-0.05, -1, 0.12},        // right_wrist
+    {0, 0, 0},              // pelvis
+    {0.55, -0.83, -0.05},   // left_hip
+    {-0.55, -0.83, -0.05},  // right_hip
+    {0, 0.98, -0.2},        // spine1
+    {0.02, -1, 0.03},       // left_knee
+    {-0.02, -1, 0.03},      // right_knee
+    {0, 1, 0.05},           // spine2
+    {0, -1, -0.06},         // left_ankle
+    {0, -1, -0.06},         // right_ankle
+    {0, 1, 0.1},            // spine3
+    {0.05, -0.45, 0.9},     // left_foot
+    {-0.05, -0.45, 0.9},    // right_foot
+    {0, 1, 0.15},           // neck
+    {1, 0.35, -0.1},        // left_collar
+    {-1, 0.35, -0.1},       // right_collar
+    {0, 0.9, 0.45},         // head
+    {1, -0.15, -0.05},      // left_shoulder
+    {-1, -0.15, -0.05},     // right_shoulder
+    {0.12, -1, -0.02},      // left_elbow
+    {-0.12, -1, -0.02},     // right_elbow
+    {0.05, -1, 0.12},       // left_wrist
+    {-0.05, -1, 0.12},      // right_wrist
 }};
 
 Q axis_angle(double ax, double ay, double az, double deg) {
@@ -110,10 +110,12 @@ void fk(const std::array<Q, 22>& local, V3 root, double yaw_deg, double* out) {
   }
   double min_y = p[0].y;
   for (const V3& v : p) min_y = std::min(min_y, v.y);
-  for (std::size_t j = 0; j < 22; ++j) detail::store3(out + 3 * j, V3{p[j].x, p[j].y - min_y, p[j].z});
+  for (std::size_t j = 0; j < 22; ++j)
+    detail::store3(out + 3 * j, V3{p[j].x, p[j].y - min_y, p[j].z});
 }
 
-std::array<double, 3> vec3(const nlohmann::json& j, const std::string& name, const std::string& what) {
+std::array<double, 3> vec3(const nlohmann::json& j, const std::string& name,
+                           const std::string& what) {
   if (!j.is_array() || j.size() != 3 || !j[0].is_number() || !j[1].is_number() || !j[2].is_number())
     throw Error(name, what + " must be a list of 3 numbers");
   return {j[0].get<double>(), j[1].get<double>(), j[2].get<double>()};
@@ -157,7 +159,8 @@ SynthMotion parse_motion(const std::string& text, const std::string& name) {
       }
       m.keys.push_back(std::move(key));
     }
-    if (m.keys.empty() || m.keys.front().t != 0.0) throw Error(name, "the first key must be at t = 0");
+    if (m.keys.empty() || m.keys.front().t != 0.0)
+      throw Error(name, "the first key must be at t = 0");
   } catch (const nlohmann::json::exception& e) {
     throw Error(name, std::string("not a motion file: ") + e.what());
   } catch (const std::out_of_range&) {
@@ -168,7 +171,8 @@ SynthMotion parse_motion(const std::string& text, const std::string& name) {
 
 std::vector<SynthMotion> load_motions(const std::string& dir) {
   std::vector<SynthMotion> out;
-  for (const std::string& f : files::find_below(dir, ".json")) out.push_back(parse_motion(files::read_text(f), f));
+  for (const std::string& f : files::find_below(dir, ".json"))
+    out.push_back(parse_motion(files::read_text(f), f));
   if (out.empty()) throw Error(dir, "holds no motion files (*.json)");
   return out;
 }
@@ -188,7 +192,8 @@ std::vector<double> synthesize(const SynthMotion& m, std::size_t& frames) {
   std::vector<std::array<Q, 22>> key_rot(m.keys.size());
   for (std::size_t k = 0; k < m.keys.size(); ++k) {
     key_rot[k].fill(Q{1, 0, 0, 0});
-    for (const auto& [j, e] : m.keys[k].pose) key_rot[k][static_cast<std::size_t>(j)] = euler_xyz(e);
+    for (const auto& [j, e] : m.keys[k].pose)
+      key_rot[k][static_cast<std::size_t>(j)] = euler_xyz(e);
   }
   for (std::size_t t = 0; t < frames; ++t) {
     const double time = static_cast<double>(t) / m.fps;
@@ -204,21 +209,24 @@ std::vector<double> synthesize(const SynthMotion& m, std::size_t& frames) {
     for (std::size_t j = 0; j < 22; ++j) local[j] = slerp(key_rot[k][j], key_rot[k1][j], s);
     const auto& a = m.keys[k].root_offset;
     const auto& b = m.keys[k1].root_offset;
-    const V3 root{a[0] + s * (b[0] - a[0]), 1.0 + a[1] + s * (b[1] - a[1]), a[2] + s * (b[2] - a[2])};
+    const V3 root{a[0] + s * (b[0] - a[0]), 1.0 + a[1] + s * (b[1] - a[1]),
+                  a[2] + s * (b[2] - a[2])};
     const double yaw = m.keys[k].root_yaw + s * (m.keys[k1].root_yaw - m.keys[k].root_yaw);
     fk(local, root, yaw, out.data() + t * 66);
   }
   return out;
 }
 
-std::vector<std::string> write_synth_corpus(const std::vector<SynthMotion>& motions, const std::string& dir) {
+std::vector<std::string> write_synth_corpus(const std::vector<SynthMotion>& motions,
+                                            const std::string& dir) {
   std::vector<std::string> ids;
   std::string all;
   for (const SynthMotion& m : motions) {
     std::size_t frames = 0;
     const std::vector<double> pos = synthesize(m, frames);
     const std::vector<float> f(pos.begin(), pos.end());
-    npy::save((fs::path(dir) / corpus::kJointDir / (m.id + ".npy")).string(), {frames, 22, 3}, f.data());
+    npy::save((fs::path(dir) / corpus::kJointDir / (m.id + ".npy")).string(), {frames, 22, 3},
+              f.data());
     files::write_atomic((fs::path(dir) / corpus::kTextDir / (m.id + ".txt")).string(),
                         corpus::format_caption(m.caption) + "\n");
     ids.push_back(m.id);

@@ -1,5 +1,6 @@
 #include "formats/batch.hpp"
 
+#include <unistd.h>
 #include <algorithm>
 #include <csignal>
 #include <cstdio>
@@ -7,7 +8,6 @@
 #include <filesystem>
 #include <map>
 #include <thread>
-#include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
@@ -72,7 +72,8 @@ std::vector<Job> plan(const std::vector<std::string>& inputs, const CorpusMappin
         for (const std::string& f : files::find_below(sub, ".npy"))
           add(f, (fs::path(mapping.to) / files::relative_to(f, sub)).string());
       } else {
-        for (const std::string& f : files::find_below(in, ".npy")) add(f, files::relative_to(f, in));
+        for (const std::string& f : files::find_below(in, ".npy"))
+          add(f, files::relative_to(f, in));
       }
     } else {
       add(in, fs::path(in).filename().string());
@@ -94,9 +95,8 @@ std::pair<int, int> parse_shard(const std::string& spec) {
   const auto slash = spec.find('/');
   try {
     // Digits only on both sides: std::stoi alone would also take " 1", "+1" or "-0".
-    const bool digits_only = std::all_of(spec.begin(), spec.end(), [](char c) {
-      return c == '/' || (c >= '0' && c <= '9');
-    });
+    const bool digits_only = std::all_of(spec.begin(), spec.end(),
+                                         [](char c) { return c == '/' || (c >= '0' && c <= '9'); });
     if (slash == std::string::npos || !digits_only) throw std::invalid_argument("not K/N");
     std::size_t a = 0, b = 0;
     const int k = std::stoi(spec.substr(0, slash), &a);
@@ -158,21 +158,28 @@ const std::atomic<bool>& interrupt_flag() {
 
 const char* status_name(Result::Status s) {
   switch (s) {
-    case Result::Status::kOk: return "ok";
-    case Result::Status::kFailed: return "failed";
-    case Result::Status::kSkipped: return "skipped";
-    default: return "not_run";
+    case Result::Status::kOk:
+      return "ok";
+    case Result::Status::kFailed:
+      return "failed";
+    case Result::Status::kSkipped:
+      return "skipped";
+    default:
+      return "not_run";
   }
 }
 
-// --- Progress ------------------------------------------------------------------------------------------
+// --- Progress
+// ------------------------------------------------------------------------------------------
 
 Progress::Progress(std::size_t total, std::string label, bool quiet)
     : total_(total), label_(std::move(label)), quiet_(quiet), tty_(::isatty(2) == 1) {
   start_ = last_draw_ = std::chrono::steady_clock::now();
 }
 
-Progress::~Progress() { finish(); }
+Progress::~Progress() {
+  finish();
+}
 
 void Progress::tick(bool ok, std::size_t frames) {
   std::lock_guard<std::mutex> lock(mu_);
@@ -216,8 +223,8 @@ void Progress::draw(bool force) {
     std::string bar(static_cast<std::size_t>(filled), '#');
     bar.append(static_cast<std::size_t>(width - filled), '.');
     std::fprintf(stderr, "\r\033[K%s [%s] %zu/%zu %3d%%  %.0f frames/s  ETA %s", label_.c_str(),
-                 bar.c_str(), done_, total_, total_ ? static_cast<int>(100 * done_ / total_) : 100, rate,
-                 fmt_duration(eta).c_str());
+                 bar.c_str(), done_, total_, total_ ? static_cast<int>(100 * done_ / total_) : 100,
+                 rate, fmt_duration(eta).c_str());
     if (failed_) std::fprintf(stderr, "  (%zu failed)", failed_);
     std::fflush(stderr);
     return;
@@ -236,11 +243,12 @@ void Progress::draw(bool force) {
   std::fflush(stderr);
 }
 
-// --- Summary -------------------------------------------------------------------------------------------
+// --- Summary
+// -------------------------------------------------------------------------------------------
 
 std::size_t Summary::count(Result::Status s) const {
-  return static_cast<std::size_t>(
-      std::count_if(results.begin(), results.end(), [s](const Result& r) { return r.status == s; }));
+  return static_cast<std::size_t>(std::count_if(results.begin(), results.end(),
+                                                [s](const Result& r) { return r.status == s; }));
 }
 
 std::size_t Summary::frames() const {

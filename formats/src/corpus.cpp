@@ -43,7 +43,8 @@ std::vector<std::string> split_lines(const std::string& text) {
   return lines;
 }
 
-double parse_seconds(const std::string& s, const std::string& name, std::size_t line, const char* what) {
+double parse_seconds(const std::string& s, const std::string& name, std::size_t line,
+                     const char* what) {
   const std::string t = trim(s);
   if (t == "nan" || t == "NaN") return 0.0;  // the corpus has a few; its loaders read them as 0
   std::size_t used = 0;
@@ -66,7 +67,8 @@ std::vector<std::string> ids_in(const fs::path& dir, const std::string& ext) {
   for (const auto& e : fs::directory_iterator(dir, ec)) {
     const std::string n = e.path().filename().string();
     if (n.empty() || n[0] == '.') continue;
-    if (e.path().extension() == ext && e.is_regular_file(ec)) ids.push_back(e.path().stem().string());
+    if (e.path().extension() == ext && e.is_regular_file(ec))
+      ids.push_back(e.path().stem().string());
   }
   std::sort(ids.begin(), ids.end());
   return ids;
@@ -160,14 +162,15 @@ Normalization load_normalization(const std::string& mean_path, const std::string
     if (a.rank() != 1 || a.size() == 0)
       throw Error(path, "expected a 1-d array (D,), got shape " + npy::shape_str(a.shape));
     for (std::size_t i = 0; i < a.size(); ++i)
-      if (!std::isfinite(a.data[i])) throw Error(path, "entry " + std::to_string(i) + " is not finite");
+      if (!std::isfinite(a.data[i]))
+        throw Error(path, "entry " + std::to_string(i) + " is not finite");
     return a.data;
   };
   n.mean = load_vec(mean_path);
   n.std = load_vec(std_path);
   if (n.mean.size() != n.std.size())
-    throw Error(std_path, "has " + std::to_string(n.std.size()) + " entries but " + mean_path + " has " +
-                              std::to_string(n.mean.size()));
+    throw Error(std_path, "has " + std::to_string(n.std.size()) + " entries but " + mean_path +
+                              " has " + std::to_string(n.mean.size()));
   for (std::size_t i = 0; i < n.std.size(); ++i)
     if (!(n.std[i] > 0))
       throw Error(std_path, "entry " + std::to_string(i) + " is " + std::to_string(n.std[i]) +
@@ -181,15 +184,15 @@ bool is_root(const std::string& dir) {
 }
 
 std::size_t CheckReport::errors() const {
-  return static_cast<std::size_t>(std::count_if(findings.begin(), findings.end(), [](const Finding& f) {
-    return f.level == Finding::Level::kError;
-  }));
+  return static_cast<std::size_t>(
+      std::count_if(findings.begin(), findings.end(),
+                    [](const Finding& f) { return f.level == Finding::Level::kError; }));
 }
 
 std::size_t CheckReport::warnings() const {
-  return static_cast<std::size_t>(std::count_if(findings.begin(), findings.end(), [](const Finding& f) {
-    return f.level == Finding::Level::kWarning;
-  }));
+  return static_cast<std::size_t>(
+      std::count_if(findings.begin(), findings.end(),
+                    [](const Finding& f) { return f.level == Finding::Level::kWarning; }));
 }
 
 namespace {
@@ -223,12 +226,14 @@ std::string CheckReport::to_text(std::size_t max_listed) const {
       out += "... and " + std::to_string(findings.size() - max_listed) + " more (see --json)\n";
       break;
     }
-    out += std::string(level_name(f.level)) + ": " + (f.file.empty() ? "" : f.file + ": ") + f.message + "\n";
+    out += std::string(level_name(f.level)) + ": " + (f.file.empty() ? "" : f.file + ": ") +
+           f.message + "\n";
   }
-  out += root + ": " + std::to_string(feature_files) + " feature files, " + std::to_string(joint_files) +
-         " joint files, " + std::to_string(text_files) + " caption files, " + std::to_string(frames) +
-         " frames, " + std::to_string(captions) + " captions; " + std::to_string(errors()) + " errors, " +
-         std::to_string(warnings()) + " warnings\n";
+  out += root + ": " + std::to_string(feature_files) + " feature files, " +
+         std::to_string(joint_files) + " joint files, " + std::to_string(text_files) +
+         " caption files, " + std::to_string(frames) + " frames, " + std::to_string(captions) +
+         " captions; " + std::to_string(errors()) + " errors, " + std::to_string(warnings()) +
+         " warnings\n";
   return out;
 }
 
@@ -243,17 +248,19 @@ CheckReport check(const std::string& root, int threads) {
   auto add = [&rep](Finding::Level l, const std::string& file, const std::string& msg) {
     rep.findings.push_back({l, file, msg});
   };
-  const bool has_vecs = fs::is_directory(r / kFeatureDir), has_joints = fs::is_directory(r / kJointDir);
+  const bool has_vecs = fs::is_directory(r / kFeatureDir),
+             has_joints = fs::is_directory(r / kJointDir);
   if (!has_vecs && !has_joints)
-    add(Finding::Level::kError, root, std::string("has neither ") + kFeatureDir + "/ nor " + kJointDir + "/");
+    add(Finding::Level::kError, root,
+        std::string("has neither ") + kFeatureDir + "/ nor " + kJointDir + "/");
   const auto vec_ids = ids_in(r / kFeatureDir, ".npy");
   const auto joint_ids = ids_in(r / kJointDir, ".npy");
   const auto text_ids = ids_in(r / kTextDir, ".txt");
   rep.feature_files = vec_ids.size();
   rep.joint_files = joint_ids.size();
   rep.text_files = text_ids.size();
-  const std::set<std::string> vs(vec_ids.begin(), vec_ids.end()), js(joint_ids.begin(), joint_ids.end()),
-      ts(text_ids.begin(), text_ids.end());
+  const std::set<std::string> vs(vec_ids.begin(), vec_ids.end()),
+      js(joint_ids.begin(), joint_ids.end()), ts(text_ids.begin(), text_ids.end());
 
   // Pairs.
   if (has_vecs && has_joints) {
@@ -270,7 +277,8 @@ CheckReport check(const std::string& root, int threads) {
   clip_ids.insert(js.begin(), js.end());
   if (fs::is_directory(r / kTextDir)) {
     for (const auto& id : clip_ids)
-      if (!ts.count(id)) add(Finding::Level::kWarning, id, std::string("has no ") + kTextDir + "/" + id + ".txt");
+      if (!ts.count(id))
+        add(Finding::Level::kWarning, id, std::string("has no ") + kTextDir + "/" + id + ".txt");
   }
 
   // Mean/Std.
@@ -311,7 +319,9 @@ CheckReport check(const std::string& root, int threads) {
       const std::set<std::string> as(all.begin(), all.end());
       std::size_t n = 0;
       for (const auto& id : clip_ids) n += as.count(id) ? 0 : 1;
-      if (n) add(Finding::Level::kInfo, (r / "all.txt").string(), std::to_string(n) + " clips are not listed");
+      if (n)
+        add(Finding::Level::kInfo, (r / "all.txt").string(),
+            std::to_string(n) + " clips are not listed");
     } catch (const Error&) {  // reported above
     }
   }
@@ -326,8 +336,10 @@ CheckReport check(const std::string& root, int threads) {
     std::vector<Finding> found;
   };
   std::vector<FileCheck> checks;
-  for (const auto& id : vec_ids) checks.push_back({(r / kFeatureDir / (id + ".npy")).string(), true, id, 0, 0, {}});
-  for (const auto& id : joint_ids) checks.push_back({(r / kJointDir / (id + ".npy")).string(), false, id, 0, 0, {}});
+  for (const auto& id : vec_ids)
+    checks.push_back({(r / kFeatureDir / (id + ".npy")).string(), true, id, 0, 0, {}});
+  for (const auto& id : joint_ids)
+    checks.push_back({(r / kJointDir / (id + ".npy")).string(), false, id, 0, 0, {}});
   std::vector<std::vector<char>> scratch(static_cast<std::size_t>(batch::thread_count(threads)));
   std::vector<npy::Array<float>> arrays(scratch.size());
   batch::parallel_for(checks.size(), batch::thread_count(threads), [&](std::size_t i, int w) {
@@ -356,9 +368,10 @@ CheckReport check(const std::string& root, int threads) {
     const std::size_t row = a.size() / c.frames;
     for (std::size_t k = 0; k < a.size(); ++k) {
       if (!std::isfinite(a.data[k])) {
-        c.found.push_back({Finding::Level::kError, c.path,
-                           std::string(std::isnan(a.data[k]) ? "contains NaN" : "contains infinity") +
-                               " (first at frame " + std::to_string(k / row) + ")"});
+        c.found.push_back(
+            {Finding::Level::kError, c.path,
+             std::string(std::isnan(a.data[k]) ? "contains NaN" : "contains infinity") +
+                 " (first at frame " + std::to_string(k / row) + ")"});
         break;
       }
     }
@@ -380,18 +393,21 @@ CheckReport check(const std::string& root, int threads) {
       if (joints_seen == 0) joints_seen = c.joints;
       if (c.joints != joints_seen)
         add(Finding::Level::kError, c.path,
-            "has " + std::to_string(c.joints) + " joints where other clips have " + std::to_string(joints_seen));
+            "has " + std::to_string(c.joints) + " joints where other clips have " +
+                std::to_string(joints_seen));
     }
   }
   for (const auto& [id, tf] : vec_frames) {
     auto it = joint_frames.find(id);
     if (it != joint_frames.end() && it->second != tf)
       add(Finding::Level::kWarning, (r / kJointDir / (id + ".npy")).string(),
-          "has " + std::to_string(it->second) + " frames but its features have " + std::to_string(tf));
+          "has " + std::to_string(it->second) + " frames but its features have " +
+              std::to_string(tf));
   }
   if (short_or_long)
     add(Finding::Level::kInfo, (r / kFeatureDir).string(),
-        std::to_string(short_or_long) + " clips are outside the 40..199 frames training loaders keep");
+        std::to_string(short_or_long) +
+            " clips are outside the 40..199 frames training loaders keep");
 
   // Captions.
   for (const auto& id : text_ids) {

@@ -1,13 +1,13 @@
 #include "formats/files.hpp"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstring>
-#include <fcntl.h>
 #include <filesystem>
-#include <sys/stat.h>
-#include <unistd.h>
 
 #include "formats/error.hpp"
 
@@ -20,14 +20,22 @@ constexpr const char* kTempTag = ".h3dtmp.";
 
 std::string errno_text(int e) {
   switch (e) {
-    case ENOENT: return "no such file";
-    case EACCES: return "permission denied";
-    case EISDIR: return "is a folder, not a file";
-    case ENOSPC: return "no space left on the device";
-    case EDQUOT: return "disk quota exceeded";
-    case EROFS: return "the file system is read-only";
-    case ENOTDIR: return "a part of the path is not a folder";
-    default: return std::strerror(e);
+    case ENOENT:
+      return "no such file";
+    case EACCES:
+      return "permission denied";
+    case EISDIR:
+      return "is a folder, not a file";
+    case ENOSPC:
+      return "no space left on the device";
+    case EDQUOT:
+      return "disk quota exceeded";
+    case EROFS:
+      return "the file system is read-only";
+    case ENOTDIR:
+      return "a part of the path is not a folder";
+    default:
+      return std::strerror(e);
   }
 }
 
@@ -130,7 +138,8 @@ std::vector<std::string> find_below(const std::string& dir, const std::string& s
       if (it->is_directory(ec)) it.disable_recursion_pending();
       continue;
     }
-    if (name.size() < suffix.size() || name.compare(name.size() - suffix.size(), suffix.size(), suffix))
+    if (name.size() < suffix.size() ||
+        name.compare(name.size() - suffix.size(), suffix.size(), suffix))
       continue;
     if (it->is_regular_file(ec)) out.push_back(it->path().string());
   }
@@ -144,7 +153,9 @@ std::string relative_to(const std::string& path, const std::string& base) {
   return rel.string();
 }
 
-std::string stem(const std::string& path) { return fs::path(path).stem().string(); }
+std::string stem(const std::string& path) {
+  return fs::path(path).stem().string();
+}
 
 bool is_directory(const std::string& path) {
   std::error_code ec;

@@ -1,13 +1,13 @@
 #include "formats/npy.hpp"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
 #include <algorithm>
 #include <cmath>
 #include <cstring>
-#include <fcntl.h>
 #include <limits>
-#include <sys/stat.h>
 #include <type_traits>
-#include <unistd.h>
 
 #include "formats/error.hpp"
 #include "formats/files.hpp"
@@ -34,7 +34,8 @@ std::uint32_t read_le(const char* p, int n) {
   return v;
 }
 
-// --- A tiny parser for the Python dict literal numpy writes as the header. ---------------------------
+// --- A tiny parser for the Python dict literal numpy writes as the header.
+// ---------------------------
 class HeaderParser {
  public:
   HeaderParser(const std::string& text, const std::string& name) : s_(text), name_(name) {}
@@ -78,13 +79,16 @@ class HeaderParser {
       }
       syntax("expected ',' or '}' after the value of '" + key + "'");
     }
-    while (i_ < s_.size() && (s_[i_] == ' ' || s_[i_] == '\n' || s_[i_] == '\r' || s_[i_] == '\t' ||
-                              s_[i_] == '\0'))
+    while (i_ < s_.size() &&
+           (s_[i_] == ' ' || s_[i_] == '\n' || s_[i_] == '\r' || s_[i_] == '\t' || s_[i_] == '\0'))
       ++i_;
     if (i_ != s_.size()) syntax("unexpected text after the closing '}'");
     if (!have_descr || !have_fortran || !have_shape)
       fail(name_, std::string("header does not parse: missing key '") +
-                      (!have_descr ? "descr" : !have_fortran ? "fortran_order" : "shape") + "'");
+                      (!have_descr     ? "descr"
+                       : !have_fortran ? "fortran_order"
+                                       : "shape") +
+                      "'");
   }
 
  private:
@@ -149,7 +153,8 @@ class HeaderParser {
       if (peek() == 'L') ++i_;  // Python 2 long literal
       dims.push_back(v);
       if (dims.size() > kMaxRank)
-        fail(name_, "header gives a shape with more than " + std::to_string(kMaxRank) + " dimensions");
+        fail(name_,
+             "header gives a shape with more than " + std::to_string(kMaxRank) + " dimensions");
       ws();
       if (peek() == ',') {
         ++i_;
@@ -165,7 +170,8 @@ class HeaderParser {
     return dims;
   }
   [[noreturn]] void bad_dtype_structured() const {
-    fail(name_, "unsupported dtype: a structured array (record fields); save a plain numeric array");
+    fail(name_,
+         "unsupported dtype: a structured array (record fields); save a plain numeric array");
   }
   DType parse_dtype(const std::string& d) const {
     if (d.empty()) fail(name_, "unsupported dtype ''");
@@ -182,9 +188,10 @@ class HeaderParser {
     const char c = d[k];
     const std::string digits = d.substr(k + 1);
     if (c == 'O')
-      fail(name_,
-           "holds pickled Python objects (dtype object): saved with allow_pickle: re-save the array "
-           "with np.save as a numeric array (e.g. np.save(f, np.asarray(x, dtype=np.float32)))");
+      fail(
+          name_,
+          "holds pickled Python objects (dtype object): saved with allow_pickle: re-save the array "
+          "with np.save as a numeric array (e.g. np.save(f, np.asarray(x, dtype=np.float32)))");
     int size = 0;
     if (!digits.empty() && digits.size() <= 2 &&
         std::all_of(digits.begin(), digits.end(), [](char ch) { return ch >= '0' && ch <= '9'; }))
@@ -228,7 +235,8 @@ class HeaderParser {
   std::size_t i_ = 0;
 };
 
-// --- Element conversion. -----------------------------------------------------------------------------
+// --- Element conversion.
+// -----------------------------------------------------------------------------
 
 float half_to_float(std::uint16_t h) {
   const std::uint32_t sign = (h & 0x8000u) << 16;
@@ -293,7 +301,8 @@ void convert_int(const char* src, std::size_t n, bool swap, T* dst, const std::s
 // Element-wise conversion with the byte order fixed at compile time, so the loop vectorises.
 template <class S, class T, bool Swap>
 void convert_floats(const char* src, std::size_t n, T* dst) {
-  for (std::size_t i = 0; i < n; ++i) dst[i] = static_cast<T>(load_raw<S>(src + sizeof(S) * i, Swap));
+  for (std::size_t i = 0; i < n; ++i)
+    dst[i] = static_cast<T>(load_raw<S>(src + sizeof(S) * i, Swap));
 }
 
 template <class T>
@@ -308,13 +317,15 @@ void convert(const DType& dt, const char* src, std::size_t n, T* dst, const std:
         if (!swap && std::is_same_v<T, float>) {
           if (n) std::memcpy(dst, src, n * 4);  // dst is null for an empty array
         } else {
-          swap ? convert_floats<float, T, true>(src, n, dst) : convert_floats<float, T, false>(src, n, dst);
+          swap ? convert_floats<float, T, true>(src, n, dst)
+               : convert_floats<float, T, false>(src, n, dst);
         }
       } else if (dt.size == 8) {
         if (!swap && std::is_same_v<T, double>) {
           if (n) std::memcpy(dst, src, n * 8);  // dst is null for an empty array
         } else {
-          swap ? convert_floats<double, T, true>(src, n, dst) : convert_floats<double, T, false>(src, n, dst);
+          swap ? convert_floats<double, T, true>(src, n, dst)
+               : convert_floats<double, T, false>(src, n, dst);
         }
       } else {
         for (std::size_t i = 0; i < n; ++i)
@@ -329,17 +340,25 @@ void convert(const DType& dt, const char* src, std::size_t n, T* dst, const std:
   }
   if (dt.kind == Kind::kInt) {
     switch (dt.size) {
-      case 1: return convert_int<T, std::int8_t>(src, n, swap, dst, name);
-      case 2: return convert_int<T, std::int16_t>(src, n, swap, dst, name);
-      case 4: return convert_int<T, std::int32_t>(src, n, swap, dst, name);
-      default: return convert_int<T, std::int64_t>(src, n, swap, dst, name);
+      case 1:
+        return convert_int<T, std::int8_t>(src, n, swap, dst, name);
+      case 2:
+        return convert_int<T, std::int16_t>(src, n, swap, dst, name);
+      case 4:
+        return convert_int<T, std::int32_t>(src, n, swap, dst, name);
+      default:
+        return convert_int<T, std::int64_t>(src, n, swap, dst, name);
     }
   }
   switch (dt.size) {
-    case 1: return convert_int<T, std::uint8_t>(src, n, swap, dst, name);
-    case 2: return convert_int<T, std::uint16_t>(src, n, swap, dst, name);
-    case 4: return convert_int<T, std::uint32_t>(src, n, swap, dst, name);
-    default: return convert_int<T, std::uint64_t>(src, n, swap, dst, name);
+    case 1:
+      return convert_int<T, std::uint8_t>(src, n, swap, dst, name);
+    case 2:
+      return convert_int<T, std::uint16_t>(src, n, swap, dst, name);
+    case 4:
+      return convert_int<T, std::uint32_t>(src, n, swap, dst, name);
+    default:
+      return convert_int<T, std::uint64_t>(src, n, swap, dst, name);
   }
 }
 
@@ -396,16 +415,23 @@ Header parse_header_prefix(const char* bytes, std::size_t avail, std::size_t siz
 
 std::string DType::str() const {
   const char order = size == 1 ? '|' : (big_endian ? '>' : '<');
-  const char k = kind == Kind::kFloat ? 'f' : kind == Kind::kInt ? 'i' : kind == Kind::kUInt ? 'u' : 'b';
+  const char k = kind == Kind::kFloat  ? 'f'
+                 : kind == Kind::kInt  ? 'i'
+                 : kind == Kind::kUInt ? 'u'
+                                       : 'b';
   return std::string(1, order) + k + std::to_string(size);
 }
 
 std::string DType::name() const {
   switch (kind) {
-    case Kind::kFloat: return "float" + std::to_string(size * 8);
-    case Kind::kInt: return "int" + std::to_string(size * 8);
-    case Kind::kUInt: return "uint" + std::to_string(size * 8);
-    default: return "bool";
+    case Kind::kFloat:
+      return "float" + std::to_string(size * 8);
+    case Kind::kInt:
+      return "int" + std::to_string(size * 8);
+    case Kind::kUInt:
+      return "uint" + std::to_string(size * 8);
+    default:
+      return "bool";
   }
 }
 
@@ -437,7 +463,8 @@ Header parse_header_prefix(const char* bytes, std::size_t avail, std::size_t siz
     if (size >= 2 && bytes[0] == 'P' && bytes[1] == 'K')
       fail(name, "bad magic: this is a zip archive (.npz?), not a .npy file");
     if (size >= 1 && static_cast<unsigned char>(bytes[0]) == 0x80)
-      fail(name, "bad magic: this is a Python pickle, not a .npy file; save the array with np.save");
+      fail(name,
+           "bad magic: this is a Python pickle, not a .npy file; save the array with np.save");
     if (size == 0) fail(name, "empty file (0 bytes), not a .npy file");
     if (size < kMagicLen && std::memcmp(bytes, kMagic, size) == 0)
       fail(name, "truncated header: file ends after " + std::to_string(size) + " bytes");
@@ -458,7 +485,8 @@ Header parse_header_prefix(const char* bytes, std::size_t avail, std::size_t siz
     fail(name, "header length " + std::to_string(header_len) + " bytes is not plausible");
   if (header_len > size - preamble)
     fail(name, "truncated header: header length is " + std::to_string(header_len) +
-                   " bytes but the file has " + std::to_string(size - preamble) + " after the preamble");
+                   " bytes but the file has " + std::to_string(size - preamble) +
+                   " after the preamble");
   if (header_len > avail - preamble) fail(name, "header could not be read completely");
   const std::string text(bytes + preamble, header_len);
   HeaderParser(text, name).parse(h);
@@ -474,16 +502,17 @@ Header parse_header_prefix(const char* bytes, std::size_t avail, std::size_t siz
   const std::size_t item = static_cast<std::size_t>(h.dtype.size);
   const std::size_t have = size - h.data_offset;
   if (count > have / item + 1)  // cheap pre-check that also prevents overflow below
-    fail(name, "truncated data: shape " + shape_str(h.shape) + " " + h.dtype.name() + " needs more than " +
-                   std::to_string(have) + " bytes, the file has " + std::to_string(have) +
-                   " bytes of data");
+    fail(name, "truncated data: shape " + shape_str(h.shape) + " " + h.dtype.name() +
+                   " needs more than " + std::to_string(have) + " bytes, the file has " +
+                   std::to_string(have) + " bytes of data");
   const std::size_t need = count * item;
   if (need > have)
     fail(name, "truncated data: shape " + shape_str(h.shape) + " " + h.dtype.name() + " needs " +
                    std::to_string(need) + " bytes, the file has " + std::to_string(have));
   if (need < have)
-    fail(name, "shape " + shape_str(h.shape) + " " + h.dtype.name() + " disagrees with the file size: " +
-                   std::to_string(have - need) + " bytes follow the array data");
+    fail(name, "shape " + shape_str(h.shape) + " " + h.dtype.name() +
+                   " disagrees with the file size: " + std::to_string(have - need) +
+                   " bytes follow the array data");
   return h;
 }
 
@@ -525,8 +554,8 @@ Header load_header(const std::string& path) {
     fail(path, "not a regular file");
   }
   const std::size_t file_size = static_cast<std::size_t>(st.st_size);
-  // Read the preamble first, then as much as its header length asks for (bounded by the file's size and
-  // by the largest header we accept; parse_header_prefix reports what does not fit).
+  // Read the preamble first, then as much as its header length asks for (bounded by the file's size
+  // and by the largest header we accept; parse_header_prefix reports what does not fit).
   std::vector<char> buf(std::min<std::size_t>(file_size, kMagicLen + 6));
   std::size_t got = 0;
   auto fill = [&] {
@@ -540,8 +569,9 @@ Header load_header(const std::string& path) {
   if (got == buf.size() && got >= kMagicLen + 4) {
     const int major = static_cast<unsigned char>(buf[6]);
     const int len_bytes = major == 1 ? 2 : 4;
-    const std::size_t want = kMagicLen + 2 + static_cast<std::size_t>(len_bytes) +
-                             std::min<std::size_t>(read_le(buf.data() + kMagicLen + 2, len_bytes), kMaxHeaderLen);
+    const std::size_t want =
+        kMagicLen + 2 + static_cast<std::size_t>(len_bytes) +
+        std::min<std::size_t>(read_le(buf.data() + kMagicLen + 2, len_bytes), kMaxHeaderLen);
     buf.resize(std::min(file_size, std::max(want, buf.size())));
     fill();
   }
@@ -553,8 +583,8 @@ template <class T>
 void encode(const std::vector<std::size_t>& shape, const T* data, std::string& out) {
   std::size_t n = 1;
   for (std::size_t d : shape) n *= d;
-  std::string dict = "{'descr': '" + dtype_of<T>().str() + "', 'fortran_order': False, 'shape': " +
-                     shape_str(shape) + ", }";
+  std::string dict = "{'descr': '" + dtype_of<T>().str() +
+                     "', 'fortran_order': False, 'shape': " + shape_str(shape) + ", }";
   std::size_t preamble = kMagicLen + 2 + 2;
   int major = 1;
   // Version 1.0 unless its 2-byte length cannot hold the padded header.
@@ -593,11 +623,11 @@ void save(const std::string& path, const std::vector<std::size_t>& shape, const 
   files::write_atomic(path, buf);
 }
 
-#define H3D_NPY_INSTANTIATE_READ(T)                                                   \
+#define H3D_NPY_INSTANTIATE_READ(T)                                                 \
   template void decode<T>(const char*, std::size_t, const std::string&, Array<T>&); \
   template void load<T>(const std::string&, Array<T>&, std::vector<char>&);         \
   template Array<T> load<T>(const std::string&);
-#define H3D_NPY_INSTANTIATE_WRITE(T)                                                  \
+#define H3D_NPY_INSTANTIATE_WRITE(T)                                                \
   template void encode<T>(const std::vector<std::size_t>&, const T*, std::string&); \
   template void save<T>(const std::string&, const std::vector<std::size_t>&, const T*);
 

@@ -1,13 +1,15 @@
-// In-memory throughput of the HumanML3D converters (Google Benchmark; run by scripts/bench.sh, figures in
-// the README). The clips are realistic: the bundled sample motions (data/motions) played through the
-// skeleton by converters::synthesize, looped back and forth to 200 frames from random start frames, turned
-// about Y and moved by random amounts; their features are the encoder's output of the same motions.
+// In-memory throughput of the HumanML3D converters (Google Benchmark; run by scripts/bench.sh,
+// figures in the README). The clips are realistic: the bundled sample motions (data/motions) played
+// through the skeleton by converters::synthesize, looped back and forth to 200 frames from random
+// start frames, turned about Y and moved by random amounts; their features are the encoder's output
+// of the same motions.
 //
 //   BM_Decode            decode(): (200, 263) features -> (200, 22, 3) joints, double in and out
 //   BM_Encode            encode(): (200, 22, 3) joints -> (199, 263) features
-//   BM_ConvertFile/...   everything `h3d convert` does to one file except the file system: parse a float32
-//                        .npy image, convert_clip() (checks, decode/encode, plausibility, float32 output)
-//                        and serialise the output .npy image
+//   BM_ConvertFile/...   everything `h3d convert` does to one file except the file system: parse a
+//   float32
+//                        .npy image, convert_clip() (checks, decode/encode, plausibility, float32
+//                        output) and serialise the output .npy image
 //   BM_CopyFileImage     memcpy of the same float32 features image: the in-memory floor
 //
 // Each runs with 1 thread and with one thread per CPU. "frames/s" is the total over threads,
@@ -39,14 +41,14 @@ constexpr std::size_t kD = feature_dim(kJ);
 constexpr int kClips = 24;
 
 struct Clip {
-  std::vector<double> joints;    // (kFrames, 22, 3)
-  std::vector<double> features;  // (kFrames, 263): the encoding of kFrames + 1 frames
+  std::vector<double> joints;            // (kFrames, 22, 3)
+  std::vector<double> features;          // (kFrames, 263): the encoding of kFrames + 1 frames
   std::string joints_npy, features_npy;  // float32 .npy images of the same
 };
 
 // kFrames + 1 frames of a motion, played forward and backward from `start`, turned and moved.
-std::vector<double> make_clip(const std::vector<double>& m, std::size_t T, std::size_t start, double yaw,
-                              double dx, double dz, std::size_t frames) {
+std::vector<double> make_clip(const std::vector<double>& m, std::size_t T, std::size_t start,
+                              double yaw, double dx, double dz, std::size_t frames) {
   std::vector<double> out(frames * kJ * 3);
   const double c = std::cos(yaw), s = std::sin(yaw);
   const std::size_t period = T > 1 ? 2 * (T - 1) : 1;
@@ -104,10 +106,12 @@ const std::vector<Clip>& clips() {
 }
 
 void report(benchmark::State& state, std::size_t frames_per_iteration) {
-  const double frames = static_cast<double>(state.iterations() * static_cast<long>(frames_per_iteration));
+  const double frames =
+      static_cast<double>(state.iterations() * static_cast<long>(frames_per_iteration));
   state.SetItemsProcessed(static_cast<int64_t>(frames));
   state.counters["frames/s"] = benchmark::Counter(frames, benchmark::Counter::kIsRate);
-  state.counters["frames/s/thread"] = benchmark::Counter(frames, benchmark::Counter::kAvgThreadsRate);
+  state.counters["frames/s/thread"] =
+      benchmark::Counter(frames, benchmark::Counter::kAvgThreadsRate);
 }
 
 void BM_Decode(benchmark::State& state) {
@@ -173,11 +177,16 @@ void BM_CopyFileImage(benchmark::State& state) {
   report(state, kFrames);
 }
 
-
 BENCHMARK(BM_Decode)->Threads(1)->ThreadPerCpu()->UseRealTime();
 BENCHMARK(BM_Encode)->Threads(1)->ThreadPerCpu()->UseRealTime();
-BENCHMARK_CAPTURE(BM_ConvertFile, to_joints, Target::kJoints)->Threads(1)->ThreadPerCpu()->UseRealTime();
-BENCHMARK_CAPTURE(BM_ConvertFile, to_features, Target::kFeatures)->Threads(1)->ThreadPerCpu()->UseRealTime();
+BENCHMARK_CAPTURE(BM_ConvertFile, to_joints, Target::kJoints)
+    ->Threads(1)
+    ->ThreadPerCpu()
+    ->UseRealTime();
+BENCHMARK_CAPTURE(BM_ConvertFile, to_features, Target::kFeatures)
+    ->Threads(1)
+    ->ThreadPerCpu()
+    ->UseRealTime();
 BENCHMARK(BM_CopyFileImage)->Threads(1)->ThreadPerCpu()->UseRealTime();
 
 }  // namespace

@@ -1,7 +1,7 @@
 // Conformance with the reference pipeline's own files in ../shared/reference (humanml3d.md).
 // Tolerances: decode within 1e-5 m of new_joints (measured: 2.4e-7, the float32 storage of the
-// reference); encode within 1e-4 of the reference encoder's output (measured: 8e-6), at most 0.5% of
-// foot-contact entries different (measured: 0).
+// reference); encode within 1e-4 of the reference encoder's output (measured: 8e-6), at most 0.5%
+// of foot-contact entries different (measured: 0).
 
 #include <cmath>
 #include <filesystem>
@@ -21,7 +21,9 @@ using namespace h3d::converters;
 
 namespace {
 
-std::string ref_path(const std::string& rel) { return (fs::path(test::reference_dir()) / rel).string(); }
+std::string ref_path(const std::string& rel) {
+  return (fs::path(test::reference_dir()) / rel).string();
+}
 
 struct Diff {
   double max_abs = 0;
@@ -40,7 +42,8 @@ Diff max_diff(const A& a, const B& b, std::size_t row, std::size_t cols_from, st
   return d;
 }
 
-std::vector<float> convert_file(const std::string& path, const ClipOptions& opt, std::vector<std::size_t>& shape) {
+std::vector<float> convert_file(const std::string& path, const ClipOptions& opt,
+                                std::vector<std::size_t>& shape) {
   ClipWorkspace ws;
   npy::load(path, ws.input, ws.file);
   ClipOutput out;
@@ -63,7 +66,8 @@ TEST(ReferenceDecode, NewJointVecsGiveNewJoints) {
     opt.to = Target::kJoints;
     std::vector<std::size_t> shape;
     const std::vector<float> got = convert_file(vec, opt, shape);
-    const auto want = npy::load<double>(ref_path(std::string("humanml3d/new_joints/") + id + ".npy"));
+    const auto want =
+        npy::load<double>(ref_path(std::string("humanml3d/new_joints/") + id + ".npy"));
     ASSERT_EQ(shape, want.shape);
     const Diff d = max_diff(got, want.data, 66, 0, 66);
     EXPECT_LT(d.max_abs, 1e-5) << "at flat index " << d.at;
@@ -80,7 +84,8 @@ TEST(ReferenceEncode, NewJointsGiveReencoded) {
     ClipOptions opt;
     opt.to = Target::kFeatures;
     std::vector<std::size_t> shape;
-    const std::vector<float> got = convert_file(ref_path(std::string("humanml3d/new_joints/") + id + ".npy"), opt, shape);
+    const std::vector<float> got =
+        convert_file(ref_path(std::string("humanml3d/new_joints/") + id + ".npy"), opt, shape);
     const auto want = npy::load<double>(want_path);
     ASSERT_EQ(shape, want.shape);
     const Diff d = max_diff(got, want.data, 263, 0, 259);
@@ -103,8 +108,10 @@ TEST(ReferenceEncode, MirroredJointsGiveMirroredReencoding) {
   opt.to = Target::kFeatures;
   opt.mirror = true;
   std::vector<std::size_t> shape;
-  const std::vector<float> got = convert_file(ref_path("humanml3d/new_joints/012314.npy"), opt, shape);
-  const auto want = npy::load<double>(ref_path("humanml3d/reencoded/M012314_from_mirrored_joints.npy"));
+  const std::vector<float> got =
+      convert_file(ref_path("humanml3d/new_joints/012314.npy"), opt, shape);
+  const auto want =
+      npy::load<double>(ref_path("humanml3d/reencoded/M012314_from_mirrored_joints.npy"));
   ASSERT_EQ(shape, want.shape);
   EXPECT_LT(max_diff(got, want.data, 263, 0, 259).max_abs, 1e-4);
 }
@@ -120,22 +127,24 @@ TEST(ReferenceEncode, QuirksAreTheDefaultAndFixesChangeTheResult) {
     if (fix == 1) opt.encode.identity_first_root = false;
     std::vector<std::size_t> shape;
     const std::vector<float> got = convert_file(in, opt, shape);
-    EXPECT_GT(max_diff(got, want.data, 263, 0, 259).max_abs, 1e-3) << "fix " << fix << " has no effect";
+    EXPECT_GT(max_diff(got, want.data, 263, 0, 259).max_abs, 1e-3)
+        << "fix " << fix << " has no effect";
   }
 }
 
-// The seed's own sample: normalised generator output -> denormalise (its Mean/Std) -> first 53 rows ->
-// decode -> Gaussian smoothing sigma 2.5 (mode nearest) gives 001.npy (claimed to 1.5e-8).
+// The seed's own sample: normalised generator output -> denormalise (its Mean/Std) -> first 53 rows
+// -> decode -> Gaussian smoothing sigma 2.5 (mode nearest) gives 001.npy (claimed to 1.5e-8).
 TEST(ReferenceSeed, DenormCutDecodeSmoothGives001) {
   H3D_REQUIRE_REFERENCE();
   ClipOptions opt;
   opt.to = Target::kJoints;
-  opt.denorm = corpus::load_normalization(ref_path("text2motion-nao/Mean.npy"), ref_path("text2motion-nao/Std.npy"));
+  opt.denorm = corpus::load_normalization(ref_path("text2motion-nao/Mean.npy"),
+                                          ref_path("text2motion-nao/Std.npy"));
   opt.length = 53;
   opt.smooth_sigma = 2.5;
   std::vector<std::size_t> shape;
-  const std::vector<float> got =
-      convert_file(ref_path("text2motion-nao/A_person_raises_his_right_arm_and_then_lowers_it.npy"), opt, shape);
+  const std::vector<float> got = convert_file(
+      ref_path("text2motion-nao/A_person_raises_his_right_arm_and_then_lowers_it.npy"), opt, shape);
   const auto want = npy::load<double>(ref_path("text2motion-nao/001.npy"));
   ASSERT_EQ(shape, want.shape);
   EXPECT_LT(max_diff(got, want.data, 66, 0, 66).max_abs, 1e-5);
@@ -155,8 +164,8 @@ TEST(ReferenceSeed, MirrorOf001) {
 
 TEST(ReferenceDecode, GeneratorOutputWithWrongPairIsFlagged) {
   H3D_REQUIRE_REFERENCE();
-  // MoMask's example is unnormalised already: decoding it as is is plausible, "denormalising" it again
-  // with the evaluator's pair is not.
+  // MoMask's example is unnormalised already: decoding it as is is plausible, "denormalising" it
+  // again with the evaluator's pair is not.
   ClipOptions opt;
   opt.to = Target::kJoints;
   std::vector<std::size_t> shape;
@@ -165,7 +174,8 @@ TEST(ReferenceDecode, GeneratorOutputWithWrongPairIsFlagged) {
   npy::load(ref_path("humanml3d/generator-outputs/momask_example_000612.npy"), ws.input, ws.file);
   convert_clip(opt, ws, out);
   EXPECT_TRUE(out.warnings.empty()) << out.warnings.front();
-  opt.denorm = corpus::load_normalization(ref_path("humanml3d/t2m_mean.npy"), ref_path("humanml3d/t2m_std.npy"));
+  opt.denorm = corpus::load_normalization(ref_path("humanml3d/t2m_mean.npy"),
+                                          ref_path("humanml3d/t2m_std.npy"));
   convert_clip(opt, ws, out);
   EXPECT_FALSE(out.warnings.empty());
 }

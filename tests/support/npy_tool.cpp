@@ -1,6 +1,6 @@
-// Test tool: `h3d_npy_tool IN OUT TYPE` reads IN with h3d's reader (converting to TYPE) and writes OUT
-// with h3d's writer; `h3d_npy_tool --header IN` prints the parsed header. Exit 1 with the error message on
-// bad input. Used by the numpy interop tests.
+// Test tool: `h3d_npy_tool IN OUT TYPE` reads IN with h3d's reader (converting to TYPE) and writes
+// OUT with h3d's writer; `h3d_npy_tool --header IN` prints the parsed header. Exit 1 with the error
+// message on bad input. Used by the numpy interop tests.
 
 #include <cstdint>
 #include <cstdio>
@@ -22,20 +22,26 @@ int main(int argc, char** argv) {
   try {
     if (argc == 3 && std::strcmp(argv[1], "--header") == 0) {
       const h3d::npy::Header h = h3d::npy::load_header(argv[2]);
-      std::printf("%d.%d %s %s %s\n", h.major, h.minor, h.dtype.str().c_str(), h.fortran_order ? "F" : "C",
-                  h3d::npy::shape_str(h.shape).c_str());
+      std::printf("%d.%d %s %s %s\n", h.major, h.minor, h.dtype.str().c_str(),
+                  h.fortran_order ? "F" : "C", h3d::npy::shape_str(h.shape).c_str());
       return 0;
     }
     if (argc != 4) {
-      std::fprintf(stderr, "usage: h3d_npy_tool IN OUT float32|float64|int64|int32|uint8 | --header IN\n");
+      std::fprintf(stderr,
+                   "usage: h3d_npy_tool IN OUT float32|float64|int64|int32|uint8 | --header IN\n");
       return 2;
     }
     const std::string type = argv[3];
-    if (type == "float32") roundtrip<float>(argv[1], argv[2]);
-    else if (type == "float64") roundtrip<double>(argv[1], argv[2]);
-    else if (type == "int64") roundtrip<std::int64_t>(argv[1], argv[2]);
-    else if (type == "int32") roundtrip<std::int32_t>(argv[1], argv[2]);
-    else if (type == "uint8") roundtrip<std::uint8_t>(argv[1], argv[2]);
+    if (type == "float32")
+      roundtrip<float>(argv[1], argv[2]);
+    else if (type == "float64")
+      roundtrip<double>(argv[1], argv[2]);
+    else if (type == "int64")
+      roundtrip<std::int64_t>(argv[1], argv[2]);
+    else if (type == "int32")
+      roundtrip<std::int32_t>(argv[1], argv[2]);
+    else if (type == "uint8")
+      roundtrip<std::uint8_t>(argv[1], argv[2]);
     else {
       std::fprintf(stderr, "unknown type %s\n", type.c_str());
       return 2;

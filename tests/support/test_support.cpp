@@ -1,10 +1,10 @@
 #include "tests/support/test_support.hpp"
 
+#include <sys/wait.h>
 #include <array>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <sys/wait.h>
 
 #include <gtest/gtest.h>
 

@@ -5,7 +5,8 @@
 
 namespace h3d::test {
 
-/// ../shared/reference (from $H3D_REFERENCE_DIR), or "" when absent: tests then GTEST_SKIP() with a message.
+/// ../shared/reference (from $H3D_REFERENCE_DIR), or "" when absent: tests then GTEST_SKIP() with a
+/// message.
 std::string reference_dir();
 
 /// A fresh, empty scratch folder unique to the running test.
@@ -19,8 +20,9 @@ int run(const std::string& command, std::string* output = nullptr);
 
 }  // namespace h3d::test
 
-#define H3D_REQUIRE_REFERENCE()                                                                    \
-  do {                                                                                             \
-    if (::h3d::test::reference_dir().empty())                                                      \
-      GTEST_SKIP() << "../shared/reference is absent (set H3D_REFERENCE_DIR): reference test skipped"; \
+#define H3D_REQUIRE_REFERENCE()                                                               \
+  do {                                                                                        \
+    if (::h3d::test::reference_dir().empty())                                                 \
+      GTEST_SKIP()                                                                            \
+          << "../shared/reference is absent (set H3D_REFERENCE_DIR): reference test skipped"; \
   } while (0)

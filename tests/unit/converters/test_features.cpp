@@ -19,7 +19,9 @@ using namespace h3d::converters;
 
 namespace {
 
-const Skeleton& sk() { return Skeleton::humanml3d(); }
+const Skeleton& sk() {
+  return Skeleton::humanml3d();
+}
 
 std::vector<double> synth_clip(const std::string& id, std::size_t& frames) {
   for (const auto& m : load_motions(default_motion_dir()))
@@ -35,8 +37,8 @@ double max_abs_diff(const double* a, const double* b, std::size_t n) {
 }
 
 // s * Ry(angle) * p + t for every joint.
-std::vector<double> transform(const std::vector<double>& j, double s, double angle, double tx, double ty,
-                              double tz) {
+std::vector<double> transform(const std::vector<double>& j, double s, double angle, double tx,
+                              double ty, double tz) {
   std::vector<double> o(j.size());
   const double c = std::cos(angle), n = std::sin(angle);
   for (std::size_t k = 0; k < j.size(); k += 3) {
@@ -79,15 +81,17 @@ TEST(Decode, StillFramesAreRicPlusRootHeight) {
 }
 
 TEST(Decode, RotationAndTranslationFollowTheSpec) {
-  // f[0,0] = pi/4 (a half angle): frame 1 is turned by -pi/2 about Y; f[0,1:3] = (1, 0) is a step along
-  // the frame-1 facing x axis, i.e. world (cos(pi/2), 0, sin(pi/2)) rotated by q^-1 -> (0, 0, 1).
+  // f[0,0] = pi/4 (a half angle): frame 1 is turned by -pi/2 about Y; f[0,1:3] = (1, 0) is a step
+  // along the frame-1 facing x axis, i.e. world (cos(pi/2), 0, sin(pi/2)) rotated by q^-1 -> (0, 0,
+  // 1).
   std::vector<double> f(2 * 263, 0.0);
   f[0] = M_PI / 4;
   f[1] = 1.0;
   f[263 + 4] = 1.0;  // joint 1 at ric (1, 0, 0) in frame 1
   std::vector<double> j(2 * 66);
   decode(f.data(), 2, 22, j.data());
-  // root of frame 1: step (1,0,0) rotated by -90 deg about Y: x' = cos(-90) x + sin(-90)... = (0, 0, 1)
+  // root of frame 1: step (1,0,0) rotated by -90 deg about Y: x' = cos(-90) x + sin(-90)... = (0,
+  // 0, 1)
   EXPECT_NEAR(j[66 + 0], 0.0, 1e-15);
   EXPECT_NEAR(j[66 + 2], 1.0, 1e-15);
   // joint 1 of frame 1: (1,0,0) rotated the same way, plus the root's x, z.
@@ -106,15 +110,17 @@ TEST(Decode, SingleFrame) {
 }
 
 TEST(Encode, DecodeOfEncodeGivesTheGlobalPositions) {
-  // Synthetic clips are on the target skeleton, on the floor and start at the origin: once turned to
-  // face +Z (their left and right bones differ in length, so they face +Z only nearly) the encoder's
-  // normalisation leaves them as they are, and decoding its features gives them back.
+  // Synthetic clips are on the target skeleton, on the floor and start at the origin: once turned
+  // to face +Z (their left and right bones differ in length, so they face +Z only nearly) the
+  // encoder's normalisation leaves them as they are, and decoding its features gives them back.
   for (const char* id : {"h3d_walk_and_turn", "h3d_squat", "h3d_wave_right_hand"}) {
     SCOPED_TRACE(id);
     std::size_t T = 0;
     std::vector<double> j = synth_clip(id, T);
-    double ax = j[3 * 2] - j[3 * 1] + j[3 * 17] - j[3 * 16], az = j[3 * 2 + 2] - j[3 * 1 + 2] + j[3 * 17 + 2] - j[3 * 16 + 2];
-    const double fx = az / std::hypot(ax, az), fz = -ax / std::hypot(ax, az);  // forward = Y x across
+    double ax = j[3 * 2] - j[3 * 1] + j[3 * 17] - j[3 * 16],
+           az = j[3 * 2 + 2] - j[3 * 1 + 2] + j[3 * 17 + 2] - j[3 * 16 + 2];
+    const double fx = az / std::hypot(ax, az),
+                 fz = -ax / std::hypot(ax, az);  // forward = Y x across
     j = transform(j, 1, std::atan2(-fx, fz), 0, 0, 0);
     const std::vector<double> f = encode(j, T, sk());
     ASSERT_EQ(f.size(), (T - 1) * 263);
@@ -132,15 +138,16 @@ TEST(Encode, InvariantToYawTranslationAndScale) {
   std::uniform_real_distribution<double> u(0, 1);
   for (int k = 0; k < 5; ++k) {
     const double s = 0.5 + 1.5 * u(rng), a = 2 * M_PI * u(rng);
-    const std::vector<double> jt = transform(j, s, a, 10 * u(rng) - 5, 3 * u(rng) - 1, 10 * u(rng) - 5);
+    const std::vector<double> jt =
+        transform(j, s, a, 10 * u(rng) - 5, 3 * u(rng) - 1, 10 * u(rng) - 5);
     const std::vector<double> f1 = encode(jt, T, sk());
     EXPECT_LT(max_abs_diff(f0.data(), f1.data(), f0.size()), 1e-8) << "scale " << s << " yaw " << a;
   }
 }
 
 TEST(Encode, ScaleAppliesToTheRootTrajectory) {
-  // Halving a clip halves its legs: the uniform skeleton restores the bones and scales the root path by
-  // 2, so root velocities are those of the original.
+  // Halving a clip halves its legs: the uniform skeleton restores the bones and scales the root
+  // path by 2, so root velocities are those of the original.
   std::size_t T = 0;
   const std::vector<double> j = synth_clip("h3d_walk_and_turn", T);
   const std::vector<double> f = encode(transform(j, 0.5, 0, 0, 0, 0), T, sk());
@@ -156,7 +163,8 @@ TEST(Encode, FootContactsUseTheThreshold) {
   const std::vector<double> j = synth_clip("h3d_raise_right_arm", T);
   const std::vector<double> f = encode(j, T, sk());
   for (std::size_t t = 0; t + 1 < T; ++t)
-    for (int c = 259; c < 263; ++c) EXPECT_EQ(f[t * 263 + c], 1.0) << "feet do not move in this clip";
+    for (int c = 259; c < 263; ++c)
+      EXPECT_EQ(f[t * 263 + c], 1.0) << "feet do not move in this clip";
   EncodeOptions never;
   never.feet_threshold = 0.0;
   const std::vector<double> g = encode(j, T, sk(), never);
@@ -180,12 +188,14 @@ TEST(Encode, RejectsDegenerateInput) {
   std::vector<double> j = synth_clip("h3d_squat", T);
   EXPECT_THROW(encode(std::vector<double>(j.begin(), j.begin() + 66), 1, sk()), Error);
   std::vector<double> zero_bone = j;
-  for (int c = 0; c < 3; ++c) zero_bone[5 * 66 + 3 * 4 + c] = zero_bone[5 * 66 + 3 * 1 + c];  // knee on hip
+  for (int c = 0; c < 3; ++c)
+    zero_bone[5 * 66 + 3 * 4 + c] = zero_bone[5 * 66 + 3 * 1 + c];  // knee on hip
   try {
     encode(zero_bone, T, sk());
     ADD_FAILURE() << "no error";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("zero-length bone left_hip -> left_knee in frame 5"), std::string::npos)
+    EXPECT_NE(std::string(e.what()).find("zero-length bone left_hip -> left_knee in frame 5"),
+              std::string::npos)
         << e.what();
   }
   std::vector<double> nan = j;
@@ -222,7 +232,7 @@ TEST(Smoothing, ColumnsAreIndependentAndConstantsStay) {
   gaussian_filter_time(x.data(), 50, 2, 2.5, scratch);
   for (int t = 0; t < 50; ++t) EXPECT_NEAR(x[2 * t], 3.0, 1e-12);
   EXPECT_NEAR(x[2 * 25 + 1], 25.0, 1e-9);  // a ramp is unchanged away from the edges
-  EXPECT_GT(x[1], 0.0);                     // and pulled inwards at them
+  EXPECT_GT(x[1], 0.0);                    // and pulled inwards at them
 }
 
 TEST(Mirror, IsAnInvolutionAndSwapsSides) {
@@ -230,7 +240,8 @@ TEST(Mirror, IsAnInvolutionAndSwapsSides) {
   const std::vector<double> j = synth_clip("h3d_raise_right_arm", T);
   std::vector<double> m = j;
   mirror_joints(m.data(), T, sk());
-  // Mid-clip, the mirrored body raises its LEFT wrist (20) to where the right one (21) was, x negated.
+  // Mid-clip, the mirrored body raises its LEFT wrist (20) to where the right one (21) was, x
+  // negated.
   const std::size_t t = T / 2;
   EXPECT_NEAR(m[t * 66 + 3 * 20 + 1], j[t * 66 + 3 * 21 + 1], 1e-15);
   EXPECT_NEAR(m[t * 66 + 3 * 20 + 0], -j[t * 66 + 3 * 21 + 0], 1e-15);
