@@ -1,4 +1,13 @@
-# The h3d program: a thin layer of subcommands over the libraries.
+# The h3d program: a thin layer of subcommands over the libraries. The core-only (sanitizer) build has
+# the commands of the core modules only.
 set(H3D_CLI_SOURCES main.cpp cmd_convert.cpp cmd_corpus.cpp cmd_synth.cpp)
+set(H3D_CLI_LIBS h3d::converters h3d::formats)
+if(TARGET h3d_mapper)
+  list(APPEND H3D_CLI_SOURCES cmd_spec.cpp cmd_map.cpp)
+  list(APPEND H3D_CLI_LIBS h3d::mapper)
+endif()
 add_executable(h3d ${H3D_CLI_SOURCES})
-target_link_libraries(h3d PRIVATE h3d::converters h3d::formats CLI11::CLI11 h3d_warnings)
+target_link_libraries(h3d PRIVATE ${H3D_CLI_LIBS} CLI11::CLI11 h3d_warnings)
+if(TARGET h3d_mapper)
+  target_compile_definitions(h3d PRIVATE H3D_WITH_MAPPER=1)
+endif()

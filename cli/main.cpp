@@ -28,6 +28,10 @@ int main(int argc, char** argv) {
   h3d::cli::add_convert(app, reg);
   h3d::cli::add_corpus(app, reg);
   h3d::cli::add_synth(app, reg);
+#ifdef H3D_WITH_MAPPER
+  h3d::cli::add_spec(app, reg);
+  h3d::cli::add_map(app, reg);
+#endif
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -6,6 +6,7 @@ PACKAGES=(
   cmake g++ make ccache pkg-config
   libeigen3-dev libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  liburdfdom-dev libassimp-dev libceres-dev libnlopt-cxx-dev libnlopt-dev
   python3 python3-numpy
   time
 )

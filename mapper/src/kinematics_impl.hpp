@@ -1,0 +1,112 @@
+#pragma once
+// Internal: definitions of the kinematics templates. Included by kinematics.cpp (double, float) and by
+// the translation units that instantiate them for ceres::Jet.
+
+#include <cmath>
+
+#include "mapper/kinematics.hpp"
+
+namespace h3d::mapper {
+
+namespace detail {
+// R(axis, a) by Rodrigues' formula, axis unit.
+template <class S>
+Mat3<S> axis_rotation(const Eigen::Vector3d& k, const S& a) {
+  using std::cos;
+  using std::sin;
+  const S c = cos(a), s = sin(a), t = S(1) - c;
+  const S x = static_cast<S>(k.x()), y = static_cast<S>(k.y()), z = static_cast<S>(k.z());
+  Mat3<S> R;
+  R << t * x * x + c, t * x * y - s * z, t * x * z + s * y,  //
+      t * x * y + s * z, t * y * y + c, t * y * z - s * x,   //
+      t * x * z - s * y, t * y * z + s * x, t * z * z + c;
+  return R;
+}
+}  // namespace detail
+
+template <class S>
+void forward_kinematics(const RobotModel& model, const S* q, FkData<S>& data) {
+  const auto& links = model.links();
+  const auto& joints = model.joints();
+  data.X_RL.resize(links.size());
+  data.X_BL.resize(links.size());
+  data.X_RL[static_cast<std::size_t>(model.root_link())] = Frame<S>{};
+  for (int ji : model.order()) {
+    const Joint& j = joints[static_cast<std::size_t>(ji)];
+    const Frame<S>& P = data.X_RL[static_cast<std::size_t>(j.parent)];
+    Frame<S>& C = data.X_RL[static_cast<std::size_t>(j.child)];
+    C.R = P.R * j.R_PJ.template cast<S>();
+    C.p = P.p + P.R * j.p_PJ.template cast<S>();
+    if (!j.moves()) continue;
+    const S value = j.value_dof >= 0 ? static_cast<S>(j.scale) * q[j.value_dof] + static_cast<S>(j.shift)
+                                      : static_cast<S>(j.shift);
+    if (j.type == Joint::Type::kPrismatic) {
+      C.p += C.R * (j.axis.template cast<S>() * value);
+    } else {
+      C.R = C.R * detail::axis_rotation(j.axis, value);
+    }
+  }
+  const Frame<S>& B = data.X_RL[static_cast<std::size_t>(model.base_link())];
+  const Mat3<S> Bt = B.R.transpose();
+  for (std::size_t i = 0; i < links.size(); ++i) {
+    data.X_BL[i].R = Bt * data.X_RL[i].R;
+    data.X_BL[i].p = Bt * (data.X_RL[i].p - B.p);
+  }
+}
+
+template <class S>
+void matrix_to_quaternion(const Mat3<S>& R, S* q) {
+  using std::sqrt;
+  const S tr = R(0, 0) + R(1, 1) + R(2, 2);
+  S w, x, y, z;
+  if (tr > S(0)) {
+    const S s = sqrt(tr + S(1)) * S(2);
+    w = S(0.25) * s;
+    x = (R(2, 1) - R(1, 2)) / s;
+    y = (R(0, 2) - R(2, 0)) / s;
+    z = (R(1, 0) - R(0, 1)) / s;
+  } else if (R(0, 0) > R(1, 1) && R(0, 0) > R(2, 2)) {
+    const S s = sqrt(S(1) + R(0, 0) - R(1, 1) - R(2, 2)) * S(2);
+    w = (R(2, 1) - R(1, 2)) / s;
+    x = S(0.25) * s;
+    y = (R(0, 1) + R(1, 0)) / s;
+    z = (R(0, 2) + R(2, 0)) / s;
+  } else if (R(1, 1) > R(2, 2)) {
+    const S s = sqrt(S(1) + R(1, 1) - R(0, 0) - R(2, 2)) * S(2);
+    w = (R(0, 2) - R(2, 0)) / s;
+    x = (R(0, 1) + R(1, 0)) / s;
+    y = S(0.25) * s;
+    z = (R(1, 2) + R(2, 1)) / s;
+  } else {
+    const S s = sqrt(S(1) + R(2, 2) - R(0, 0) - R(1, 1)) * S(2);
+    w = (R(1, 0) - R(0, 1)) / s;
+    x = (R(0, 2) + R(2, 0)) / s;
+    y = (R(1, 2) + R(2, 1)) / s;
+    z = S(0.25) * s;
+  }
+  if (w < S(0)) w = -w, x = -x, y = -y, z = -z;
+  q[0] = w, q[1] = x, q[2] = y, q[3] = z;
+}
+
+template <class S>
+void robot_spec(const RobotModel& model, const FkData<S>& data, S* spec) {
+  const JointMap& map = model.map();
+  const Vec3<S> origin = map.spec_origin.template cast<S>();
+  for (std::size_t k = 0; k < map.limbs.size(); ++k) {
+    const LimbFrame& limb = map.limbs[k];
+    const Frame<S>& X = data.X_BL[static_cast<std::size_t>(model.limb_links()[k])];
+    const Vec3<S> end = X.p + X.R * limb.offset.template cast<S>();
+    const Vec3<S> rel = (end - origin - limb.base.template cast<S>()) / static_cast<S>(limb.length);
+    S* o = spec + 7 * k;
+    o[0] = rel.x(), o[1] = rel.y(), o[2] = rel.z();
+    matrix_to_quaternion(X.R, o + 3);
+  }
+}
+
+template <class S>
+void robot_spec(const RobotModel& model, const S* q, FkData<S>& data, S* spec) {
+  forward_kinematics(model, q, data);
+  robot_spec(model, data, spec);
+}
+
+}  // namespace h3d::mapper
