@@ -1,4 +1,5 @@
-// Placeholder registration while this command is being written (issue 3); replaced by its implementation.
+// Placeholder registration while this command is being written (issue 3); replaced by its
+// implementation.
 #include "cli/commands.hpp"
 namespace h3d::cli {
 void add_spec(CLI::App&, Registry&) {}

@@ -115,6 +115,42 @@ struct Summary {
   static Summary merge(const std::vector<Summary>& parts);
 };
 
+/// @brief Options every batch command shares.
+struct RunOptions {
+  std::string output;  ///< output folder
+  int threads = 0;     ///< 0 = all cores
+  bool quiet = false;  ///< no progress display, failures listed at the end
+  bool skip_existing = false;
+  bool sync = false;          ///< fsync each output before renaming it into place
+  std::string shard;          ///< "K/N" or ""
+  std::string summary_path;   ///< write the JSON summary here ("" = none)
+  std::string command;        ///< recorded in the summary, e.g. "convert --to joints"
+  std::string label = "run";  ///< shown by the progress display
+};
+
+/// @brief What one job produces: a float32 array written to OUT/job.output_rel, optional extra
+/// files written beside it (OUT/job.output_rel + suffix), and warnings.
+struct Output {
+  std::vector<std::size_t> shape;
+  std::vector<float> data;
+  std::vector<std::pair<std::string, std::string>> extras;  ///< (suffix, bytes)
+  std::vector<std::string> warnings;
+  std::size_t frames() const { return shape.empty() ? 0 : shape[0]; }
+};
+
+/// @brief A job's work: read job.input, fill `out`; throw h3d::Error to fail the job (an error
+/// without a file name gets the input's). `worker` indexes per-thread state (0 <= worker <
+/// thread_count()).
+using WorkFn = std::function<void(const Job& job, int worker, Output& out)>;
+
+/// @brief Runs jobs in parallel with the shared behaviour of the batch commands: sharding, skipping
+/// existing outputs, atomic writes (no partial or temporary file is ever left), progress, every
+/// failure reported with its reason while the others go on, Ctrl-C finishing the files in flight,
+/// and the JSON summary. `after` runs once at the end on shard 0 (e.g. to copy corpus metadata).
+/// @throws h3d::Error for a malformed shard.
+Summary run(const RunOptions& opt, std::vector<Job> jobs, const WorkFn& work,
+            const std::function<void(Progress&)>& after = {});
+
 /// @brief "N ok, M failed, K skipped; F frames in S s" (one line, with its newline).
 std::string summary_line(const Summary& s);
 

@@ -1,8 +1,8 @@
 #pragma once
 /// @file
 /// @brief Forward kinematics and the robot side of the limb specification, templated on the scalar
-/// (double, float, ceres::Jet) so that one implementation serves evaluation, IK gradients and training.
-/// The model is const; each thread owns its FkData.
+/// (double, float, ceres::Jet) so that one implementation serves evaluation, IK gradients and
+/// training. The model is const; each thread owns its FkData.
 
 #include <Eigen/Core>
 #include <vector>
@@ -30,17 +30,17 @@ struct FkData {
   std::vector<Frame<S>> X_BL;  ///< every link's frame in the base link's frame (map().base_link)
 };
 
-/// @brief Frames of every link for the controlled joint angles q (model.dof() values, rad; mimic joints
-/// follow their masters, uncontrolled joints stay at 0).
+/// @brief Frames of every link for the controlled joint angles q (model.dof() values, rad; mimic
+/// joints follow their masters, uncontrolled joints stay at 0).
 template <class S>
 void forward_kinematics(const RobotModel& model, const S* q, FkData<S>& data);
 
 /// @brief Number of values of a limb specification: 4 limbs x (3 position + 4 quaternion).
 inline constexpr int kSpecSize = 28;
 
-/// @brief The robot's limb specification (pipeline.md section 2) from computed frames: for each limb of
-/// the joint map, [(end point - base) / length (in the spec frame), quaternion (w,x,y,z) of the limb
-/// link's orientation with w >= 0].
+/// @brief The robot's limb specification (pipeline.md section 2) from computed frames: for each
+/// limb of the joint map, [(end point - base) / length (in the spec frame), quaternion (w,x,y,z) of
+/// the limb link's orientation with w >= 0].
 template <class S>
 void robot_spec(const RobotModel& model, const FkData<S>& data, S* spec28);
 

@@ -1,8 +1,9 @@
 #pragma once
 /// @file
 /// @brief An immutable robot model loaded from URDF (urdfdom), with the small named description of
-/// which joints are controlled (the JointMap), and collision shapes (primitives, and meshes via assimp
-/// where a mesh file resolves). Kinematics (kinematics.hpp) runs on it through separate workspaces.
+/// which joints are controlled (the JointMap), and collision shapes (primitives, and meshes via
+/// assimp where a mesh file resolves). Kinematics (kinematics.hpp) runs on it through separate
+/// workspaces.
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
@@ -13,12 +14,12 @@ namespace h3d::mapper {
 
 /// @brief One limb of the limb specification (pipeline.md section 2), robot side.
 struct LimbFrame {
-  std::string name;            ///< left_arm, right_arm, left_leg, right_leg
-  std::string link;            ///< the link whose frame gives the limb's orientation
+  std::string name;                 ///< left_arm, right_arm, left_leg, right_leg
+  std::string link;                 ///< the link whose frame gives the limb's orientation
   Eigen::Vector3d offset{0, 0, 0};  ///< m, the end point in that link's frame
-  std::string urdf_link;       ///< for arms: the URDF's own hand frame (--hand-offset urdf), or ""
-  Eigen::Vector3d base{0, 0, 0};    ///< m, the limb's base point in the spec frame
-  double length = 1;           ///< m, normalisation length
+  std::string urdf_link;  ///< for arms: the URDF's own hand frame (--hand-offset urdf), or ""
+  Eigen::Vector3d base{0, 0, 0};  ///< m, the limb's base point in the spec frame
+  double length = 1;              ///< m, normalisation length
 };
 
 /// @brief What h3dkit needs to know of a robot besides its URDF.
@@ -34,7 +35,8 @@ struct JointMap {
   static JointMap load(const std::string& path);
   /// @brief The bundled NAO map (data/nao/joint_map.json, or $H3D_DATA/nao/joint_map.json).
   static const JointMap& nao();
-  /// @brief Arms use their URDF hand frames (urdf_link, no offset) instead of the seed's hand offset.
+  /// @brief Arms use their URDF hand frames (urdf_link, no offset) instead of the seed's hand
+  /// offset.
   JointMap with_urdf_hands() const;
 };
 
@@ -44,17 +46,17 @@ struct Shape {
   Kind kind = Kind::kSphere;
   Eigen::Vector3d size{0, 0, 0};  ///< sphere (r); cylinder (r, length), axis z; box (x, y, z); m
   Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();  ///< X_LS: shape frame in the link frame
-  std::string mesh;                                         ///< resolved mesh path (kMesh)
-  std::vector<Eigen::Vector3d> vertices;                    ///< mesh vertices, m, scaled, shape frame
+  std::string mesh;                                        ///< resolved mesh path (kMesh)
+  std::vector<Eigen::Vector3d> vertices;  ///< mesh vertices, m, scaled, shape frame
   std::vector<Eigen::Vector3i> triangles;
 };
 
 struct Link {
   std::string name;
-  int parent_joint = -1;  ///< -1 for the root
-  double mass = 0;        ///< kg
-  Eigen::Vector3d com{0, 0, 0};                          ///< m, link frame
-  Eigen::Matrix3d inertia = Eigen::Matrix3d::Zero();     ///< kg m^2, about the centre of mass
+  int parent_joint = -1;                              ///< -1 for the root
+  double mass = 0;                                    ///< kg
+  Eigen::Vector3d com{0, 0, 0};                       ///< m, link frame
+  Eigen::Matrix3d inertia = Eigen::Matrix3d::Zero();  ///< kg m^2, about the centre of mass
   std::vector<Shape> collision;
 };
 
@@ -62,14 +64,14 @@ struct Joint {
   enum class Type { kFixed, kRevolute, kContinuous, kPrismatic };
   std::string name;
   Type type = Type::kFixed;
-  int parent = -1, child = -1;  ///< link indices
-  Eigen::Matrix3d R_PJ = Eigen::Matrix3d::Identity();  ///< origin rotation, parent link frame
-  Eigen::Vector3d p_PJ{0, 0, 0};                        ///< m, origin translation
-  Eigen::Vector3d axis{0, 0, 1};                        ///< unit, joint frame
+  int parent = -1, child = -1;                            ///< link indices
+  Eigen::Matrix3d R_PJ = Eigen::Matrix3d::Identity();     ///< origin rotation, parent link frame
+  Eigen::Vector3d p_PJ{0, 0, 0};                          ///< m, origin translation
+  Eigen::Vector3d axis{0, 0, 1};                          ///< unit, joint frame
   double lower = 0, upper = 0, velocity = 0, effort = 0;  ///< rad (m), rad/s, N m
-  int mimic = -1;          ///< joint index this one copies, or -1
+  int mimic = -1;                                         ///< joint index this one copies, or -1
   double multiplier = 1, offset = 0;
-  int dof = -1;            ///< index in the controlled vector, or -1
+  int dof = -1;  ///< index in the controlled vector, or -1
   /// The joint's value as a function of the controlled vector: scale * q[value_dof] + shift
   /// (value_dof = -1: the constant shift). Mimic chains are resolved here, once, at loading.
   int value_dof = -1;
@@ -89,9 +91,10 @@ class RobotModel {
   /// @brief Loads a URDF file. Every controlled joint of `map` must exist and move; the coupling of
   /// mimic joints is kept (RHipYawPitch copies LHipYawPitch) and enforced only here.
   /// @throws h3d::Error naming the file: unreadable, not URDF, a joint of the map missing, ...
-  static RobotModel from_urdf_file(const std::string& path, const JointMap& map, const LoadOptions& opt = {});
-  static RobotModel from_urdf_string(const std::string& xml, const std::string& name, const JointMap& map,
-                                     const LoadOptions& opt = {});
+  static RobotModel from_urdf_file(const std::string& path, const JointMap& map,
+                                   const LoadOptions& opt = {});
+  static RobotModel from_urdf_string(const std::string& xml, const std::string& name,
+                                     const JointMap& map, const LoadOptions& opt = {});
   /// @brief data/nao/nao.urdf with JointMap::nao().
   static const RobotModel& nao();
 

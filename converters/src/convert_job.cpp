@@ -192,78 +192,37 @@ batch::Summary run_convert(const ConvertJob& job) {
 }
 
 batch::Summary run_convert(const ConvertJob& job, ConvertPlan plan) {
-  const auto t0 = std::chrono::steady_clock::now();
-  const std::vector<std::string>& roots = plan.roots;
-  std::vector<batch::Job> jobs = std::move(plan.jobs);
-  int shard_k = 0, shard_n = 1;
-  if (!job.shard.empty()) {
-    std::tie(shard_k, shard_n) = batch::parse_shard(job.shard);
-    jobs = batch::shard(jobs, shard_k, shard_n);
-  }
-  batch::Summary summary;
-  summary.command =
+  batch::RunOptions ro;
+  ro.output = job.output;
+  ro.threads = job.threads;
+  ro.quiet = job.quiet;
+  ro.skip_existing = job.skip_existing;
+  ro.sync = job.sync;
+  ro.shard = job.shard;
+  ro.summary_path = job.summary_path;
+  ro.label = "convert";
+  ro.command =
       job.command_line.empty()
           ? std::string("convert --to ") + (job.clip.to == Target::kJoints ? "joints" : "features")
           : job.command_line;
-  summary.shard = job.shard;
-  summary.results.resize(jobs.size());
-  const int threads = batch::thread_count(job.threads);
-  std::vector<ClipWorkspace> ws(static_cast<std::size_t>(threads));
-  std::vector<ClipOutput> outs(static_cast<std::size_t>(threads));
-  batch::Progress progress(jobs.size(), "convert", job.quiet);
-  const std::atomic<bool>& stop = batch::interrupt_flag();
-
-  batch::parallel_for(
-      jobs.size(), threads,
-      [&](std::size_t i, int w) {
-        batch::Result& r = summary.results[i];
-        r.input = jobs[i].input;
-        const std::string out_path = (fs::path(job.output) / jobs[i].output_rel).string();
-        if (job.skip_existing && files::exists(out_path)) {
-          r.status = batch::Result::Status::kSkipped;
-          r.output = out_path;
-          progress.tick(true, 0);
-          return;
-        }
+  std::vector<ClipWorkspace> ws(static_cast<std::size_t>(batch::thread_count(job.threads)));
+  std::vector<ClipOutput> clips(ws.size());
+  const std::vector<std::string> roots = plan.roots;
+  return batch::run(
+      ro, std::move(plan.jobs),
+      [&](const batch::Job& j, int w, batch::Output& out) {
         ClipWorkspace& cw = ws[static_cast<std::size_t>(w)];
-        ClipOutput& co = outs[static_cast<std::size_t>(w)];
-        try {
-          npy::load(r.input, cw.input, cw.file);
-          try {
-            convert_clip(job.clip, cw, co);
-          } catch (const Error& e) {
-            throw Error(r.input, e.what());
-          }
-          npy::save(out_path, co.shape, co.data.data());
-          r.status = batch::Result::Status::kOk;
-          r.output = out_path;
-          r.frames = co.frames();
-          r.warnings = co.warnings;
-          for (const auto& wmsg : co.warnings)
-            progress.message("warning: " + r.input + ": " + wmsg);
-          progress.tick(true, r.frames);
-        } catch (const Error& e) {
-          r.status = batch::Result::Status::kFailed;
-          r.error = e.what();
-          if (!job.quiet) progress.message("failed: " + r.error);
-          progress.tick(false, 0);
-        } catch (const std::bad_alloc&) {
-          r.status = batch::Result::Status::kFailed;
-          r.error = r.input + ": out of memory while converting";
-          if (!job.quiet) progress.message("failed: " + r.error);
-          progress.tick(false, 0);
-        }
+        ClipOutput& co = clips[static_cast<std::size_t>(w)];
+        npy::load(j.input, cw.input, cw.file);
+        convert_clip(job.clip, cw, co);
+        out.shape = co.shape;
+        out.data.swap(co.data);
+        out.warnings = co.warnings;
       },
-      &stop);
-  for (std::size_t i = 0; i < jobs.size(); ++i)
-    if (summary.results[i].input.empty()) summary.results[i].input = jobs[i].input;  // not run
-  if (shard_k == 0)
-    for (const std::string& root : roots)
-      copy_metadata(root, job.output, job.clip.mirror, progress);
-  progress.finish();
-  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  if (!job.summary_path.empty()) files::write_atomic(job.summary_path, summary.to_json());
-  return summary;
+      [&](batch::Progress& progress) {
+        for (const std::string& root : roots)
+          copy_metadata(root, job.output, job.clip.mirror, progress);
+      });
 }
 
 }  // namespace h3d::converters

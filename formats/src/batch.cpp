@@ -13,6 +13,7 @@
 
 #include "formats/error.hpp"
 #include "formats/files.hpp"
+#include "formats/npy.hpp"
 
 namespace fs = std::filesystem;
 
@@ -241,6 +242,82 @@ void Progress::draw(bool force) {
                label_.c_str(), done_, total_, total_ ? static_cast<int>(100 * done_ / total_) : 100,
                failed_, rate, elapsed);
   std::fflush(stderr);
+}
+
+// --- The runner: what every batch command shares
+// -------------------------------------------------------
+
+Summary run(const RunOptions& opt, std::vector<Job> jobs, const WorkFn& work,
+            const std::function<void(Progress&)>& after) {
+  const auto t0 = std::chrono::steady_clock::now();
+  int shard_k = 0, shard_n = 1;
+  if (!opt.shard.empty()) {
+    std::tie(shard_k, shard_n) = parse_shard(opt.shard);
+    jobs = shard(jobs, shard_k, shard_n);
+  }
+  Summary summary;
+  summary.command = opt.command;
+  summary.shard = opt.shard;
+  summary.results.resize(jobs.size());
+  const int threads = thread_count(opt.threads);
+  std::vector<Output> outs(static_cast<std::size_t>(threads));
+  Progress progress(jobs.size(), opt.label, opt.quiet);
+  const std::atomic<bool>& stop = interrupt_flag();
+  auto fail = [&](Result& r, const std::string& why) {
+    r.status = Result::Status::kFailed;
+    r.error = why;
+    if (!opt.quiet) progress.message("failed: " + r.error);
+    progress.tick(false, 0);
+  };
+  parallel_for(
+      jobs.size(), threads,
+      [&](std::size_t i, int w) {
+        Result& r = summary.results[i];
+        r.input = jobs[i].input;
+        const std::string out_path = (fs::path(opt.output) / jobs[i].output_rel).string();
+        if (opt.skip_existing && files::exists(out_path)) {
+          r.status = Result::Status::kSkipped;
+          r.output = out_path;
+          progress.tick(true, 0);
+          return;
+        }
+        Output& out = outs[static_cast<std::size_t>(w)];
+        out.extras.clear();
+        out.warnings.clear();
+        try {
+          try {
+            work(jobs[i], w, out);
+          } catch (const Error& e) {
+            if (e.file().empty()) throw Error(r.input, e.what());
+            throw;
+          }
+          // Extras first: the main output appears last, so its presence means the job is complete.
+          for (const auto& [suffix, extra] : out.extras)
+            files::write_atomic(out_path + suffix, extra, opt.sync);
+          thread_local std::string image;
+          npy::encode(out.shape, out.data.data(), image);
+          files::write_atomic(out_path, image, opt.sync);
+          r.status = Result::Status::kOk;
+          r.output = out_path;
+          r.frames = out.frames();
+          r.warnings = out.warnings;
+          for (const auto& wmsg : out.warnings)
+            progress.message("warning: " + r.input + ": " + wmsg);
+          progress.tick(true, r.frames);
+        } catch (const Error& e) {
+          fail(r, e.what());
+        } catch (const std::bad_alloc&) {
+          fail(r, r.input + ": out of memory");
+        }
+      },
+      &stop);
+  for (std::size_t i = 0; i < jobs.size(); ++i)
+    if (summary.results[i].input.empty()) summary.results[i].input = jobs[i].input;  // not run
+  if (shard_k == 0 && after) after(progress);
+  progress.finish();
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (!opt.summary_path.empty()) files::write_atomic(opt.summary_path, summary.to_json());
+  return summary;
 }
 
 // --- Summary

@@ -1,4 +1,5 @@
-// Instantiates the kinematics for double and float (ceres::Jet is instantiated where Ceres is used).
+// Instantiates the kinematics for double and float (ceres::Jet is instantiated where Ceres is
+// used).
 #include "mapper/src/kinematics_impl.hpp"
 
 namespace h3d::mapper {

@@ -1,6 +1,6 @@
 #pragma once
-// Internal: definitions of the kinematics templates. Included by kinematics.cpp (double, float) and by
-// the translation units that instantiate them for ceres::Jet.
+// Internal: definitions of the kinematics templates. Included by kinematics.cpp (double, float) and
+// by the translation units that instantiate them for ceres::Jet.
 
 #include <cmath>
 
@@ -38,8 +38,9 @@ void forward_kinematics(const RobotModel& model, const S* q, FkData<S>& data) {
     C.R = P.R * j.R_PJ.template cast<S>();
     C.p = P.p + P.R * j.p_PJ.template cast<S>();
     if (!j.moves()) continue;
-    const S value = j.value_dof >= 0 ? static_cast<S>(j.scale) * q[j.value_dof] + static_cast<S>(j.shift)
-                                      : static_cast<S>(j.shift);
+    const S value = j.value_dof >= 0
+                        ? static_cast<S>(j.scale) * q[j.value_dof] + static_cast<S>(j.shift)
+                        : static_cast<S>(j.shift);
     if (j.type == Joint::Type::kPrismatic) {
       C.p += C.R * (j.axis.template cast<S>() * value);
     } else {

@@ -7,12 +7,12 @@
 #include <filesystem>
 #include <map>
 
-#include <assimp/Importer.hpp>
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
 #include <console_bridge/console.h>
-#include <nlohmann/json.hpp>
 #include <urdf_parser/urdf_parser.h>
+#include <assimp/Importer.hpp>
+#include <nlohmann/json.hpp>
 
 #include "formats/error.hpp"
 #include "formats/files.hpp"
@@ -36,14 +36,17 @@ Eigen::Vector3d vec3(const nlohmann::json& j, const std::string& file, const std
   return {j[0].get<double>(), j[1].get<double>(), j[2].get<double>()};
 }
 
-Eigen::Vector3d v(const urdf::Vector3& u) { return {u.x, u.y, u.z}; }
+Eigen::Vector3d v(const urdf::Vector3& u) {
+  return {u.x, u.y, u.z};
+}
 
 Eigen::Matrix3d rot(const urdf::Rotation& r) {
   return Eigen::Quaterniond(r.w, r.x, r.y, r.z).normalized().toRotationMatrix();
 }
 
 // Resolves a URDF mesh reference: file://, package://NAME/..., absolute or relative to the URDF.
-std::string resolve_mesh(const std::string& ref, const std::string& urdf_dir, const LoadOptions& opt) {
+std::string resolve_mesh(const std::string& ref, const std::string& urdf_dir,
+                         const LoadOptions& opt) {
   std::vector<fs::path> candidates;
   std::string rest = ref;
   if (rest.rfind("file://", 0) == 0) {
@@ -51,7 +54,8 @@ std::string resolve_mesh(const std::string& ref, const std::string& urdf_dir, co
   } else if (rest.rfind("package://", 0) == 0) {
     rest = rest.substr(10);  // NAME/sub/path
     const auto slash = rest.find('/');
-    const std::string pkg = rest.substr(0, slash), sub = slash == std::string::npos ? "" : rest.substr(slash + 1);
+    const std::string pkg = rest.substr(0, slash),
+                      sub = slash == std::string::npos ? "" : rest.substr(slash + 1);
     for (const auto& base : opt.package_paths) {
       candidates.push_back(fs::path(base) / pkg / sub);
       candidates.push_back(fs::path(base) / sub);
@@ -71,13 +75,15 @@ std::string resolve_mesh(const std::string& ref, const std::string& urdf_dir, co
 
 bool load_mesh(const std::string& path, const Eigen::Vector3d& scale, Shape& s, std::string& why) {
   Assimp::Importer imp;
-  const aiScene* scene = imp.ReadFile(path, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices);
+  const aiScene* scene =
+      imp.ReadFile(path, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices);
   if (!scene || !scene->mRootNode) {
     why = imp.GetErrorString();
     return false;
   }
   // Flatten the node hierarchy with its transforms.
-  std::vector<std::pair<const aiNode*, aiMatrix4x4>> stack{{scene->mRootNode, scene->mRootNode->mTransformation}};
+  std::vector<std::pair<const aiNode*, aiMatrix4x4>> stack{
+      {scene->mRootNode, scene->mRootNode->mTransformation}};
   while (!stack.empty()) {
     auto [node, X] = stack.back();
     stack.pop_back();
@@ -91,7 +97,8 @@ bool load_mesh(const std::string& path, const Eigen::Vector3d& scale, Shape& s, 
       for (unsigned f = 0; f < mesh->mNumFaces; ++f) {
         const aiFace& face = mesh->mFaces[f];
         if (face.mNumIndices == 3)
-          s.triangles.emplace_back(base + static_cast<int>(face.mIndices[0]), base + static_cast<int>(face.mIndices[1]),
+          s.triangles.emplace_back(base + static_cast<int>(face.mIndices[0]),
+                                   base + static_cast<int>(face.mIndices[1]),
                                    base + static_cast<int>(face.mIndices[2]));
       }
     }
@@ -107,7 +114,8 @@ bool load_mesh(const std::string& path, const Eigen::Vector3d& scale, Shape& s, 
 
 }  // namespace
 
-// --- JointMap -------------------------------------------------------------------------------------------
+// --- JointMap
+// -------------------------------------------------------------------------------------------
 
 JointMap JointMap::load(const std::string& path) {
   JointMap m;
@@ -136,7 +144,8 @@ JointMap JointMap::load(const std::string& path) {
     if (j.contains("default_pose")) {
       for (const auto& [name, val] : j["default_pose"].items()) {
         const auto it = std::find(m.joints.begin(), m.joints.end(), name);
-        if (it == m.joints.end()) throw Error(path, "default_pose names '" + name + "', not a controlled joint");
+        if (it == m.joints.end())
+          throw Error(path, "default_pose names '" + name + "', not a controlled joint");
         m.default_pose[static_cast<std::size_t>(it - m.joints.begin())] = val.get<double>();
       }
     }
@@ -161,7 +170,8 @@ JointMap JointMap::with_urdf_hands() const {
   return m;
 }
 
-// --- RobotModel -----------------------------------------------------------------------------------------
+// --- RobotModel
+// -----------------------------------------------------------------------------------------
 
 int RobotModel::find_link(const std::string& name) const {
   for (std::size_t i = 0; i < links_.size(); ++i)
@@ -176,25 +186,30 @@ int RobotModel::find_joint(const std::string& name) const {
 }
 
 void RobotModel::clamp(double* q) const {
-  for (std::size_t i = 0; i < dof(); ++i) q[i] = std::clamp(q[i], lower_[static_cast<long>(i)], upper_[static_cast<long>(i)]);
+  for (std::size_t i = 0; i < dof(); ++i)
+    q[i] = std::clamp(q[i], lower_[static_cast<long>(i)], upper_[static_cast<long>(i)]);
 }
 
-RobotModel RobotModel::from_urdf_file(const std::string& path, const JointMap& map, const LoadOptions& opt) {
+RobotModel RobotModel::from_urdf_file(const std::string& path, const JointMap& map,
+                                      const LoadOptions& opt) {
   RobotModel m = from_urdf_string(files::read_text(path), path, map, opt);
   return m;
 }
 
-RobotModel RobotModel::from_urdf_string(const std::string& xml, const std::string& name, const JointMap& map,
-                                        const LoadOptions& opt) {
-  console_bridge::setLogLevel(console_bridge::CONSOLE_BRIDGE_LOG_NONE);  // we word the errors ourselves
+RobotModel RobotModel::from_urdf_string(const std::string& xml, const std::string& name,
+                                        const JointMap& map, const LoadOptions& opt) {
+  console_bridge::setLogLevel(
+      console_bridge::CONSOLE_BRIDGE_LOG_NONE);  // we word the errors ourselves
   const urdf::ModelInterfaceSharedPtr u = urdf::parseURDF(xml);
   if (!u || !u->getRoot())
-    throw Error(name, "is not a URDF that can be read (malformed XML, a joint naming a missing link, or "
-                      "several roots)");
+    throw Error(name,
+                "is not a URDF that can be read (malformed XML, a joint naming a missing link, or "
+                "several roots)");
   RobotModel m;
   m.source_ = name;
   m.map_ = map;
-  const std::string urdf_dir = fs::path(name).has_parent_path() ? fs::path(name).parent_path().string() : ".";
+  const std::string urdf_dir =
+      fs::path(name).has_parent_path() ? fs::path(name).parent_path().string() : ".";
 
   // Links in breadth-first order from the root; children sorted by joint name for a stable order.
   std::map<std::string, int> link_index;
@@ -241,7 +256,8 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const std::strin
           s.mesh = resolve_mesh(me.filename, urdf_dir, opt);
           std::string why = "the file does not resolve";
           if (s.mesh.empty() || !load_mesh(s.mesh, v(me.scale), s, why)) {
-            m.warnings_.push_back("link " + l->name + ": collision mesh " + me.filename + " skipped: " + why);
+            m.warnings_.push_back("link " + l->name + ": collision mesh " + me.filename +
+                                  " skipped: " + why);
             continue;
           }
           break;
@@ -252,7 +268,8 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const std::strin
     link_index[l->name] = static_cast<int>(m.links_.size());
     m.links_.push_back(std::move(link));
     std::vector<urdf::JointSharedPtr> kids(l->child_joints.begin(), l->child_joints.end());
-    std::sort(kids.begin(), kids.end(), [](const auto& a, const auto& b) { return a->name < b->name; });
+    std::sort(kids.begin(), kids.end(),
+              [](const auto& a, const auto& b) { return a->name < b->name; });
     for (const auto& j : kids) {
       ujoints.push_back(j);
       queue.push_back(u->getLink(j->child_link_name));
@@ -265,13 +282,22 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const std::strin
     Joint j;
     j.name = uj->name;
     switch (uj->type) {
-      case urdf::Joint::REVOLUTE: j.type = Joint::Type::kRevolute; break;
-      case urdf::Joint::CONTINUOUS: j.type = Joint::Type::kContinuous; break;
-      case urdf::Joint::PRISMATIC: j.type = Joint::Type::kPrismatic; break;
-      case urdf::Joint::FIXED: j.type = Joint::Type::kFixed; break;
+      case urdf::Joint::REVOLUTE:
+        j.type = Joint::Type::kRevolute;
+        break;
+      case urdf::Joint::CONTINUOUS:
+        j.type = Joint::Type::kContinuous;
+        break;
+      case urdf::Joint::PRISMATIC:
+        j.type = Joint::Type::kPrismatic;
+        break;
+      case urdf::Joint::FIXED:
+        j.type = Joint::Type::kFixed;
+        break;
       default:
-        throw Error(name, "joint " + uj->name + " is floating or planar; only fixed, revolute, continuous "
-                          "and prismatic joints are supported");
+        throw Error(name, "joint " + uj->name +
+                              " is floating or planar; only fixed, revolute, continuous "
+                              "and prismatic joints are supported");
     }
     j.parent = link_index.at(uj->parent_link_name);
     j.child = link_index.at(uj->child_link_name);
@@ -306,7 +332,8 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const std::strin
     m.joints_[k].multiplier = mim->multiplier;
     m.joints_[k].offset = mim->offset;
   }
-  for (std::size_t k = 0; k < m.joints_.size(); ++k) m.order_.push_back(static_cast<int>(k));  // BFS order
+  for (std::size_t k = 0; k < m.joints_.size(); ++k)
+    m.order_.push_back(static_cast<int>(k));  // BFS order
 
   // The controlled joints.
   const std::size_t n = map.joints.size();
@@ -316,12 +343,14 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const std::strin
   m.default_.resize(static_cast<long>(n));
   for (std::size_t i = 0; i < n; ++i) {
     const auto it = joint_index.find(map.joints[i]);
-    if (it == joint_index.end()) throw Error(name, "has no joint " + map.joints[i] + " (named by the joint map)");
+    if (it == joint_index.end())
+      throw Error(name, "has no joint " + map.joints[i] + " (named by the joint map)");
     Joint& j = m.joints_[static_cast<std::size_t>(it->second)];
     if (!j.moves()) throw Error(name, "joint " + j.name + " of the joint map is fixed");
     if (j.mimic >= 0) throw Error(name, "joint " + j.name + " of the joint map is a mimic joint");
     if (j.dof >= 0) throw Error(name, "the joint map names " + j.name + " twice");
-    if (!(j.lower <= j.upper)) throw Error(name, "joint " + j.name + " has lower limit above upper limit");
+    if (!(j.lower <= j.upper))
+      throw Error(name, "joint " + j.name + " has lower limit above upper limit");
     j.dof = static_cast<int>(i);
     m.dof_joint_.push_back(it->second);
     m.lower_[static_cast<long>(i)] = j.lower;
@@ -337,7 +366,8 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const std::strin
       shift += scale * m.joints_[cur].offset;
       scale *= m.joints_[cur].multiplier;
       cur = static_cast<std::size_t>(m.joints_[cur].mimic);
-      if (++steps > m.joints_.size()) throw Error(name, "joint " + m.joints_[k].name + " is in a mimic cycle");
+      if (++steps > m.joints_.size())
+        throw Error(name, "joint " + m.joints_[k].name + " is in a mimic cycle");
     }
     Joint& j = m.joints_[k];
     j.value_dof = m.joints_[cur].dof;
@@ -345,17 +375,20 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const std::strin
     j.shift = shift;
   }
   m.base_ = m.find_link(map.base_link);
-  if (m.base_ < 0) throw Error(name, "has no link " + map.base_link + " (the joint map's base link)");
+  if (m.base_ < 0)
+    throw Error(name, "has no link " + map.base_link + " (the joint map's base link)");
   for (const auto& l : map.limbs) {
     const int li = m.find_link(l.link);
-    if (li < 0) throw Error(name, "has no link " + l.link + " (frame of " + l.name + " in the joint map)");
+    if (li < 0)
+      throw Error(name, "has no link " + l.link + " (frame of " + l.name + " in the joint map)");
     m.limb_links_.push_back(li);
   }
   return m;
 }
 
 const RobotModel& RobotModel::nao() {
-  static const RobotModel m = from_urdf_file((fs::path(data_dir()) / "nao" / "nao.urdf").string(), JointMap::nao());
+  static const RobotModel m =
+      from_urdf_file((fs::path(data_dir()) / "nao" / "nao.urdf").string(), JointMap::nao());
   return m;
 }
 
