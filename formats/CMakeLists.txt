@@ -4,7 +4,9 @@ add_library(h3d_formats
   src/corpus.cpp
   src/files.cpp
   src/batch.cpp
+  src/npz.cpp
 )
 add_library(h3d::formats ALIAS h3d_formats)
 target_include_directories(h3d_formats PUBLIC ${H3D_ROOT})
-target_link_libraries(h3d_formats PUBLIC Threads::Threads PRIVATE h3d_warnings nlohmann_json::nlohmann_json)
+find_package(ZLIB REQUIRED)
+target_link_libraries(h3d_formats PUBLIC Threads::Threads PRIVATE h3d_warnings nlohmann_json::nlohmann_json ZLIB::ZLIB)

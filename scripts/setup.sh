@@ -4,7 +4,7 @@ set -euo pipefail
 
 PACKAGES=(
   cmake g++ make ccache pkg-config
-  libeigen3-dev libcli11-dev nlohmann-json3-dev
+  libeigen3-dev libcli11-dev nlohmann-json3-dev zlib1g-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   liburdfdom-dev libassimp-dev libceres-dev libnlopt-cxx-dev libnlopt-dev
   python3 python3-numpy

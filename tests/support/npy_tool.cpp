@@ -9,6 +9,7 @@
 
 #include "formats/error.hpp"
 #include "formats/npy.hpp"
+#include "formats/npz.hpp"
 
 namespace {
 template <class T>
@@ -24,6 +25,21 @@ int main(int argc, char** argv) {
       const h3d::npy::Header h = h3d::npy::load_header(argv[2]);
       std::printf("%d.%d %s %s %s\n", h.major, h.minor, h.dtype.str().c_str(),
                   h.fortran_order ? "F" : "C", h3d::npy::shape_str(h.shape).c_str());
+      return 0;
+    }
+    if (argc == 4 && std::strcmp(argv[1], "--npz") == 0) {  // every entry as float64 (int64 for ints)
+      const h3d::npz::Archive a = h3d::npz::Archive::load(argv[2]);
+      h3d::npz::Writer w;
+      for (const std::string& n : a.names()) {
+        try {
+          const auto f = a.get<double>(n);
+          w.add(n, f.shape, f.data.data());
+        } catch (const h3d::Error&) {
+          const auto i = a.get<std::int64_t>(n);
+          w.add(n, i.shape, i.data.data());
+        }
+      }
+      w.save(argv[3]);
       return 0;
     }
     if (argc != 4) {
