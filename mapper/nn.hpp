@@ -55,6 +55,13 @@ struct MlpSpec {
   bool IsValid(std::string* why) const;
 };
 
+/// @brief A named tensor of a model file (values in row-major order).
+struct Tensor {
+  std::string name;
+  std::vector<std::size_t> shape;
+  std::vector<double> data;
+};
+
 /// @brief The multilayer perceptron, its parameters, and the caches of one forward pass for
 /// backward().
 template <class S>
@@ -82,11 +89,6 @@ class Mlp {
   /// @brief Named tensors as PyTorch's state_dict of nn.Sequential names them: "network.K.weight",
   /// ".bias", ".running_mean", ".running_var" (K the module index: Linear, BatchNorm, activation,
   /// ...).
-  struct Tensor {
-    std::string name;
-    std::vector<std::size_t> shape;
-    std::vector<double> data;
-  };
   std::vector<Tensor> state() const;
   /// @brief Loads tensors by name (all of state()'s names must be present, shapes equal).
   /// @throws h3d::Error naming the missing or mismatched tensor.

@@ -228,7 +228,7 @@ std::vector<double> flat(const M& m) {  // row-major, as numpy/PyTorch store the
 }  // namespace
 
 template <class S>
-std::vector<typename Mlp<S>::Tensor> Mlp<S>::state() const {
+std::vector<Tensor> Mlp<S>::state() const {
   std::vector<Tensor> t;
   int k = 0;
   for (const Layer& l : layers) {
