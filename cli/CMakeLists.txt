@@ -1,6 +1,6 @@
 # The h3d program: a thin layer of subcommands over the libraries. The core-only (sanitizer) build has
 # the commands of the core modules only.
-set(H3D_CLI_SOURCES main.cpp cmd_convert.cpp cmd_corpus.cpp cmd_synth.cpp)
+set(H3D_CLI_SOURCES main.cpp cmd_convert.cpp cmd_corpus.cpp cmd_synth.cpp cmd_bvh.cpp)
 set(H3D_CLI_LIBS h3d::converters h3d::formats)
 if(TARGET h3d_mapper)
   list(APPEND H3D_CLI_SOURCES cmd_spec.cpp cmd_map.cpp)

@@ -19,6 +19,7 @@ using Registry = std::vector<Command>;
 void add_convert(CLI::App& app, Registry& reg);
 void add_corpus(CLI::App& app, Registry& reg);
 void add_synth(CLI::App& app, Registry& reg);
+void add_bvh(CLI::App& app, Registry& reg);  // h3d bvh import|export (cmd_bvh.cpp)
 #ifdef H3D_WITH_MAPPER
 void add_spec(CLI::App& app, Registry& reg);  // h3d spec, h3d fk (cmd_spec.cpp)
 void add_map(CLI::App& app, Registry& reg);   // h3d map (cmd_map.cpp)

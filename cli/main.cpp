@@ -28,6 +28,7 @@ int main(int argc, char** argv) {
   h3d::cli::add_convert(app, reg);
   h3d::cli::add_corpus(app, reg);
   h3d::cli::add_synth(app, reg);
+  h3d::cli::add_bvh(app, reg);
 #ifdef H3D_WITH_MAPPER
   h3d::cli::add_spec(app, reg);
   h3d::cli::add_map(app, reg);
