@@ -11,6 +11,11 @@ import sys
 
 MM = 1e-3
 S = 1.0 / math.sqrt(2.0)
+# The sole frame below the ankle. nao.md's table gives FootHeight 45.19 mm (and the seed's leg length
+# 248.09 = 100 + 102.9 + 45.19 mm stays the normalisation constant), but the V5 URDF that nao.md names as
+# its source, and which the mapping is measured against, puts l_sole/r_sole 45.11 mm below the ankle:
+# the URDF is the geometry to trust (nao.md says so of the hand frame), so the model follows it.
+FOOT = 0.04511
 
 # ---- solids: (kind, params, centre) in mm; inertia of a solid of mass m about its own centre ----------
 
@@ -72,7 +77,7 @@ COLLISION = {
     "RThigh": [cylinder(45, 132.7, (0, 0, -50)), sphere(50, (0, 0, 0))],
     "LTibia": [cylinder(47, 140.4, (0, 0, -50))], "RTibia": [cylinder(47, 140.4, (0, 0, -50))],
     "LAnklePitch": [sphere(50)], "RAnklePitch": [sphere(50)],
-    "l_ankle": [box(160, 90, 35, (20, 0, -45.19 + 17.5))], "r_ankle": [box(160, 90, 35, (20, 0, -45.19 + 17.5))],
+    "l_ankle": [box(160, 90, 35, (20, 0, -FOOT / MM + 17.5))], "r_ankle": [box(160, 90, 35, (20, 0, -FOOT / MM + 17.5))],
     "LForeArm": [cylinder(36, 174.3, (87.15, 0, 0), "x"), sphere(40, (116, 0, 0))],
     "RForeArm": [cylinder(36, 174.3, (87.15, 0, 0), "x"), sphere(40, (116, 0, 0))],
 }
@@ -85,7 +90,7 @@ MASS_SOLIDS = {
     "LForeArm": [box(55, 47, 47, (27.5, 0, 0))], "RForeArm": [box(55, 47, 47, (27.5, 0, 0))],
     "l_wrist": [box(80, 50, 50, (40, 0, 0))], "r_wrist": [box(80, 50, 50, (40, 0, 0))],
     "LHip": [sphere(55)], "RHip": [sphere(55)],
-    "l_ankle": [box(160, 90, 35, (20, 0, -45.19 + 17.5))], "r_ankle": [box(160, 90, 35, (20, 0, -45.19 + 17.5))],
+    "l_ankle": [box(160, 90, 35, (20, 0, -FOOT / MM + 17.5))], "r_ankle": [box(160, 90, 35, (20, 0, -FOOT / MM + 17.5))],
 }
 MASS = {
     "torso": 1.04956, "Neck": 0.07842, "Head": 0.60533,
@@ -119,14 +124,14 @@ L = [
     ("LKneePitch", "revolute", "LThigh", "LTibia", (0, 0, -0.100), (0, 1, 0), -0.0923279, 2.11255, 6.40239, 3.023),
     ("LAnklePitch", "revolute", "LTibia", "LAnklePitch", (0, 0, -0.1029), (0, 1, 0), -1.18944, 0.922581, 6.40239, 3.023),
     ("LAnkleRoll", "revolute", "LAnklePitch", "l_ankle", (0, 0, 0), (1, 0, 0), -0.397761, 0.768992, 4.16174, 3.348),
-    ("l_sole_fixedjoint", "fixed", "l_ankle", "l_sole", (0, 0, -0.04519), None, 0, 0, 0, 0),
+    ("l_sole_fixedjoint", "fixed", "l_ankle", "l_sole", (0, 0, -FOOT), None, 0, 0, 0, 0),
     ("RHipYawPitch", "revolute", "torso", "RPelvis", (0, -0.050, -0.085), (0, S, S), -1.14529, 0.740718, 4.16174, 3.348),
     ("RHipRoll", "revolute", "RPelvis", "RHip", (0, 0, 0), (1, 0, 0), -0.79046, 0.379435, 4.16174, 3.348),
     ("RHipPitch", "revolute", "RHip", "RThigh", (0, 0, 0), (0, 1, 0), -1.53589, 0.48398, 6.40239, 3.0226),
     ("RKneePitch", "revolute", "RThigh", "RTibia", (0, 0, -0.100), (0, 1, 0), -0.0923279, 2.11255, 6.40239, 3.0226),
     ("RAnklePitch", "revolute", "RTibia", "RAnklePitch", (0, 0, -0.1029), (0, 1, 0), -1.1863, 0.932006, 6.40239, 3.0226),
     ("RAnkleRoll", "revolute", "RAnklePitch", "r_ankle", (0, 0, 0), (1, 0, 0), -0.768992, 0.397761, 4.16174, 3.348),
-    ("r_sole_fixedjoint", "fixed", "r_ankle", "r_sole", (0, 0, -0.04519), None, 0, 0, 0, 0),
+    ("r_sole_fixedjoint", "fixed", "r_ankle", "r_sole", (0, 0, -FOOT), None, 0, 0, 0, 0),
 ]
 MIMIC = {"RHipYawPitch": "LHipYawPitch"}
 

@@ -15,6 +15,11 @@ find_program(H3D_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 add_library(h3d_test_support STATIC support/test_support.cpp)
 target_include_directories(h3d_test_support PUBLIC ${H3D_ROOT})
 target_link_libraries(h3d_test_support PUBLIC h3d::formats GTest::gtest)
+# The same settings compiled in, so that GoogleTest tests find them even where CTest's per-test
+# environment does not reach (the environment variables still override them).
+target_compile_definitions(h3d_test_support PRIVATE
+  H3D_DEFAULT_REFERENCE_DIR="${H3D_REFERENCE_DIR}" H3D_DEFAULT_BIN="$<TARGET_FILE:h3d>"
+  H3D_DEFAULT_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
 
 # One GoogleTest binary per folder and module; every *.cpp in it is part of the binary.
 function(h3d_gtest name dir)

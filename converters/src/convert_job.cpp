@@ -16,27 +16,34 @@ namespace fs = std::filesystem;
 namespace h3d::converters {
 
 ClipShape classify(const std::vector<std::size_t>& shape_in) {
+  // Leading dimensions of size 1 (a batch of one) are dropped only while the shape is not a clip
+  // yet, so that a one-frame clip (1, 22, 3) stays a clip.
   std::vector<std::size_t> s = shape_in;
-  while (s.size() > 2 && s.front() == 1) s.erase(s.begin());
-  ClipShape c;
-  if (s.size() == 2 && joints_for_dim(s[1]) != 0) {
-    c.features = true;
-    c.frames = s[0];
-    c.joints = joints_for_dim(s[1]);
-    return c;
+  for (;;) {
+    ClipShape c;
+    if (s.size() == 2 && joints_for_dim(s[1]) != 0) {
+      c.features = true;
+      c.frames = s[0];
+      c.joints = joints_for_dim(s[1]);
+      return c;
+    }
+    if (s.size() == 3 && s[2] == 3 && s[1] >= 2) {
+      c.frames = s[0];
+      c.joints = s[1];
+      return c;
+    }
+    if (s.size() == 2 && s[1] == 66) {
+      c.frames = s[0];
+      c.joints = 22;
+      return c;
+    }
+    if (s.size() > 2 && s.front() == 1) {
+      s.erase(s.begin());
+      continue;
+    }
+    throw Error("expected (T, 263) features or (T, 22, 3) joints, got shape " +
+                npy::shape_str(shape_in));
   }
-  if (s.size() == 3 && s[2] == 3 && s[1] >= 2) {
-    c.frames = s[0];
-    c.joints = s[1];
-    return c;
-  }
-  if (s.size() == 2 && s[1] == 66) {
-    c.frames = s[0];
-    c.joints = 22;
-    return c;
-  }
-  throw Error("expected (T, 263) features or (T, 22, 3) joints, got shape " +
-              npy::shape_str(shape_in));
 }
 
 namespace {

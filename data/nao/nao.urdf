@@ -319,12 +319,12 @@
   </joint>
   <link name="l_ankle">
     <inertial>
-      <origin xyz="0.02 0 -0.02769" rpy="0 0 0"/>
+      <origin xyz="0.02 0 -0.02761" rpy="0 0 0"/>
       <mass value="0.17184"/>
       <inertia ixx="0.000133534" ixy="0" ixz="0" iyy="0.000384134" iyz="0" izz="0.000482584"/>
     </inertial>
     <collision>
-      <origin xyz="0.02 0 -0.02769" rpy="0 0 0"/>
+      <origin xyz="0.02 0 -0.02761" rpy="0 0 0"/>
       <geometry><box size="0.16 0.09 0.035"/></geometry>
     </collision>
   </link>
@@ -340,7 +340,7 @@
   <joint name="l_sole_fixedjoint" type="fixed">
     <parent link="l_ankle"/>
     <child link="l_sole"/>
-    <origin xyz="0 0 -0.04519" rpy="0 0 0"/>
+    <origin xyz="0 0 -0.04511" rpy="0 0 0"/>
   </joint>
   <link name="RPelvis">
     <inertial>
@@ -435,12 +435,12 @@
   </joint>
   <link name="r_ankle">
     <inertial>
-      <origin xyz="0.02 0 -0.02769" rpy="0 0 0"/>
+      <origin xyz="0.02 0 -0.02761" rpy="0 0 0"/>
       <mass value="0.17184"/>
       <inertia ixx="0.000133534" ixy="0" ixz="0" iyy="0.000384134" iyz="0" izz="0.000482584"/>
     </inertial>
     <collision>
-      <origin xyz="0.02 0 -0.02769" rpy="0 0 0"/>
+      <origin xyz="0.02 0 -0.02761" rpy="0 0 0"/>
       <geometry><box size="0.16 0.09 0.035"/></geometry>
     </collision>
   </link>
@@ -456,6 +456,6 @@
   <joint name="r_sole_fixedjoint" type="fixed">
     <parent link="r_ankle"/>
     <child link="r_sole"/>
-    <origin xyz="0 0 -0.04519" rpy="0 0 0"/>
+    <origin xyz="0 0 -0.04511" rpy="0 0 0"/>
   </joint>
 </robot>

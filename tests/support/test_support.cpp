@@ -12,16 +12,29 @@ namespace fs = std::filesystem;
 
 namespace h3d::test {
 
+#ifndef H3D_DEFAULT_REFERENCE_DIR
+#define H3D_DEFAULT_REFERENCE_DIR ""
+#endif
+#ifndef H3D_DEFAULT_BIN
+#define H3D_DEFAULT_BIN "h3d"
+#endif
+#ifndef H3D_DEFAULT_TEST_TMP
+#define H3D_DEFAULT_TEST_TMP ""
+#endif
+
 std::string reference_dir() {
   const char* env = std::getenv("H3D_REFERENCE_DIR");
-  const std::string dir = env ? env : "";
+  const std::string dir = env ? env : H3D_DEFAULT_REFERENCE_DIR;
   if (dir.empty() || !fs::is_directory(dir)) return "";
   return dir;
 }
 
 std::string scratch_dir() {
   const char* env = std::getenv("H3D_TEST_TMP");
-  const fs::path base = env ? fs::path(env) : fs::temp_directory_path() / "h3d-tests";
+  const std::string dflt = H3D_DEFAULT_TEST_TMP;
+  const fs::path base = env             ? fs::path(env)
+                        : !dflt.empty() ? fs::path(dflt)
+                                        : fs::temp_directory_path() / "h3d-tests";
   const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
   std::string name = info ? std::string(info->test_suite_name()) + "." + info->name() : "anon";
   for (char& c : name)
@@ -34,7 +47,7 @@ std::string scratch_dir() {
 
 std::string h3d_bin() {
   const char* env = std::getenv("H3D_BIN");
-  return env ? env : "h3d";
+  return env ? env : H3D_DEFAULT_BIN;
 }
 
 int run(const std::string& command, std::string* output) {

@@ -255,6 +255,9 @@ TEST(ConvertClip, ClassifiesShapes) {
   EXPECT_FALSE(classify({10, 22, 3}).features);
   EXPECT_EQ(classify({10, 66}).joints, 22u);
   EXPECT_EQ(classify({1, 10, 263}).frames, 10u);
+  EXPECT_EQ(classify({1, 22, 3}).frames, 1u);  // a one-frame clip, not a batch of one
+  EXPECT_EQ(classify({1, 1, 22, 3}).frames, 1u);
+  EXPECT_EQ(classify({1, 5, 22, 3}).frames, 5u);
   try {
     classify({120, 250});
     ADD_FAILURE();
