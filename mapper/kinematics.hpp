@@ -35,6 +35,19 @@ struct FkData {
 template <class S>
 void forward_kinematics(const RobotModel& model, const S* q, FkData<S>& data);
 
+/// @brief forward_kinematics() of some chains only: `chain` lists, in the order of model.order(),
+/// joints whose child frames are wanted together with every joint above them and above the base
+/// link (chain_joints() builds it). Only the frames of the root, the base and those joints' child
+/// links are written; the others keep their values. For IK, where a group of limbs needs a few
+/// chains of a larger tree.
+template <class S>
+void forward_kinematics(const RobotModel& model, const S* q, FkData<S>& data,
+                        const std::vector<int>& chain);
+
+/// @brief The joints on the paths from the root to `links` and to the base link, in the order of
+/// model.order(): the `chain` of the restricted forward_kinematics().
+std::vector<int> chain_joints(const RobotModel& model, const std::vector<int>& links);
+
 /// @brief Number of values of a limb specification: 4 limbs x (3 position + 4 quaternion).
 inline constexpr int kSpecSize = 28;
 
@@ -54,6 +67,10 @@ void matrix_to_quaternion(const Mat3<S>& R, S* wxyz);
 
 extern template void forward_kinematics<double>(const RobotModel&, const double*, FkData<double>&);
 extern template void forward_kinematics<float>(const RobotModel&, const float*, FkData<float>&);
+extern template void forward_kinematics<double>(const RobotModel&, const double*, FkData<double>&,
+                                                const std::vector<int>&);
+extern template void forward_kinematics<float>(const RobotModel&, const float*, FkData<float>&,
+                                               const std::vector<int>&);
 extern template void robot_spec<double>(const RobotModel&, const FkData<double>&, double*);
 extern template void robot_spec<float>(const RobotModel&, const FkData<float>&, float*);
 extern template void robot_spec<double>(const RobotModel&, const double*, FkData<double>&, double*);

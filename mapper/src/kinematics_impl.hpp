@@ -3,6 +3,7 @@
 // by the translation units that instantiate them for ceres::Jet.
 
 #include <cmath>
+#include <vector>
 
 #include "mapper/kinematics.hpp"
 
@@ -22,6 +23,63 @@ Mat3<S> axis_rotation(const Eigen::Vector3d& k, const S& a) {
       t * x * z - s * y, t * y * z + s * x, t * z * z + c;
   return R;
 }
+
+// The child frame of joint j from its parent's (X indexed by link).
+template <class S>
+void fk_joint(const Joint& j, const S* q, std::vector<Frame<S>>& X) {
+  const Frame<S>& P = X[static_cast<std::size_t>(j.parent)];
+  Frame<S>& C = X[static_cast<std::size_t>(j.child)];
+  C.R = P.R * j.R_PJ.template cast<S>();
+  C.p = P.p + P.R * j.p_PJ.template cast<S>();
+  if (!j.moves()) return;
+  const S value = j.value_dof >= 0
+                      ? static_cast<S>(j.scale) * q[j.value_dof] + static_cast<S>(j.shift)
+                      : static_cast<S>(j.shift);
+  if (j.type == Joint::Type::kPrismatic) {
+    C.p += C.R * (j.axis.template cast<S>() * value);
+  } else {
+    C.R = C.R * detail::axis_rotation(j.axis, value);
+  }
+}
+
+template <class S>
+void fk_in_base(const Frame<S>& X_RL, const Mat3<S>& Bt, const Vec3<S>& Bp, Frame<S>& X_BL) {
+  X_BL.R = Bt * X_RL.R;
+  X_BL.p = Bt * (X_RL.p - Bp);
+}
+
+// X_BL of the given links (all when `chain` is null: every joint's child and the root).
+template <class S>
+void fk_all_in_base(const RobotModel& model, FkData<S>& data, const std::vector<int>* chain) {
+  const std::size_t base = static_cast<std::size_t>(model.base_link());
+  const std::size_t root = static_cast<std::size_t>(model.root_link());
+  const auto& joints = model.joints();
+  if (base == root) {  // the usual case: the base frame is the root frame, a copy
+    data.X_BL[root] = data.X_RL[root];
+    if (!chain) {
+      for (std::size_t i = 0; i < data.X_RL.size(); ++i) data.X_BL[i] = data.X_RL[i];
+    } else {
+      for (int ji : *chain) {
+        const std::size_t c = static_cast<std::size_t>(joints[static_cast<std::size_t>(ji)].child);
+        data.X_BL[c] = data.X_RL[c];
+      }
+    }
+    return;
+  }
+  const Frame<S>& B = data.X_RL[base];
+  const Mat3<S> Bt = B.R.transpose();
+  if (!chain) {
+    for (std::size_t i = 0; i < data.X_RL.size(); ++i)
+      fk_in_base(data.X_RL[i], Bt, B.p, data.X_BL[i]);
+    return;
+  }
+  fk_in_base(data.X_RL[root], Bt, B.p, data.X_BL[root]);
+  fk_in_base(data.X_RL[base], Bt, B.p, data.X_BL[base]);
+  for (int ji : *chain) {
+    const std::size_t c = static_cast<std::size_t>(joints[static_cast<std::size_t>(ji)].child);
+    fk_in_base(data.X_RL[c], Bt, B.p, data.X_BL[c]);
+  }
+}
 }  // namespace detail
 
 template <class S>
@@ -31,28 +89,20 @@ void forward_kinematics(const RobotModel& model, const S* q, FkData<S>& data) {
   data.X_RL.resize(links.size());
   data.X_BL.resize(links.size());
   data.X_RL[static_cast<std::size_t>(model.root_link())] = Frame<S>{};
-  for (int ji : model.order()) {
-    const Joint& j = joints[static_cast<std::size_t>(ji)];
-    const Frame<S>& P = data.X_RL[static_cast<std::size_t>(j.parent)];
-    Frame<S>& C = data.X_RL[static_cast<std::size_t>(j.child)];
-    C.R = P.R * j.R_PJ.template cast<S>();
-    C.p = P.p + P.R * j.p_PJ.template cast<S>();
-    if (!j.moves()) continue;
-    const S value = j.value_dof >= 0
-                        ? static_cast<S>(j.scale) * q[j.value_dof] + static_cast<S>(j.shift)
-                        : static_cast<S>(j.shift);
-    if (j.type == Joint::Type::kPrismatic) {
-      C.p += C.R * (j.axis.template cast<S>() * value);
-    } else {
-      C.R = C.R * detail::axis_rotation(j.axis, value);
-    }
-  }
-  const Frame<S>& B = data.X_RL[static_cast<std::size_t>(model.base_link())];
-  const Mat3<S> Bt = B.R.transpose();
-  for (std::size_t i = 0; i < links.size(); ++i) {
-    data.X_BL[i].R = Bt * data.X_RL[i].R;
-    data.X_BL[i].p = Bt * (data.X_RL[i].p - B.p);
-  }
+  for (int ji : model.order()) detail::fk_joint(joints[static_cast<std::size_t>(ji)], q, data.X_RL);
+  detail::fk_all_in_base(model, data, static_cast<const std::vector<int>*>(nullptr));
+}
+
+template <class S>
+void forward_kinematics(const RobotModel& model, const S* q, FkData<S>& data,
+                        const std::vector<int>& chain) {
+  const auto& links = model.links();
+  const auto& joints = model.joints();
+  data.X_RL.resize(links.size());
+  data.X_BL.resize(links.size());
+  data.X_RL[static_cast<std::size_t>(model.root_link())] = Frame<S>{};
+  for (int ji : chain) detail::fk_joint(joints[static_cast<std::size_t>(ji)], q, data.X_RL);
+  detail::fk_all_in_base(model, data, &chain);
 }
 
 template <class S>
