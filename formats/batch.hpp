@@ -8,6 +8,7 @@
 #include <cstddef>
 #include <functional>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -37,6 +38,14 @@ struct CorpusMapping {
 /// @throws h3d::Error when an input does not exist or two inputs would write the same output.
 std::vector<Job> plan(const std::vector<std::string>& inputs, const CorpusMapping& mapping,
                       const std::string& prefix, std::vector<std::string>* roots = nullptr);
+
+/// @brief plan() for inputs that are not `.npy` files (e.g. motion capture): a folder becomes every
+/// file below it whose name ends in one of `suffixes` (ASCII case ignored), a file is taken
+/// whatever its name, and each output's last extension is replaced by `output_ext` ("a/b.bvh" ->
+/// "b.npy"). Collisions are checked on the final names. @throws h3d::Error as plan().
+std::vector<Job> plan(const std::vector<std::string>& inputs, const CorpusMapping& mapping,
+                      const std::string& prefix, std::vector<std::string>* roots,
+                      const std::vector<std::string>& suffixes, const std::string& output_ext);
 
 /// @brief Stable hash of a job's output path (FNV-1a 64): a file's shard never changes when other
 /// files are added or the order of inputs changes.
@@ -135,6 +144,9 @@ struct Output {
   std::vector<float> data;
   std::vector<std::pair<std::string, std::string>> extras;  ///< (suffix, bytes)
   std::vector<std::string> warnings;
+  /// When set, these bytes are the main output instead of the .npy of shape and data (a text
+  /// format); shape[0] still gives the frame count.
+  std::optional<std::string> bytes;
   std::size_t frames() const { return shape.empty() ? 0 : shape[0]; }
 };
 

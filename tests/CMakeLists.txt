@@ -38,6 +38,11 @@ function(h3d_pytests dir)
   file(GLOB scripts CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/test_*.py)
   foreach(s ${scripts})
     get_filename_component(n ${s} NAME_WE)
+    # Tests of the mapper's commands exist only where the mapper is built (not in the core-only build).
+    file(STRINGS ${s} needs_mapper REGEX "^# h3d-test: needs mapper")
+    if(needs_mapper AND NOT TARGET h3d_mapper)
+      continue()
+    endif()
     add_test(NAME ${dir}.${n} COMMAND ${H3D_PYTHON} ${s})
     set_tests_properties(${dir}.${n} PROPERTIES ENVIRONMENT "${H3D_TEST_ENV};H3D_TOOLS_DIR=$<TARGET_FILE_DIR:h3d_npy_tool>"
                                                SKIP_RETURN_CODE 77 TIMEOUT 900)

@@ -52,6 +52,37 @@ std::string fmt_duration(double s) {
 
 std::vector<Job> plan(const std::vector<std::string>& inputs, const CorpusMapping& mapping,
                       const std::string& prefix, std::vector<std::string>* roots) {
+  return plan(inputs, mapping, prefix, roots, {".npy"}, "");
+}
+
+std::vector<Job> plan(const std::vector<std::string>& inputs, const CorpusMapping& mapping,
+                      const std::string& prefix, std::vector<std::string>* roots,
+                      const std::vector<std::string>& suffixes, const std::string& output_ext) {
+  auto lower = [](std::string s) {
+    for (char& c : s)
+      if (c >= 'A' && c <= 'Z') c = static_cast<char>(c - 'A' + 'a');
+    return s;
+  };
+  const bool only_npy = suffixes.size() == 1 && suffixes[0] == ".npy";
+  auto files_below = [&](const std::string& dir) {
+    if (only_npy) return files::find_below(dir, ".npy");
+    std::vector<std::string> out;
+    for (const std::string& f : files::find_below(dir, "")) {
+      const std::string n = lower(fs::path(f).filename().string());
+      for (const std::string& s : suffixes) {
+        const std::string ls = lower(s);
+        if (n.size() > ls.size() && n.compare(n.size() - ls.size(), ls.size(), ls) == 0) {
+          out.push_back(f);
+          break;
+        }
+      }
+    }
+    return out;
+  };
+  auto renamed = [&](const std::string& rel) {
+    if (output_ext.empty()) return rel;
+    return fs::path(rel).replace_extension(output_ext).string();
+  };
   std::vector<Job> jobs;
   std::map<std::string, std::string> taken;  // output_rel -> input
   auto add = [&](const std::string& input, const std::string& rel) {
@@ -70,14 +101,13 @@ std::vector<Job> plan(const std::vector<std::string>& inputs, const CorpusMappin
       const std::string sub = mapping.from.empty() ? "" : (fs::path(in) / mapping.from).string();
       if (!sub.empty() && files::is_directory(sub)) {
         if (roots) roots->push_back(in);
-        for (const std::string& f : files::find_below(sub, ".npy"))
-          add(f, (fs::path(mapping.to) / files::relative_to(f, sub)).string());
+        for (const std::string& f : files_below(sub))
+          add(f, renamed((fs::path(mapping.to) / files::relative_to(f, sub)).string()));
       } else {
-        for (const std::string& f : files::find_below(in, ".npy"))
-          add(f, files::relative_to(f, in));
+        for (const std::string& f : files_below(in)) add(f, renamed(files::relative_to(f, in)));
       }
     } else {
-      add(in, fs::path(in).filename().string());
+      add(in, renamed(fs::path(in).filename().string()));
     }
   }
   return jobs;
@@ -284,6 +314,7 @@ Summary run(const RunOptions& opt, std::vector<Job> jobs, const WorkFn& work,
         Output& out = outs[static_cast<std::size_t>(w)];
         out.extras.clear();
         out.warnings.clear();
+        out.bytes.reset();
         try {
           try {
             work(jobs[i], w, out);
@@ -294,9 +325,13 @@ Summary run(const RunOptions& opt, std::vector<Job> jobs, const WorkFn& work,
           // Extras first: the main output appears last, so its presence means the job is complete.
           for (const auto& [suffix, extra] : out.extras)
             files::write_atomic(out_path + suffix, extra, opt.sync);
-          thread_local std::string image;
-          npy::encode(out.shape, out.data.data(), image);
-          files::write_atomic(out_path, image, opt.sync);
+          if (out.bytes) {
+            files::write_atomic(out_path, *out.bytes, opt.sync);
+          } else {
+            thread_local std::string image;
+            npy::encode(out.shape, out.data.data(), image);
+            files::write_atomic(out_path, image, opt.sync);
+          }
           r.status = Result::Status::kOk;
           r.output = out_path;
           r.frames = out.frames();

@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# h3d-test: needs mapper
 """`h3d fk` and `h3d spec` against independent NumPy implementations, through the real program.
 
 1. FK: an independent reading of the reference URDF (../shared/reference/nao/naoV50_generated_urdf/
