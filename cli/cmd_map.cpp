@@ -9,15 +9,20 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "cli/commands.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
 #include "formats/corpus.hpp"
 #include "formats/error.hpp"
 #include "formats/npy.hpp"
+#include "mapper/angle_net.hpp"
 #include "mapper/ik.hpp"
+#include "mapper/kinematics.hpp"
 #include "mapper/limb_spec.hpp"
 #include "mapper/robot_model.hpp"
+#include "mapper/train.hpp"
 
 namespace h3d::cli {
 
@@ -29,7 +34,7 @@ struct MapArgs {
   bool quiet = false, skip = false, sync = false;
   int jobs = 0;
   // what to map
-  std::string method = "nlopt", algorithm, mode = "paper", urdf, hand = "seed";
+  std::string method = "nlopt", algorithm, mode, urdf, hand = "seed", model_path;
   std::vector<std::string> denorm;
   std::size_t length = 0;
   double smooth = 0;
@@ -94,9 +99,29 @@ int run_map(const MapArgs& a) {
   } catch (const Error& e) {
     return usage(e.what());
   }
-  // The IK.
+  // The network (--method net) or the IK.
+  const bool use_net = a.method == "net";
+  std::unique_ptr<mapper::AngleNet> net;
+  std::string mode = a.mode.empty() ? "paper" : a.mode;
+  if (use_net) {
+    try {
+      net = std::make_unique<mapper::AngleNet>(mapper::AngleNet::load(
+          a.model_path.empty() ? mapper::default_model_path() : a.model_path));
+    } catch (const Error& e) {
+      return usage(e.what());
+    }
+    if (static_cast<std::size_t>(net->mlp().spec().outputs) != model->dof())
+      return usage("the model has " + std::to_string(net->mlp().spec().outputs) +
+                   " outputs, the robot " + std::to_string(model->dof()) + " joints");
+    if (a.mode.empty())
+      mode = net->info().spec_mode;  // the spec the model was trained on
+    else if (a.mode != net->info().spec_mode)
+      std::fprintf(stderr,
+                   "h3d map: warning: the model was trained on %s specs, mapping %s specs\n",
+                   net->info().spec_mode.c_str(), a.mode.c_str());
+  }
   mapper::IkOptions ik;
-  ik.method = mapper::parse_ik_method(a.method);
+  ik.method = use_net ? mapper::IkMethod::kNlopt : mapper::parse_ik_method(a.method);
   ik.algorithm = a.algorithm;
   ik.weights.trans = a.w_trans;
   ik.weights.quat = a.w_quat;
@@ -119,7 +144,7 @@ int run_map(const MapArgs& a) {
   std::string why;
   if (!ik.IsValid(&why)) return usage(why);
   mapper::SpecOptions so;
-  mapper::parse_spec_mode(a.mode, &so.mode);
+  mapper::parse_spec_mode(mode, &so.mode);
   converters::ClipOptions clip;
   clip.to = converters::Target::kJoints;
   clip.length = a.length;
@@ -139,6 +164,9 @@ int run_map(const MapArgs& a) {
   const int threads = batch::thread_count(a.jobs);
   struct Worker {
     std::unique_ptr<mapper::IkSolver> solver;
+    std::unique_ptr<mapper::AnglePredictor> predictor;
+    std::vector<float> specf, qf;
+    mapper::FkData<double> fk;
     converters::ClipWorkspace clip;
     converters::ClipOutput decoded;
     std::vector<double> spec, q;
@@ -147,13 +175,18 @@ int run_map(const MapArgs& a) {
   };
   std::vector<Worker> workers(static_cast<std::size_t>(threads));
   try {
-    for (Worker& w : workers) w.solver = std::make_unique<mapper::IkSolver>(*model, ik);
+    for (Worker& w : workers) {
+      if (use_net)
+        w.predictor = std::make_unique<mapper::AnglePredictor>(*net);
+      else
+        w.solver = std::make_unique<mapper::IkSolver>(*model, ik);
+    }
   } catch (const Error& e) {
     return usage(e.what());
   }
   const std::size_t dof = model->dof();
   std::ostringstream cmd;
-  cmd << "map --method " << a.method << " --mode " << a.mode << " --hand-offset " << a.hand
+  cmd << "map --method " << a.method << " --mode " << mode << " --hand-offset " << a.hand
       << (a.urdf.empty() ? "" : " --urdf");
   batch::RunOptions ro;
   ro.output = a.output;
@@ -205,7 +238,32 @@ int run_map(const MapArgs& a) {
           for (const auto& m : rep.warnings()) out.warnings.push_back(m);
         }
         w.q.assign(T * dof, 0.0);
-        w.solver->solve_clip(w.spec.data(), T, w.q.data(), w.summary);
+        if (use_net) {
+          // One batched pass of the network; then each frame's NPR by forward kinematics, for the
+          // report (the mapping itself needs no kinematics).
+          w.specf.assign(w.spec.begin(), w.spec.begin() + static_cast<long>(T * 28));
+          w.qf.resize(T * dof);
+          w.predictor->predict(w.specf.data(), T, w.qf.data());
+          w.summary = mapper::IkClipSummary{};
+          w.summary.frames.resize(T);
+          const std::array<double, 4> lengths = mapper::limb_lengths(*model);
+          mapper::NprMean clip_mean;
+          double pred[28];
+          for (std::size_t t = 0; t < T; ++t) {
+            for (std::size_t i = 0; i < dof; ++i) w.q[t * dof + i] = w.qf[t * dof + i];
+            mapper::robot_spec(*model, w.q.data() + t * dof, w.fk, pred);
+            mapper::IkFrameSummary& f = w.summary.frames[t];
+            f.converged = true;
+            f.npr = mapper::npr_report(pred, w.spec.data() + t * 28, lengths);
+            f.cost = f.npr.total;
+            f.message = "network";
+            clip_mean.add(f.npr);
+          }
+          w.summary.mean = clip_mean.mean();
+          w.summary.converged = T;
+        } else {
+          w.solver->solve_clip(w.spec.data(), T, w.q.data(), w.summary);
+        }
         out.shape = {T, dof};
         out.data.resize(T * dof);
         for (std::size_t t = 0; t < T; ++t)
@@ -213,7 +271,18 @@ int run_map(const MapArgs& a) {
             const Eigen::Index k = static_cast<Eigen::Index>(i);
             out.data[t * dof + i] = within(w.q[t * dof + i], model->lower()[k], model->upper()[k]);
           }
-        out.extras.emplace_back(".ik.json", w.summary.to_json(ik));
+        if (use_net) {
+          auto js = nlohmann::ordered_json::parse(w.summary.to_json(ik));
+          js["method"] = "net";
+          js["model"] = net->info().source;
+          js["spec_mode"] = mode;
+          js.erase("algorithm");
+          js.erase("derivatives");
+          js.erase("iterations");
+          out.extras.emplace_back(".ik.json", js.dump(1) + "\n");
+        } else {
+          out.extras.emplace_back(".ik.json", w.summary.to_json(ik));
+        }
         if (w.summary.converged < T)
           out.warnings.push_back(std::to_string(T - w.summary.converged) + " of " +
                                  std::to_string(T) + " frames did not converge (see " +
@@ -269,14 +338,18 @@ void add_map(CLI::App& app, Registry& reg) {
       "failed,\n2 usage error.");
   c->add_option("inputs", a->inputs, "Input files, folders or HumanML3D roots")->required();
   c->add_option("-o,--output", a->output, "Output folder")->required();
-  c->add_option("--method", a->method, "nlopt (default) or ceres")
-      ->check(CLI::IsMember({"nlopt", "ceres"}));
+  c->add_option("--method", a->method,
+                "nlopt (default), ceres, or net: the angle signal network (one pass per clip)")
+      ->check(CLI::IsMember({"nlopt", "ceres", "net"}));
+  c->add_option("--model", a->model_path,
+                "--method net: the model file (default: the bundled data/nao/angle_net.npz)");
   c->add_option("--algorithm", a->algorithm,
                 "nlopt: LD_LBFGS (default), LD_SLSQP, LD_TNEWTON_PRECOND_RESTART, LD_VAR2, or "
                 "derivative-free LN_BOBYQA, LN_COBYLA, LN_NELDERMEAD, LN_SBPLX; ceres: "
                 "LEVENBERG_MARQUARDT (default), DOGLEG");
   c->add_option("--mode", a->mode,
-                "Human limb specification of joint inputs: paper (the seed's, default) or robust")
+                "Human limb specification of joint inputs: paper (the seed's, default) or robust; "
+                "with --method net, default: the mode the model was trained on")
       ->check(CLI::IsMember({"paper", "robust"}));
   c->add_option("--urdf", a->urdf, "Robot model (default: the bundled data/nao/nao.urdf)");
   c->add_option("--hand-offset", a->hand,

@@ -23,6 +23,7 @@ void add_bvh(CLI::App& app, Registry& reg);  // h3d bvh import|export (cmd_bvh.c
 #ifdef H3D_WITH_MAPPER
 void add_spec(CLI::App& app, Registry& reg);  // h3d spec, h3d fk (cmd_spec.cpp)
 void add_map(CLI::App& app, Registry& reg);   // h3d map (cmd_map.cpp)
+void add_net(CLI::App& app, Registry& reg);   // h3d dataset, h3d train-net (cmd_net.cpp)
 #endif
 
 /// The command line as one string, for summaries.

@@ -54,6 +54,22 @@ std::vector<double> rest_pose();
 std::vector<std::string> write_synth_corpus(const std::vector<SynthMotion>& motions,
                                             const std::string& dir);
 
+/// @brief Options of random_poses(): ranges of the joint rotations (degrees, Euler XYZ as in the
+/// motion files) drawn uniformly for each pose.
+struct RandomPoseOptions {
+  double arm = 1.0;       ///< scales the ranges of shoulders and elbows (1 = the full human range)
+  double leg = 1.0;       ///< scales the ranges of hips, knees and ankles
+  double spine = 1.0;     ///< scales the ranges of the spine, neck and collars
+  double body_tilt = 10;  ///< deg, random pitch and roll of the whole body
+  double body_yaw = 10;   ///< deg, random heading of the whole body (0 = facing +Z)
+};
+
+/// @brief n random, humanly possible poses (n, 22, 3) of the synthetic body (the HumanML3D target
+/// skeleton), each on the floor: a source of human-like training data the project can ship.
+/// Deterministic for a seed.
+std::vector<double> random_poses(std::size_t n, std::uint64_t seed,
+                                 const RandomPoseOptions& opt = {});
+
 /// @brief The bundled motions' folder (data/motions of the source tree, or $H3D_DATA/motions).
 std::string default_motion_dir();
 

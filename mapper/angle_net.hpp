@@ -52,6 +52,9 @@ class AngleNet {
   AngleNetInfo info_;
 };
 
+/// @brief The bundled default model: data/nao/angle_net.npz (or $H3D_DATA/nao/angle_net.npz).
+std::string default_model_path();
+
 /// @brief Fast inference (float, eval mode) for one thread; make one per worker.
 class AnglePredictor {
  public:

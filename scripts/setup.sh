@@ -7,6 +7,7 @@ PACKAGES=(
   libeigen3-dev libcli11-dev nlohmann-json3-dev zlib1g-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   liburdfdom-dev libassimp-dev libceres-dev libnlopt-cxx-dev libnlopt-dev
+  libopencv-dev
   python3 python3-numpy
   time
 )

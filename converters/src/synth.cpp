@@ -236,6 +236,71 @@ std::vector<std::string> write_synth_corpus(const std::vector<SynthMotion>& moti
   return ids;
 }
 
+namespace {
+// splitmix64: reproducible on every platform.
+struct PoseRng {
+  std::uint64_t s;
+  double uniform(double lo, double hi) {
+    std::uint64_t z = (s += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    return lo + (hi - lo) * static_cast<double>(z >> 11) * (1.0 / 9007199254740992.0);
+  }
+};
+
+// Ranges (deg) of each joint's Euler XYZ rotation in its parent's frame, for the rest pose of
+// kRestDir (arms hanging, legs straight): x pitches forward (-) / backward (+), z swings sideways.
+struct Range {
+  const char* joint;
+  double x0, x1, y0, y1, z0, z1;
+  int group;  // 0 spine, 1 arm, 2 leg
+};
+const Range kRanges[] = {
+    {"spine1", -10, 40, -30, 30, -20, 20, 0},
+    {"spine2", -5, 15, -10, 10, -10, 10, 0},
+    {"spine3", -5, 15, -10, 10, -10, 10, 0},
+    {"neck", -30, 40, -50, 50, -20, 20, 0},
+    {"left_collar", -10, 10, -15, 15, -5, 20, 0},
+    {"right_collar", -10, 10, -15, 15, -20, 5, 0},
+    {"left_shoulder", -180, 50, -90, 60, -20, 170, 1},
+    {"right_shoulder", -180, 50, -60, 90, -170, 20, 1},
+    {"left_elbow", -145, 0, -90, 90, -10, 10, 1},
+    {"right_elbow", -145, 0, -90, 90, -10, 10, 1},
+    {"left_wrist", -40, 40, -60, 60, -40, 40, 1},
+    {"right_wrist", -40, 40, -60, 60, -40, 40, 1},
+    {"left_hip", -110, 30, -40, 40, -15, 45, 2},
+    {"right_hip", -110, 30, -40, 40, -45, 15, 2},
+    {"left_knee", 0, 140, -5, 5, -5, 5, 2},
+    {"right_knee", 0, 140, -5, 5, -5, 5, 2},
+    {"left_ankle", -40, 30, -15, 15, -15, 15, 2},
+    {"right_ankle", -40, 30, -15, 15, -15, 15, 2},
+};
+}  // namespace
+
+std::vector<double> random_poses(std::size_t n, std::uint64_t seed, const RandomPoseOptions& opt) {
+  const Skeleton& sk = Skeleton::humanml3d();
+  PoseRng rng{seed};
+  std::vector<double> out(n * 66);
+  for (std::size_t i = 0; i < n; ++i) {
+    std::array<Q, 22> local;
+    local.fill(Q{1, 0, 0, 0});
+    // Each pose draws how far from the rest pose its groups may go (0.25..1 of the full range), so
+    // that the poses cover the whole range but gather near the everyday ones.
+    const double g[3] = {rng.uniform(0.25, 1.0), rng.uniform(0.25, 1.0), rng.uniform(0.25, 1.0)};
+    for (const Range& r : kRanges) {
+      const double k = g[r.group] * (r.group == 0 ? opt.spine : r.group == 1 ? opt.arm : opt.leg);
+      const std::array<double, 3> e{k * rng.uniform(r.x0, r.x1), k * rng.uniform(r.y0, r.y1),
+                                    k * rng.uniform(r.z0, r.z1)};
+      local[static_cast<std::size_t>(sk.find(r.joint))] = euler_xyz(e);
+    }
+    local[0] = euler_xyz({rng.uniform(-opt.body_tilt, opt.body_tilt), 0,
+                          rng.uniform(-opt.body_tilt, opt.body_tilt)});
+    fk(local, V3{0, 1, 0}, rng.uniform(-opt.body_yaw, opt.body_yaw), out.data() + i * 66);
+  }
+  return out;
+}
+
 std::string default_motion_dir() {
   if (const char* env = std::getenv("H3D_DATA")) return (fs::path(env) / "motions").string();
   return (fs::path(H3D_SOURCE_DATA_DIR) / "motions").string();

@@ -1,13 +1,23 @@
 #include "mapper/angle_net.hpp"
 
 #include <cmath>
+#include <cstdlib>
 
 #include <nlohmann/json.hpp>
 
 #include "formats/error.hpp"
 #include "formats/npz.hpp"
 
+#ifndef H3D_SOURCE_DATA_DIR
+#define H3D_SOURCE_DATA_DIR "data"
+#endif
+
 namespace h3d::mapper {
+
+std::string default_model_path() {
+  const char* env = std::getenv("H3D_DATA");
+  return std::string(env ? env : H3D_SOURCE_DATA_DIR) + "/nao/angle_net.npz";
+}
 
 AngleNet::AngleNet(const nn::MlpSpec& spec, Eigen::VectorXd lower, Eigen::VectorXd upper)
     : mlp_(spec), lower_(std::move(lower)), upper_(std::move(upper)) {

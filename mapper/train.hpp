@@ -1,0 +1,83 @@
+#pragma once
+/// @file
+/// @brief Training the angle network (`h3d train-net`): self-supervised, the target of every sample
+/// is its own input spec; the loss is the NPR objective (the IK's smooth form, npr.hpp) of the
+/// robot spec FK(q) of the predicted angles, differentiated through the forward kinematics
+/// (analytic Jacobians). The seed's schedule: Adam (lr 1e-3, eps 1e-5), gradient-norm clip 1.0,
+/// ReduceLROnPlateau (factor 0.1, patience 10, checked every 10 epochs), stop when lr < 1e-6.
+/// Robot-reachable specs (random angles through FK) can be mixed in. Reproducible for a seed and a
+/// thread count.
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "mapper/angle_net.hpp"
+#include "mapper/dataset.hpp"
+#include "mapper/ik.hpp"
+#include "mapper/robot_model.hpp"
+
+namespace h3d::mapper {
+
+struct TrainOptions {
+  nn::MlpSpec net;  ///< architecture (seed: 28 -> 128 -> 128 -> 21, BatchNorm, ReLU)
+  int max_epochs = 3000;
+  int batch = 64;
+  double lr = 1e-3, adam_eps = 1e-5, clip_norm = 1.0;
+  double plateau_factor = 0.1;
+  int plateau_patience = 10;  ///< in checks
+  int check_every = 10;       ///< epochs between validation checks
+  double min_lr = 1e-6;       ///< stop when the learning rate falls below it
+  int early_stop_checks =
+      0;  ///< also stop after this many checks without a better validation loss (0 = off)
+  double max_seconds = 0;             ///< also stop after this long (0 = no limit)
+  std::size_t robot_samples = 0;      ///< robot-reachable specs added to the training set
+  double rotation_smoothing_deg = 1;  ///< the loss's pseudo-Huber delta (see npr.hpp)
+  NprWeights weights;
+  std::uint64_t seed = 1;
+  int threads = 0;                  ///< 0 = all cores
+  std::string spec_mode = "paper";  ///< recorded in the model
+  std::string hand_offset = "seed";
+
+  bool IsValid(std::string* why) const;
+};
+
+/// @brief One line of the training log.
+struct EpochLog {
+  int epoch = 0;
+  double train_loss = 0;  ///< mean minimised objective over the epoch's batches
+  double val_loss = -1;   ///< the seed's NPR loss on the validation frames (-1: not checked)
+  double val_position = -1, val_rotation_deg = -1;  ///< mean per-limb errors on validation
+  double lr = 0;
+  double seconds = 0;  ///< since the start
+};
+
+struct TrainReport {
+  std::vector<EpochLog> log;
+  int best_epoch = 0;
+  double best_val_loss = -1;
+  std::string stop_reason;
+  std::size_t train_frames = 0, val_frames = 0;
+  /// @brief CSV text: epoch,train_loss,val_loss,val_position,val_rotation_deg,lr,seconds.
+  std::string csv() const;
+};
+
+/// @brief Trains a network on a dataset (its validation split is used for checks and model
+/// selection: the returned network is the best checked one). `progress` is called after every
+/// epoch.
+/// @throws h3d::Error for invalid options or an empty training split.
+AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const TrainOptions& opt,
+                         TrainReport* report = nullptr,
+                         const std::function<void(const EpochLog&)>& progress = {});
+
+/// @brief Robot-reachable specs: n random angle vectors (uniform within the limits) through FK.
+std::vector<float> robot_reachable_specs(const RobotModel& model, std::size_t n,
+                                         std::uint64_t seed);
+
+/// @brief The seed's NPR loss of a network on specs (frames x 28), mean over frames, and the mean
+/// per-limb errors. Used for validation and by `h3d map --method net` reports.
+NprReport evaluate_net(const AngleNet& net, const RobotModel& model, const float* specs,
+                       std::size_t frames, int threads = 0);
+
+}  // namespace h3d::mapper

@@ -1,0 +1,131 @@
+#include "validate/plot.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "formats/error.hpp"
+#include "formats/files.hpp"
+
+namespace h3d::validate {
+namespace {
+
+std::string tick_label(double v) {
+  char b[32];
+  if (v != 0 && (std::fabs(v) >= 1e4 || std::fabs(v) < 1e-2))
+    std::snprintf(b, sizeof b, "%.1e", v);
+  else
+    std::snprintf(b, sizeof b, "%.3g", v);
+  return b;
+}
+
+// "Nice" tick step for a range.
+double nice_step(double range, int target) {
+  const double raw = range / std::max(1, target);
+  const double p = std::pow(10.0, std::floor(std::log10(raw)));
+  for (double m : {1.0, 2.0, 2.5, 5.0, 10.0})
+    if (m * p >= raw) return m * p;
+  return 10 * p;
+}
+
+}  // namespace
+
+std::string line_plot_png_bytes(const std::vector<Series>& series, const PlotOptions& opt) {
+  const int W = std::max(200, opt.width), H = std::max(150, opt.height);
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  const int left = 80, right = 170, top = 40, bottom = 55;
+  const int pw = W - left - right, ph = H - top - bottom;
+  auto fy = [&](double y) { return opt.log_y ? std::log10(y) : y; };
+  double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;
+  for (const Series& s : series)
+    for (std::size_t i = 0; i < s.x.size() && i < s.y.size(); ++i) {
+      if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || (opt.log_y && !(s.y[i] > 0)))
+        continue;
+      x0 = std::min(x0, s.x[i]), x1 = std::max(x1, s.x[i]);
+      y0 = std::min(y0, fy(s.y[i])), y1 = std::max(y1, fy(s.y[i]));
+    }
+  for (const auto& b : opt.bands)
+    for (double v : {b.first, b.second})
+      if (std::isfinite(v) && (!opt.log_y || v > 0))
+        y0 = std::min(y0, fy(v)), y1 = std::max(y1, fy(v));
+  if (x0 > x1) x0 = 0, x1 = 1;
+  if (y0 > y1) y0 = 0, y1 = 1;
+  if (x1 - x0 < 1e-12) x0 -= 0.5, x1 += 0.5;
+  if (y1 - y0 < 1e-12) y0 -= 0.5, y1 += 0.5;
+  const double pad = 0.05 * (y1 - y0);
+  y0 -= pad, y1 += pad;
+  auto px = [&](double x) {
+    return left + static_cast<int>(std::lround((x - x0) / (x1 - x0) * pw));
+  };
+  auto py = [&](double y) {
+    return top + ph - static_cast<int>(std::lround((fy(y) - y0) / (y1 - y0) * ph));
+  };
+  auto pyv = [&](double v) {
+    return top + ph - static_cast<int>(std::lround((v - y0) / (y1 - y0) * ph));
+  };
+  for (const auto& b : opt.bands) {
+    const int a = std::clamp(py(b.first), top, top + ph),
+              c = std::clamp(py(b.second), top, top + ph);
+    cv::rectangle(img, cv::Point(left, std::min(a, c)), cv::Point(left + pw, std::max(a, c)),
+                  cv::Scalar(235, 235, 235), cv::FILLED);
+  }
+  const cv::Scalar grid(220, 220, 220), ink(40, 40, 40);
+  const int font = cv::FONT_HERSHEY_SIMPLEX;
+  // Axes, grid and ticks.
+  const double sx = nice_step(x1 - x0, 8);
+  for (double x = std::ceil(x0 / sx) * sx; x <= x1 + 1e-9 * sx; x += sx) {
+    cv::line(img, cv::Point(px(x), top), cv::Point(px(x), top + ph), grid, 1);
+    cv::putText(img, tick_label(x), cv::Point(px(x) - 15, top + ph + 18), font, 0.4, ink, 1,
+                cv::LINE_AA);
+  }
+  const double sy = nice_step(y1 - y0, 6);
+  for (double v = std::ceil(y0 / sy) * sy; v <= y1 + 1e-9 * sy; v += sy) {
+    cv::line(img, cv::Point(left, pyv(v)), cv::Point(left + pw, pyv(v)), grid, 1);
+    cv::putText(img, tick_label(opt.log_y ? std::pow(10.0, v) : v), cv::Point(8, pyv(v) + 4), font,
+                0.4, ink, 1, cv::LINE_AA);
+  }
+  cv::rectangle(img, cv::Point(left, top), cv::Point(left + pw, top + ph), ink, 1);
+  // Series.
+  int legend_y = top + 10;
+  for (const Series& s : series) {
+    const cv::Scalar col(s.rgb[2], s.rgb[1], s.rgb[0]);
+    cv::Point prev;
+    bool have = false;
+    for (std::size_t i = 0; i < s.x.size() && i < s.y.size(); ++i) {
+      const bool ok = std::isfinite(s.x[i]) && std::isfinite(s.y[i]) && (!opt.log_y || s.y[i] > 0);
+      if (!ok) {
+        have = false;
+        continue;
+      }
+      const cv::Point p(px(s.x[i]), py(s.y[i]));
+      if (have && (!s.dashed || i % 2 == 0)) cv::line(img, prev, p, col, 2, cv::LINE_AA);
+      if (s.x.size() == 1) cv::circle(img, p, 3, col, cv::FILLED);
+      prev = p;
+      have = true;
+    }
+    cv::line(img, cv::Point(left + pw + 12, legend_y), cv::Point(left + pw + 36, legend_y), col, 2,
+             cv::LINE_AA);
+    cv::putText(img, s.name.substr(0, 22), cv::Point(left + pw + 42, legend_y + 4), font, 0.42, ink,
+                1, cv::LINE_AA);
+    legend_y += 18;
+  }
+  cv::putText(img, opt.title, cv::Point(left, 25), font, 0.6, ink, 1, cv::LINE_AA);
+  cv::putText(img, opt.x_label, cv::Point(left + pw / 2 - 30, H - 12), font, 0.45, ink, 1,
+              cv::LINE_AA);
+  cv::putText(img, opt.y_label + (opt.log_y ? " (log)" : ""), cv::Point(8, top - 10), font, 0.45,
+              ink, 1, cv::LINE_AA);
+  std::vector<uchar> png;
+  if (!cv::imencode(".png", img, png)) throw Error("the plot could not be encoded as PNG");
+  return std::string(png.begin(), png.end());
+}
+
+void line_plot_png(const std::string& path, const std::vector<Series>& series,
+                   const PlotOptions& opt) {
+  files::write_atomic(path, line_plot_png_bytes(series, opt));
+}
+
+}  // namespace h3d::validate
