@@ -30,6 +30,10 @@ struct JointMap {
   std::vector<std::string> joints;       ///< the controlled joints, in the order of angle vectors
   std::vector<LimbFrame> limbs;          ///< left arm, right arm, left leg, right leg
   std::vector<double> default_pose;      ///< rad, one per controlled joint
+  /// The joints of controller clips, in the controller's order (NAOqi's 26 for NAO); those that are
+  /// not controlled take a mimicked joint's value or their controller default.
+  std::vector<std::string> controller_joints;
+  std::vector<double> controller_defaults;  ///< one per controller joint (0 where not given)
 
   /// @brief Parses a joint-map JSON file. @throws h3d::Error naming the file.
   static JointMap load(const std::string& path);
@@ -122,6 +126,16 @@ class RobotModel {
   const std::vector<std::string>& warnings() const { return warnings_; }
   /// @brief Clamps q to the limits (in place).
   void clamp(double* q) const;
+  /// @brief Number of controller joints (map().controller_joints).
+  std::size_t controller_size() const { return controller_.size(); }
+  /// @brief The controller's joint vector for angles q: controlled joints copied, mimic joints
+  /// (RHipYawPitch) from their masters, the rest at their controller defaults.
+  void to_controller(const double* q, double* out) const;
+  /// @brief Limits of controller joint i (the URDF's; [default, default] when the URDF lacks the
+  /// joint).
+  std::pair<double, double> controller_limits(std::size_t i) const;
+  /// @brief Velocity limit (rad/s) of controller joint i (0 when unknown).
+  double controller_velocity(std::size_t i) const;
 
  private:
   std::string source_;
@@ -132,6 +146,11 @@ class RobotModel {
   int root_ = -1, base_ = -1;
   Eigen::VectorXd lower_, upper_, velocity_, default_;
   std::vector<std::string> warnings_;
+  struct ControllerJoint {
+    int dof = -1;  // value = scale * q[dof] + shift, or shift when dof < 0
+    double scale = 0, shift = 0, lower = 0, upper = 0, velocity = 0;
+  };
+  std::vector<ControllerJoint> controller_;
 };
 
 }  // namespace h3d::mapper

@@ -149,6 +149,17 @@ JointMap JointMap::load(const std::string& path) {
         m.default_pose[static_cast<std::size_t>(it - m.joints.begin())] = val.get<double>();
       }
     }
+    m.controller_joints = j.value("controller_joints", m.joints);
+    m.controller_defaults.assign(m.controller_joints.size(), 0.0);
+    if (j.contains("controller_defaults")) {
+      for (const auto& [name, val] : j["controller_defaults"].items()) {
+        const auto it = std::find(m.controller_joints.begin(), m.controller_joints.end(), name);
+        if (it == m.controller_joints.end())
+          throw Error(path, "controller_defaults names '" + name + "', not a controller joint");
+        m.controller_defaults[static_cast<std::size_t>(it - m.controller_joints.begin())] =
+            val.get<double>();
+      }
+    }
   } catch (const nlohmann::json::exception& e) {
     throw Error(path, std::string("not a joint map: ") + e.what());
   }
@@ -188,6 +199,21 @@ int RobotModel::find_joint(const std::string& name) const {
 void RobotModel::clamp(double* q) const {
   for (std::size_t i = 0; i < dof(); ++i)
     q[i] = std::clamp(q[i], lower_[static_cast<long>(i)], upper_[static_cast<long>(i)]);
+}
+
+void RobotModel::to_controller(const double* q, double* out) const {
+  for (std::size_t i = 0; i < controller_.size(); ++i) {
+    const ControllerJoint& c = controller_[i];
+    out[i] = c.dof >= 0 ? c.scale * q[c.dof] + c.shift : c.shift;
+  }
+}
+
+std::pair<double, double> RobotModel::controller_limits(std::size_t i) const {
+  return {controller_.at(i).lower, controller_.at(i).upper};
+}
+
+double RobotModel::controller_velocity(std::size_t i) const {
+  return controller_.at(i).velocity;
 }
 
 RobotModel RobotModel::from_urdf_file(const std::string& path, const JointMap& map,
@@ -373,6 +399,24 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const std::strin
     j.value_dof = m.joints_[cur].dof;
     j.scale = j.value_dof >= 0 ? scale : 0.0;
     j.shift = shift;
+  }
+  // The controller's joints.
+  const std::vector<std::string> cj =
+      map.controller_joints.empty() ? map.joints : map.controller_joints;
+  for (std::size_t i = 0; i < cj.size(); ++i) {
+    ControllerJoint c;
+    const double dflt = i < map.controller_defaults.size() ? map.controller_defaults[i] : 0.0;
+    const int ji = m.find_joint(cj[i]);
+    if (ji >= 0) {
+      const Joint& j = m.joints_[static_cast<std::size_t>(ji)];
+      c.dof = j.value_dof;
+      c.scale = j.scale;
+      c.shift = j.value_dof >= 0 ? j.shift : dflt;
+      c.lower = j.lower, c.upper = j.upper, c.velocity = j.velocity;
+    } else {
+      c.shift = dflt, c.lower = dflt, c.upper = dflt;
+    }
+    m.controller_.push_back(c);
   }
   m.base_ = m.find_link(map.base_link);
   if (m.base_ < 0)
