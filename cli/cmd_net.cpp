@@ -33,7 +33,7 @@ struct DatasetArgs {
 };
 
 struct TrainArgs {
-  std::string dataset, output, log, plot, activation = "relu";
+  std::string dataset, output, log, plot, activation = "relu", schedule = "plateau";
   std::vector<int> hidden{128, 128};
   bool no_bn = false, quiet = false;
   int epochs = 3000, batch = 64, check_every = 10, patience = 10, early_stop = 0, jobs = 0;
@@ -92,6 +92,7 @@ int run_train(const TrainArgs& a) {
       a.activation == "elu" ? mapper::nn::Activation::kELU : mapper::nn::Activation::kReLU;
   opt.net.outputs = static_cast<int>(mapper::RobotModel::nao().dof());
   opt.max_epochs = a.epochs;
+  opt.schedule = a.schedule;
   opt.batch = a.batch;
   opt.lr = a.lr;
   opt.adam_eps = a.eps;
@@ -236,6 +237,10 @@ void add_net(CLI::App& app, Registry& reg) {
   tc->add_option("--robot-samples", t->robot_samples,
                  "Add N robot-reachable specs (random angles within the limits through FK) to the "
                  "training set");
+  tc->add_option("--schedule", t->schedule,
+                 "plateau (the seed's ReduceLROnPlateau, default) or cosine (decay to --min-lr "
+                 "over --epochs)")
+      ->check(CLI::IsMember({"plateau", "cosine"}));
   tc->add_option("--check-every", t->check_every, "Epochs between validation checks (default 10)")
       ->check(CLI::PositiveNumber);
   tc->add_option("--patience", t->patience, "ReduceLROnPlateau patience, in checks (default 10)")

@@ -56,6 +56,9 @@ class AngleNet {
 std::string default_model_path();
 
 /// @brief Fast inference (float, eval mode) for one thread; make one per worker.
+/// BatchNorm is folded into the linear layers (eval mode) and blocks of frames go through
+/// hand-written loops the compiler vectorises, with clones for AVX-512, AVX2 and plain x86-64
+/// chosen at run time.
 class AnglePredictor {
  public:
   explicit AnglePredictor(const AngleNet& net);
@@ -63,10 +66,17 @@ class AnglePredictor {
   /// limits.
   void predict(const float* spec, std::size_t frames, float* q);
 
+  /// @brief One folded layer: y = act(W x + b), W row-major (out x in).
+  struct Layer {
+    int in = 0, out = 0;
+    bool relu = false, elu = false;
+    std::vector<float> W, b;
+  };
+
  private:
-  nn::Mlp<float> mlp_;
-  Eigen::ArrayXf lower_, range_;
-  nn::Mat<float> X_;
+  std::vector<Layer> layers_;
+  std::vector<float> lower_, range_;
+  std::vector<float> a_, b_;  // block activations, (width x block) each
 };
 
 }  // namespace h3d::mapper

@@ -25,6 +25,10 @@ struct TrainOptions {
   int max_epochs = 3000;
   int batch = 64;
   double lr = 1e-3, adam_eps = 1e-5, clip_norm = 1.0;
+  /// plateau: the seed's ReduceLROnPlateau; cosine: lr decays from lr to min_lr over max_epochs
+  /// (for a fixed budget of epochs; better final accuracy when the validation loss keeps improving
+  /// slowly).
+  std::string schedule = "plateau";
   double plateau_factor = 0.1;
   int plateau_patience = 10;  ///< in checks
   int check_every = 10;       ///< epochs between validation checks

@@ -137,26 +137,95 @@ void AngleNet::scale_outputs(nn::Mat<double>& z, nn::Mat<double>* dq_draw) const
     }
 }
 
-AnglePredictor::AnglePredictor(const AngleNet& net) : mlp_(net.mlp().spec()) {
-  mlp_.load_state(net.mlp().state(), "the network");
-  lower_ = net.lower().cast<float>().array();
-  range_ = (net.upper() - net.lower()).cast<float>().array();
+namespace {
+
+constexpr int kBlock = 32;  // frames per block: the accumulators of one output stay in registers
+
+// Y (out x kBlock) = act(W X + b) for X (in x kBlock).
+__attribute__((target_clones("avx512f", "avx2", "default"))) void block_layer(
+    const AnglePredictor::Layer& l, const float* X, float* Y) {
+  for (int o = 0; o < l.out; ++o) {
+    float acc[kBlock];
+    for (int k = 0; k < kBlock; ++k) acc[k] = l.b[static_cast<std::size_t>(o)];
+    const float* w = l.W.data() + static_cast<std::size_t>(o) * static_cast<std::size_t>(l.in);
+    for (int i = 0; i < l.in; ++i) {
+      const float wi = w[i];
+      const float* x = X + static_cast<std::size_t>(i) * kBlock;
+      for (int k = 0; k < kBlock; ++k) acc[k] += wi * x[k];
+    }
+    float* y = Y + static_cast<std::size_t>(o) * kBlock;
+    if (l.relu) {
+      for (int k = 0; k < kBlock; ++k) y[k] = acc[k] > 0.0f ? acc[k] : 0.0f;
+    } else if (l.elu) {
+      for (int k = 0; k < kBlock; ++k) y[k] = acc[k] > 0.0f ? acc[k] : std::expm1(acc[k]);
+    } else {
+      for (int k = 0; k < kBlock; ++k) y[k] = acc[k];
+    }
+  }
+}
+
+}  // namespace
+
+AnglePredictor::AnglePredictor(const AngleNet& net) {
+  const nn::Mlp<double>& mlp = net.mlp();
+  const double eps = mlp.spec().bn_eps;
+  int width = mlp.spec().inputs;
+  for (const auto& L : mlp.layers) {
+    Layer l;
+    l.in = static_cast<int>(L.W.value.cols());
+    l.out = static_cast<int>(L.W.value.rows());
+    l.relu = L.act && mlp.spec().activation == nn::Activation::kReLU;
+    l.elu = L.act && mlp.spec().activation == nn::Activation::kELU;
+    l.W.resize(static_cast<std::size_t>(l.in * l.out));
+    l.b.resize(static_cast<std::size_t>(l.out));
+    for (int o = 0; o < l.out; ++o) {
+      // Eval-mode BatchNorm folded in: gamma (W x + b - mean) / sqrt(var + eps) + beta.
+      double scale = 1, shift = 0;
+      if (L.bn) {
+        scale = L.gamma.value(o, 0) / std::sqrt(L.running_var[o] + eps);
+        shift = L.beta.value(o, 0) - scale * L.running_mean[o];
+      }
+      for (int i = 0; i < l.in; ++i)
+        l.W[static_cast<std::size_t>(o * l.in + i)] = static_cast<float>(scale * L.W.value(o, i));
+      l.b[static_cast<std::size_t>(o)] = static_cast<float>(scale * L.b.value(o, 0) + shift);
+    }
+    width = std::max(width, l.out);
+    layers_.push_back(std::move(l));
+  }
+  a_.resize(static_cast<std::size_t>(width) * kBlock);
+  b_.resize(static_cast<std::size_t>(width) * kBlock);
+  for (Eigen::Index i = 0; i < net.lower().size(); ++i) {
+    lower_.push_back(static_cast<float>(net.lower()[i]));
+    range_.push_back(static_cast<float>(net.upper()[i] - net.lower()[i]));
+  }
 }
 
 void AnglePredictor::predict(const float* spec, std::size_t frames, float* q) {
-  const int in = mlp_.spec().inputs, out = mlp_.spec().outputs;
-  constexpr std::size_t kChunk = 4096;
-  for (std::size_t t0 = 0; t0 < frames; t0 += kChunk) {
-    const std::size_t n = std::min(kChunk, frames - t0);
-    X_ = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
-             spec + t0 * static_cast<std::size_t>(in), static_cast<Eigen::Index>(n), in)
-             .transpose();
-    const nn::Mat<float>& z = mlp_.forward(X_, false);
-    for (Eigen::Index c = 0; c < z.cols(); ++c) {
-      float* row = q + (t0 + static_cast<std::size_t>(c)) * static_cast<std::size_t>(out);
+  const int in = layers_.front().in, out = layers_.back().out;
+  for (std::size_t t0 = 0; t0 < frames; t0 += kBlock) {
+    const std::size_t n = std::min<std::size_t>(kBlock, frames - t0);
+    for (int i = 0; i < in; ++i)
+      for (std::size_t k = 0; k < kBlock; ++k)
+        a_[static_cast<std::size_t>(i) * kBlock + k] =
+            k < n ? spec[(t0 + k) * static_cast<std::size_t>(in) + static_cast<std::size_t>(i)]
+                  : 0.0f;
+    float* x = a_.data();
+    float* y = b_.data();
+    for (const Layer& l : layers_) {
+      block_layer(l, x, y);
+      std::swap(x, y);
+    }
+    for (std::size_t k = 0; k < n; ++k) {
+      float* row = q + (t0 + k) * static_cast<std::size_t>(out);
       for (int r = 0; r < out; ++r) {
-        const float s = 1.0f / (1.0f + std::exp(-z(r, c)));
-        row[r] = s * range_[r] + lower_[r];
+        const float z = x[static_cast<std::size_t>(r) * kBlock + k];
+        const float sgm = 1.0f / (1.0f + std::exp(-z));
+        // Within the limits also after rounding: the sigmoid can round to exactly 0 or 1.
+        row[r] =
+            std::min(std::max(sgm * range_[static_cast<std::size_t>(r)] +
+                                  lower_[static_cast<std::size_t>(r)],
+                              lower_[static_cast<std::size_t>(r)]),
+                     lower_[static_cast<std::size_t>(r)] + range_[static_cast<std::size_t>(r)]);
       }
     }
   }

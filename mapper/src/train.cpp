@@ -28,6 +28,8 @@ bool TrainOptions::IsValid(std::string* why) const {
   if (plateau_patience < 0 || check_every < 1)
     return no("plateau_patience >= 0 and check_every >= 1 needed");
   if (!(rotation_smoothing_deg > 0)) return no("rotation_smoothing_deg must be > 0");
+  if (schedule != "plateau" && schedule != "cosine")
+    return no("schedule must be plateau or cosine");
   return weights.IsValid(why);
 }
 
@@ -237,12 +239,16 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
       } else {
         ++checks_without_gain;
       }
-      if (epoch % opt.check_every == 0) lr = plateau.step(r.total, lr);
+      if (epoch % opt.check_every == 0 && opt.schedule == "plateau") lr = plateau.step(r.total, lr);
     }
+    if (opt.schedule == "cosine")
+      lr = opt.min_lr + 0.5 * (opt.lr - opt.min_lr) *
+                            (1 + std::cos(M_PI * static_cast<double>(epoch) /
+                                          static_cast<double>(opt.max_epochs)));
     e.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     report.log.push_back(e);
     if (progress) progress(e);
-    if (lr < opt.min_lr) {
+    if (opt.schedule == "plateau" && lr < opt.min_lr) {
       report.stop_reason = "learning rate below " + std::to_string(opt.min_lr);
       break;
     }
