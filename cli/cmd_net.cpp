@@ -37,8 +37,11 @@ struct TrainArgs {
   std::vector<int> hidden{128, 128};
   bool no_bn = false, quiet = false;
   int epochs = 3000, batch = 64, check_every = 10, patience = 10, early_stop = 0, jobs = 0;
-  double lr = 1e-3, eps = 1e-5, clip = 1.0, min_lr = 1e-6, max_seconds = 0, w_trans = 1, w_quat = 1;
-  std::size_t robot_samples = 0;
+  double lr = 1e-3, eps = 1e-5, clip = 1.0, min_lr = 1e-6, max_seconds = 0, w_trans = 1, w_quat = 1,
+         rotation_smoothing = 1;
+  std::size_t robot_samples = 0, random_poses = 30000;
+  double teacher_weight = 0;
+  int teacher_epochs = 0;
   std::uint64_t seed = 1;
 };
 
@@ -103,10 +106,14 @@ int run_train(const TrainArgs& a) {
   opt.min_lr = a.min_lr;
   opt.max_seconds = a.max_seconds;
   opt.robot_samples = a.robot_samples;
+  opt.random_poses = a.random_poses;
+  opt.teacher_weight = a.teacher_weight;
+  opt.teacher_epochs = a.teacher_epochs;
   opt.seed = a.seed;
   opt.threads = a.jobs;
   opt.weights.trans = a.w_trans;
   opt.weights.quat = a.w_quat;
+  opt.rotation_smoothing_deg = a.rotation_smoothing;
   opt.spec_mode = data.spec_mode;
   std::string why;
   if (!opt.IsValid(&why)) return usage(why);
@@ -140,6 +147,9 @@ int run_train(const TrainArgs& a) {
   t["train_frames"] = rep.train_frames;
   t["validation_frames"] = rep.val_frames;
   t["robot_samples"] = a.robot_samples;
+  t["random_poses"] = a.random_poses;
+  t["teacher_weight"] = a.teacher_weight;
+  t["teacher_epochs"] = a.teacher_epochs;
   t["epochs"] = rep.log.size();
   t["best_epoch"] = rep.best_epoch;
   t["best_validation_npr"] = rep.best_val_loss;
@@ -241,6 +251,15 @@ void add_net(CLI::App& app, Registry& reg) {
                  "plateau (the seed's ReduceLROnPlateau, default) or cosine (decay to --min-lr "
                  "over --epochs)")
       ->check(CLI::IsMember({"plateau", "cosine"}));
+  tc->add_option("--random-poses", t->random_poses,
+                 "Add N random human poses of the synthetic body to the training set (default 30000; they "
+                 "teach the network the poses a few clips do not show)");
+  tc->add_option("--teacher-weight", t->teacher_weight,
+                 "Weight of |q - q_ik|^2 against the IK's solution of each training sample (default 0: off)")
+      ->check(CLI::NonNegativeNumber);
+  tc->add_option("--teacher-epochs", t->teacher_epochs,
+                 "Epochs over which the teacher's weight decays to 0 (default 0)")
+      ->check(CLI::NonNegativeNumber);
   tc->add_option("--check-every", t->check_every, "Epochs between validation checks (default 10)")
       ->check(CLI::PositiveNumber);
   tc->add_option("--patience", t->patience, "ReduceLROnPlateau patience, in checks (default 10)")
@@ -255,6 +274,9 @@ void add_net(CLI::App& app, Registry& reg) {
       ->check(CLI::NonNegativeNumber);
   tc->add_option("--w-quat", t->w_quat, "Weight of L_quat in the loss (default 1)")
       ->check(CLI::NonNegativeNumber);
+  tc->add_option("--rotation-smoothing", t->rotation_smoothing,
+                 "Degrees below which the loss's rotation term is quadratic (pseudo-Huber delta, default 1)")
+      ->check(CLI::PositiveNumber);
   tc->add_option("--seed", t->seed,
                  "Seed of the initialisation, shuffling and robot samples (default 1)");
   tc->add_option("--log", t->log, "CSV log (default MODEL.csv)");

@@ -37,6 +37,12 @@ struct TrainOptions {
       0;  ///< also stop after this many checks without a better validation loss (0 = off)
   double max_seconds = 0;             ///< also stop after this long (0 = no limit)
   std::size_t robot_samples = 0;      ///< robot-reachable specs added to the training set
+  std::size_t random_poses = 0;       ///< random human poses (converters::random_poses) added to training
+  /// Weight of |q - q_ik|^2 (rad^2, mean over joints): the IK's solution of each training sample
+  /// (solved once, cold, before training) as a teacher beside the NPR loss; it decays linearly to 0
+  /// over the first teacher_epochs epochs (0 = no teacher).
+  double teacher_weight = 0;
+  int teacher_epochs = 0;
   double rotation_smoothing_deg = 1;  ///< the loss's pseudo-Huber delta (see npr.hpp)
   NprWeights weights;
   std::uint64_t seed = 1;

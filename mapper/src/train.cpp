@@ -8,7 +8,9 @@
 
 #include "formats/batch.hpp"
 #include "formats/error.hpp"
+#include "converters/synth.hpp"
 #include "mapper/kinematics.hpp"
+#include "mapper/limb_spec.hpp"
 #include "mapper/src/ik_problem.hpp"
 
 namespace h3d::mapper {
@@ -130,6 +132,16 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
     train.insert(train.end(), &data.spec[i * 28], &data.spec[i * 28] + 28);
   for (std::size_t i : data.split(true))
     val.insert(val.end(), &data.spec[i * 28], &data.spec[i * 28] + 28);
+  if (opt.random_poses > 0) {
+    SpecOptions so;
+    parse_spec_mode(opt.spec_mode, &so.mode);
+    const std::vector<double> poses = converters::random_poses(opt.random_poses, opt.seed ^ 0x9e37ULL);
+    double spec[28];
+    for (std::size_t i = 0; i < opt.random_poses; ++i) {
+      limb_spec(poses.data() + i * 66, 1, so, spec);
+      for (double v : spec) train.push_back(static_cast<float>(v));
+    }
+  }
   if (opt.robot_samples > 0) {
     const std::vector<float> r =
         robot_reachable_specs(model, opt.robot_samples, opt.seed ^ 0x5eedULL);
@@ -160,6 +172,22 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
   for (int t = 0; t < threads; ++t)
     problems.push_back(std::make_unique<detail::IkProblem>(model, ik));
 
+  // The teacher: each training sample's IK solution (cold starts), solved once, in parallel.
+  std::vector<double> teacher;
+  if (opt.teacher_weight > 0 && opt.teacher_epochs > 0) {
+    teacher.resize(n_train * model.dof());
+    IkOptions tik = ik;
+    tik.warm_start = false;
+    const std::size_t per_t = (n_train + static_cast<std::size_t>(threads) - 1) / static_cast<std::size_t>(threads);
+    batch::parallel_for(static_cast<std::size_t>(threads), threads, [&](std::size_t c, int) {
+      IkSolver solver(model, tik);
+      double target[28];
+      for (std::size_t i = c * per_t; i < std::min(n_train, (c + 1) * per_t); ++i) {
+        for (int k = 0; k < 28; ++k) target[k] = train[i * 28 + static_cast<std::size_t>(k)];
+        solver.solve(target, teacher.data() + i * model.dof(), false, nullptr);
+      }
+    });
+  }
   std::vector<std::size_t> order(n_train);
   std::iota(order.begin(), order.end(), 0);
   const std::size_t B = static_cast<std::size_t>(opt.batch);
@@ -175,6 +203,10 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
       std::swap(order[i - 1], order[static_cast<std::size_t>(rng.next() % i)]);
     double loss_sum = 0;
     std::size_t batches = 0;
+    const double lambda =
+        teacher.empty() || epoch > opt.teacher_epochs
+            ? 0.0
+            : opt.teacher_weight * (1.0 - static_cast<double>(epoch - 1) / static_cast<double>(opt.teacher_epochs));
     for (std::size_t b0 = 0; b0 + 1 < n_train; b0 += B) {
       const std::size_t nb = std::min(B, n_train - b0);
       if (nb < 2) break;  // a last batch of one sample cannot use batch statistics
@@ -204,6 +236,14 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
             const auto& dofs = pb.groups()[gi].dofs;
             for (std::size_t k = 0; k < dofs.size(); ++k) x[k] = Q(dofs[k], col);
             sample_loss[j] += pb.cost_gradient(static_cast<int>(gi), x.data(), g.data());
+            if (lambda > 0) {
+              const double* qt = teacher.data() + order[b0 + j] * dof;
+              for (std::size_t k = 0; k < dofs.size(); ++k) {
+                const double d = x[k] - qt[dofs[k]];
+                sample_loss[j] += lambda * d * d / static_cast<double>(dof);
+                g[k] += 2 * lambda * d / static_cast<double>(dof);
+              }
+            }
             for (std::size_t k = 0; k < dofs.size(); ++k)
               dZ(dofs[k], col) = g[k] * dQ(dofs[k], col) / static_cast<double>(nb);
           }
