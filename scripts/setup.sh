@@ -10,6 +10,7 @@ PACKAGES=(
   libopencv-dev
   python3 python3-numpy
   time
+  chromium fonts-dejavu-core
 )
 
 missing=()

@@ -32,12 +32,10 @@ double nice_step(double range, int target) {
   return 10 * p;
 }
 
-}  // namespace
-
-std::string line_plot_png_bytes(const std::vector<Series>& series, const PlotOptions& opt) {
+cv::Mat render(const std::vector<Series>& series, const PlotOptions& opt) {
   const int W = std::max(200, opt.width), H = std::max(150, opt.height);
   cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
-  const int left = 80, right = 170, top = 40, bottom = 55;
+  const int left = 80, right = opt.legend ? 170 : 20, top = 40, bottom = 55;
   const int pw = W - left - right, ph = H - top - bottom;
   auto fy = [&](double y) { return opt.log_y ? std::log10(y) : y; };
   double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;
@@ -52,6 +50,9 @@ std::string line_plot_png_bytes(const std::vector<Series>& series, const PlotOpt
     for (double v : {b.first, b.second})
       if (std::isfinite(v) && (!opt.log_y || v > 0))
         y0 = std::min(y0, fy(v)), y1 = std::max(y1, fy(v));
+  for (const RefLine& l : opt.hlines)
+    if (std::isfinite(l.value) && (!opt.log_y || l.value > 0))
+      y0 = std::min(y0, fy(l.value)), y1 = std::max(y1, fy(l.value));
   if (x0 > x1) x0 = 0, x1 = 1;
   if (y0 > y1) y0 = 0, y1 = 1;
   if (x1 - x0 < 1e-12) x0 -= 0.5, x1 += 0.5;
@@ -79,16 +80,36 @@ std::string line_plot_png_bytes(const std::vector<Series>& series, const PlotOpt
   const double sx = nice_step(x1 - x0, 8);
   for (double x = std::ceil(x0 / sx) * sx; x <= x1 + 1e-9 * sx; x += sx) {
     cv::line(img, cv::Point(px(x), top), cv::Point(px(x), top + ph), grid, 1);
-    cv::putText(img, tick_label(x), cv::Point(px(x) - 15, top + ph + 18), font, 0.4, ink, 1,
-                cv::LINE_AA);
+    cv::putText(img, tick_label(std::fabs(x) < 1e-9 * sx ? 0.0 : x),
+                cv::Point(px(x) - 15, top + ph + 18), font, 0.4, ink, 1, cv::LINE_AA);
   }
   const double sy = nice_step(y1 - y0, 6);
   for (double v = std::ceil(y0 / sy) * sy; v <= y1 + 1e-9 * sy; v += sy) {
     cv::line(img, cv::Point(left, pyv(v)), cv::Point(left + pw, pyv(v)), grid, 1);
-    cv::putText(img, tick_label(opt.log_y ? std::pow(10.0, v) : v), cv::Point(8, pyv(v) + 4), font,
-                0.4, ink, 1, cv::LINE_AA);
+    const double vv = std::fabs(v) < 1e-9 * sy ? 0.0 : v;
+    cv::putText(img, tick_label(opt.log_y ? std::pow(10.0, vv) : vv), cv::Point(8, pyv(v) + 4),
+                font, 0.4, ink, 1, cv::LINE_AA);
   }
   cv::rectangle(img, cv::Point(left, top), cv::Point(left + pw, top + ph), ink, 1);
+  // Reference lines.
+  auto ref_line = [&](cv::Point a, cv::Point b, const RefLine& l) {
+    const cv::Scalar col(l.rgb[2], l.rgb[1], l.rgb[0]);
+    if (!l.dashed) {
+      cv::line(img, a, b, col, 1, cv::LINE_AA);
+      return;
+    }
+    const double len = std::hypot(b.x - a.x, b.y - a.y);
+    for (double d = 0; d < len; d += 10) {
+      const double e = std::min(len, d + 6);
+      cv::line(img, a + (b - a) * (d / len), a + (b - a) * (e / len), col, 1, cv::LINE_AA);
+    }
+  };
+  for (const RefLine& l : opt.hlines)
+    if (std::isfinite(l.value) && (!opt.log_y || l.value > 0))
+      ref_line(cv::Point(left, py(l.value)), cv::Point(left + pw, py(l.value)), l);
+  for (const RefLine& l : opt.vlines)
+    if (std::isfinite(l.value) && l.value >= x0 && l.value <= x1)
+      ref_line(cv::Point(px(l.value), top), cv::Point(px(l.value), top + ph), l);
   // Series.
   int legend_y = top + 10;
   for (const Series& s : series) {
@@ -107,6 +128,7 @@ std::string line_plot_png_bytes(const std::vector<Series>& series, const PlotOpt
       prev = p;
       have = true;
     }
+    if (!opt.legend) continue;
     cv::line(img, cv::Point(left + pw + 12, legend_y), cv::Point(left + pw + 36, legend_y), col, 2,
              cv::LINE_AA);
     cv::putText(img, s.name.substr(0, 22), cv::Point(left + pw + 42, legend_y + 4), font, 0.42, ink,
@@ -118,9 +140,52 @@ std::string line_plot_png_bytes(const std::vector<Series>& series, const PlotOpt
               cv::LINE_AA);
   cv::putText(img, opt.y_label + (opt.log_y ? " (log)" : ""), cv::Point(8, top - 10), font, 0.45,
               ink, 1, cv::LINE_AA);
+  return img;
+}
+
+std::string encode_png(const cv::Mat& img) {
   std::vector<uchar> png;
   if (!cv::imencode(".png", img, png)) throw Error("the plot could not be encoded as PNG");
   return std::string(png.begin(), png.end());
+}
+
+}  // namespace
+
+std::string line_plot_png_bytes(const std::vector<Series>& series, const PlotOptions& opt) {
+  return encode_png(render(series, opt));
+}
+
+std::string grid_plot_png_bytes(const std::vector<Panel>& panels, int columns,
+                                const std::string& title) {
+  const std::size_t cols = static_cast<std::size_t>(std::max(1, columns));
+  std::vector<cv::Mat> imgs;
+  for (const Panel& p : panels) imgs.push_back(render(p.series, p.options));
+  const int head = title.empty() ? 0 : 36;
+  int W = 1, H = head;
+  std::vector<int> row_h;
+  for (std::size_t r = 0; r * cols < imgs.size(); ++r) {
+    int w = 0, h = 0;
+    for (std::size_t c = 0; c < cols && r * cols + c < imgs.size(); ++c)
+      w += imgs[r * cols + c].cols, h = std::max(h, imgs[r * cols + c].rows);
+    W = std::max(W, w);
+    H += h;
+    row_h.push_back(h);
+  }
+  cv::Mat out(std::max(H, 1), W, CV_8UC3, cv::Scalar(255, 255, 255));
+  if (head)
+    cv::putText(out, title, cv::Point(10, 25), cv::FONT_HERSHEY_SIMPLEX, 0.7,
+                cv::Scalar(40, 40, 40), 1, cv::LINE_AA);
+  int y = head;
+  for (std::size_t r = 0; r < row_h.size(); ++r) {
+    int x = 0;
+    for (std::size_t c = 0; c < cols && r * cols + c < imgs.size(); ++c) {
+      const cv::Mat& m = imgs[r * cols + c];
+      m.copyTo(out(cv::Rect(x, y, m.cols, m.rows)));
+      x += m.cols;
+    }
+    y += row_h[r];
+  }
+  return encode_png(out);
 }
 
 void line_plot_png(const std::string& path, const std::vector<Series>& series,

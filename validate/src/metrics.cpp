@@ -1,0 +1,850 @@
+#include "validate/metrics.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <memory>
+#include <numeric>
+
+#include <nlohmann/json.hpp>
+
+#include "converters/skeleton.hpp"
+#include "formats/error.hpp"
+#include "mapper/ik.hpp"
+
+namespace h3d::validate {
+
+const std::array<const char*, 4> kLimbNames{"left_arm", "right_arm", "left_leg", "right_leg"};
+
+namespace {
+
+using json = nlohmann::ordered_json;
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = 180 / kPi;
+
+// numpy.gradient along time of one column: central differences inside, one-sided at the ends.
+void gradient(const double* x, std::size_t T, std::size_t stride, double dt, double* out) {
+  if (T < 2) {
+    if (T == 1) out[0] = 0;
+    return;
+  }
+  out[0] = (x[stride] - x[0]) / dt;
+  out[(T - 1) * stride] = (x[(T - 1) * stride] - x[(T - 2) * stride]) / dt;
+  for (std::size_t t = 1; t + 1 < T; ++t)
+    out[t * stride] = (x[(t + 1) * stride] - x[(t - 1) * stride]) / (2 * dt);
+}
+
+void gradient_columns(const std::vector<double>& x, std::size_t T, std::size_t cols, double dt,
+                      std::vector<double>& out) {
+  out.assign(T * cols, 0.0);
+  for (std::size_t c = 0; c < cols; ++c) gradient(x.data() + c, T, cols, dt, out.data() + c);
+}
+
+// Heading (rad) of a unit quaternion (w,x,y,z): the yaw of its rotated x axis about z.
+double yaw_of(const double* q) {
+  const double n = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+  if (!(n > 0)) return 0;
+  const double w = q[0] / n, x = q[1] / n, y = q[2] / n, z = q[3] / n;
+  return std::atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z));
+}
+
+double wrap_pi(double a) {
+  a = std::fmod(a + kPi, 2 * kPi);
+  if (a < 0) a += 2 * kPi;
+  return a - kPi;
+}
+
+bool all_finite(const std::vector<double>& v) {
+  return std::all_of(v.begin(), v.end(), [](double x) { return std::isfinite(x); });
+}
+
+std::string link_pair_name(const mapper::RobotModel& m, int a, int b) {
+  std::string x = m.links()[static_cast<std::size_t>(a)].name;
+  std::string y = m.links()[static_cast<std::size_t>(b)].name;
+  if (y < x) std::swap(x, y);
+  return x + "-" + y;
+}
+
+json limb_error_json(const mapper::LimbError& e) {
+  json j;
+  j["position"] = e.position;
+  j["position_m"] = e.position_m;
+  j["rotation_deg"] = e.rotation_deg;
+  return j;
+}
+
+json npr_json(const mapper::NprReport& r) {
+  json j;
+  j["total"] = r.total;
+  j["trans"] = r.trans;
+  j["quat_deg"] = r.quat;
+  json limbs;
+  for (std::size_t k = 0; k < 4; ++k) limbs[kLimbNames[k]] = limb_error_json(r.limbs[k]);
+  j["limbs"] = limbs;
+  return j;
+}
+
+json summary_to_json(const ClipSummary& s) {
+  json j;
+  j["name"] = s.name;
+  j["frames"] = s.frames;
+  j["fps"] = s.fps;
+  j["npr"] = npr_json(s.npr);
+  j["npr_max"] = s.npr_max;
+  j["worst_frame"] = s.worst_frame;
+  json limbs;
+  for (std::size_t k = 0; k < 4; ++k) {
+    const LimbSummary& l = s.limbs[k];
+    json e;
+    e["mean"] = limb_error_json(l.mean);
+    e["max"] = limb_error_json(l.max);
+    e["worst_frame"] = l.worst_frame;
+    e["trajectory"] = {{"rms", l.path_rms},
+                       {"mean", l.mean.position},
+                       {"max", l.max.position},
+                       {"velocity_error", l.velocity_error},
+                       {"path_length_human", l.path_length_human},
+                       {"path_length_robot", l.path_length_robot}};
+    limbs[kLimbNames[k]] = e;
+  }
+  j["limbs"] = limbs;
+  json joints = json::array();
+  for (const JointSummary& q : s.joints) {
+    json e;
+    e["name"] = q.name;
+    e["lower"] = q.lower;
+    e["upper"] = q.upper;
+    e["velocity_limit"] = q.velocity_limit;
+    e["min"] = q.min;
+    e["max"] = q.max;
+    e["min_margin"] = q.min_margin;
+    e["violation_frames"] = q.violation_frames;
+    e["near_limit_frames"] = q.near_limit_frames;
+    e["peak_velocity"] = q.peak_velocity;
+    e["peak_velocity_ratio"] = q.peak_velocity_ratio;
+    e["over_velocity_frames"] = q.over_velocity_frames;
+    e["rms_velocity"] = q.rms_velocity;
+    e["peak_acceleration"] = q.peak_acceleration;
+    e["peak_jerk"] = q.peak_jerk;
+    joints.push_back(e);
+  }
+  j["joints"] = joints;
+  j["limit_violation_frames"] = s.limit_violation_frames;
+  j["over_velocity_frames"] = s.over_velocity_frames;
+  j["peak_velocity_ratio"] = s.peak_velocity_ratio;
+  j["peak_velocity_joint"] = s.peak_velocity_joint;
+  j["hip_coupling"] = {{"human_common_yaw_mean_deg", s.hip.human_common_mean_deg},
+                       {"human_common_yaw_max_deg", s.hip.human_common_max_deg},
+                       {"robot_common_yaw_mean_deg", s.hip.robot_common_mean_deg},
+                       {"common_yaw_error_mean_deg", s.hip.common_error_mean_deg},
+                       {"differential_yaw_error_mean_deg", s.hip.differential_error_mean_deg},
+                       {"hip_yaw_pitch_min", s.hip.hip_yaw_pitch_min},
+                       {"hip_yaw_pitch_max", s.hip.hip_yaw_pitch_max}};
+  json col;
+  col["checked"] = s.collision.checked;
+  col["pairs_checked"] = s.collision.pairs_checked;
+  col["frames_affected"] = s.collision.frames_affected;
+  col["max_depth_m"] = s.collision.max_depth;
+  json pairs = json::array();
+  for (const ContactPair& p : s.collision.pairs)
+    pairs.push_back({{"pair", p.name},
+                     {"frames", p.frames},
+                     {"first_frame", p.first_frame},
+                     {"worst_frame", p.worst_frame},
+                     {"max_depth_m", p.max_depth}});
+  col["pairs"] = pairs;
+  col["excluded"] = s.collision.excluded;
+  j["self_collision"] = col;
+  json h;
+  h["available"] = s.human.available;
+  if (s.human.available) {
+    json bones = json::array();
+    for (const BoneSummary& b : s.human.bones)
+      bones.push_back({{"bone", b.name},
+                       {"mean_m", b.mean},
+                       {"cv", b.cv},
+                       {"target_m", b.target},
+                       {"ratio", b.ratio}});
+    h["bones"] = bones;
+    h["bone_cv_max"] = s.human.max_cv;
+    h["bone_cv_max_bone"] = s.human.max_cv_bone;
+    h["bone_ratio_min"] = s.human.ratio_min;
+    h["bone_ratio_max"] = s.human.ratio_max;
+    json feet;
+    const char* side[2] = {"left", "right"};
+    for (std::size_t f = 0; f < 2; ++f)
+      feet[side[f]] = {{"contact_frames", s.human.feet[f].contact_frames},
+                       {"mean_speed", s.human.feet[f].mean_speed},
+                       {"max_speed", s.human.feet[f].max_speed},
+                       {"distance_m", s.human.feet[f].distance}};
+    h["foot_sliding"] = feet;
+  }
+  j["human"] = h;
+  j["warnings"] = s.warnings;
+  return j;
+}
+
+}  // namespace
+
+bool MetricsOptions::IsValid(std::string* why) const {
+  auto bad = [&](const char* m) {
+    if (why) *why = m;
+    return false;
+  };
+  if (!(near_limit_rad >= 0) || !std::isfinite(near_limit_rad))
+    return bad("near_limit_rad must be >= 0");
+  if (!(collision_exclude_m >= 0) || !std::isfinite(collision_exclude_m))
+    return bad("collision_exclude_m must be >= 0");
+  if (!(collision_tolerance_m >= 0) || !std::isfinite(collision_tolerance_m))
+    return bad("collision_tolerance_m must be >= 0");
+  if (!(foot_height_m > 0) || !std::isfinite(foot_height_m))
+    return bad("foot_height_m must be > 0");
+  return spec.IsValid(why);
+}
+
+// --- Self-collision
+// ------------------------------------------------------------------------------------
+
+double capsule_distance(const Eigen::Vector3d& a0, const Eigen::Vector3d& a1, double r0,
+                        const Eigen::Vector3d& b0, const Eigen::Vector3d& b1, double r1) {
+  // Closest points of the segments a0 + s (a1 - a0) and b0 + t (b1 - b0), s, t in [0, 1].
+  const Eigen::Vector3d u = a1 - a0, v = b1 - b0, w = a0 - b0;
+  const double uu = u.squaredNorm(), vv = v.squaredNorm(), uv = u.dot(v), uw = u.dot(w),
+               vw = v.dot(w);
+  constexpr double eps = 1e-18;
+  double s = 0, t = 0;
+  if (uu <= eps && vv <= eps) {
+    s = t = 0;
+  } else if (uu <= eps) {
+    t = std::clamp(vw / vv, 0.0, 1.0);
+  } else if (vv <= eps) {
+    s = std::clamp(-uw / uu, 0.0, 1.0);
+  } else {
+    const double den = uu * vv - uv * uv;  // >= 0; 0 for parallel segments
+    s = den > eps * uu * vv ? std::clamp((uv * vw - vv * uw) / den, 0.0, 1.0) : 0.0;
+    t = (uv * s + vw) / vv;
+    if (t < 0) {
+      t = 0;
+      s = std::clamp(-uw / uu, 0.0, 1.0);
+    } else if (t > 1) {
+      t = 1;
+      s = std::clamp((uv - uw) / uu, 0.0, 1.0);
+    }
+  }
+  return ((a0 + s * u) - (b0 + t * v)).norm() - r0 - r1;
+}
+
+SelfCollision::SelfCollision(const mapper::RobotModel& model, double exclude_m) {
+  const std::size_t L = model.links().size();
+  by_link_.assign(L, {});
+  for (std::size_t l = 0; l < L; ++l) {
+    for (const mapper::Shape& sh : model.links()[l].collision) {
+      auto add = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b, double r) {
+        Capsule c;
+        c.link = static_cast<int>(l);
+        c.a = sh.pose * a;
+        c.b = sh.pose * b;
+        c.radius = r;
+        by_link_[l].push_back(static_cast<int>(capsules_.size()));
+        capsules_.push_back(c);
+      };
+      switch (sh.kind) {
+        case mapper::Shape::Kind::kSphere:
+          add({0, 0, 0}, {0, 0, 0}, sh.size.x());
+          break;
+        case mapper::Shape::Kind::kCylinder: {
+          const double r = sh.size.x(), h = std::max(0.0, sh.size.y() / 2 - r);
+          add({0, 0, -h}, {0, 0, h}, r);
+          break;
+        }
+        case mapper::Shape::Kind::kBox: {
+          // Axes sorted by extent: longest i, middle j, thinnest k.
+          std::array<int, 3> ax{0, 1, 2};
+          std::sort(ax.begin(), ax.end(), [&](int p, int q) { return sh.size[p] > sh.size[q]; });
+          const double r = sh.size[ax[2]] / 2;
+          const double hi = std::max(0.0, sh.size[ax[0]] / 2 - r);
+          const double hj = std::max(0.0, sh.size[ax[1]] / 2 - r);
+          const int rows = hj > 0 ? static_cast<int>(std::ceil(2 * hj / (2 * r))) + 1 : 1;
+          for (int k = 0; k < rows; ++k) {
+            Eigen::Vector3d a = Eigen::Vector3d::Zero(), b = Eigen::Vector3d::Zero();
+            const double off = rows == 1 ? 0.0 : -hj + 2 * hj * k / (rows - 1);
+            a[ax[0]] = -hi, b[ax[0]] = hi;
+            a[ax[1]] = b[ax[1]] = off;
+            add(a, b, r);
+          }
+          break;
+        }
+        case mapper::Shape::Kind::kMesh:
+          break;  // not approximated (NAO's model has primitives only)
+      }
+    }
+  }
+  // Links joined by one joint.
+  std::vector<std::pair<int, int>> adjacent;
+  for (const mapper::Joint& j : model.joints())
+    adjacent.emplace_back(std::min(j.parent, j.child), std::max(j.parent, j.child));
+  // Poses at which touching pairs are taken to touch by design.
+  mapper::FkData<double> fk_default, fk_zero;
+  std::vector<double> q_default(model.default_pose().data(),
+                                model.default_pose().data() + model.dof());
+  std::vector<double> q_zero(model.dof(), 0.0);
+  model.clamp(q_zero.data());
+  mapper::forward_kinematics(model, q_default.data(), fk_default);
+  mapper::forward_kinematics(model, q_zero.data(), fk_zero);
+  char buf[64];
+  for (std::size_t a = 0; a < L; ++a) {
+    if (by_link_[a].empty()) continue;
+    for (std::size_t b = a + 1; b < L; ++b) {
+      if (by_link_[b].empty()) continue;
+      Pair p;
+      p.link_a = static_cast<int>(a);
+      p.link_b = static_cast<int>(b);
+      p.name = link_pair_name(model, p.link_a, p.link_b);
+      if (std::find(adjacent.begin(), adjacent.end(), std::make_pair(p.link_a, p.link_b)) !=
+          adjacent.end()) {
+        p.reason = "adjacent (one joint apart)";
+      } else {
+        const double dd = pair_distance(fk_default, p.link_a, p.link_b);
+        const double dz = pair_distance(fk_zero, p.link_a, p.link_b);
+        if (dd < exclude_m) {
+          std::snprintf(buf, sizeof buf, "in contact at the default pose (%.1f mm)", dd * 1e3);
+          p.reason = buf;
+        } else if (dz < exclude_m) {
+          std::snprintf(buf, sizeof buf, "in contact at the zero pose (%.1f mm)", dz * 1e3);
+          p.reason = buf;
+        }
+      }
+      (p.reason.empty() ? pairs_ : excluded_).push_back(p);
+    }
+  }
+}
+
+double SelfCollision::pair_distance(const mapper::FkData<double>& fk, int a, int b) const {
+  const mapper::Frame<double>& Xa = fk.X_BL[static_cast<std::size_t>(a)];
+  const mapper::Frame<double>& Xb = fk.X_BL[static_cast<std::size_t>(b)];
+  double best = std::numeric_limits<double>::infinity();
+  for (int ia : by_link_[static_cast<std::size_t>(a)]) {
+    const Capsule& ca = capsules_[static_cast<std::size_t>(ia)];
+    const Eigen::Vector3d a0 = Xa.R * ca.a + Xa.p, a1 = Xa.R * ca.b + Xa.p;
+    for (int ib : by_link_[static_cast<std::size_t>(b)]) {
+      const Capsule& cb = capsules_[static_cast<std::size_t>(ib)];
+      const Eigen::Vector3d b0 = Xb.R * cb.a + Xb.p, b1 = Xb.R * cb.b + Xb.p;
+      best = std::min(best, capsule_distance(a0, a1, ca.radius, b0, b1, cb.radius));
+    }
+  }
+  return best;
+}
+
+void SelfCollision::distances(const mapper::FkData<double>& fk, double* d) const {
+  for (std::size_t i = 0; i < pairs_.size(); ++i)
+    d[i] = pair_distance(fk, pairs_[i].link_a, pairs_[i].link_b);
+}
+
+// --- One clip
+// ------------------------------------------------------------------------------------------
+
+ClipMetrics compute_clip_metrics(const ClipInput& clip, const MetricsOptions& opt) {
+  const std::string who = clip.name.empty() ? std::string("clip") : clip.name;
+  auto fail = [&](const std::string& m) { return Error(who + ": " + m); };
+  std::string why;
+  if (!opt.IsValid(&why)) throw fail("invalid metrics options: " + why);
+  const mapper::RobotModel& model = opt.model ? *opt.model : mapper::RobotModel::nao();
+  const std::size_t T = clip.frames, dof = model.dof();
+  if (T == 0) throw fail("empty clip (0 frames)");
+  if (!(clip.fps > 0) || !std::isfinite(clip.fps)) throw fail("fps must be > 0");
+  if (clip.angles.size() != T * dof)
+    throw fail("expected " + std::to_string(T) + " x " + std::to_string(dof) +
+               " joint angles, got " + std::to_string(clip.angles.size()) + " values");
+  if (!all_finite(clip.angles)) throw fail("the joint angles hold NaN or infinite values");
+  const bool have_joints = !clip.joints.empty();
+  if (have_joints) {
+    if (clip.joints.size() != T * 66)
+      throw fail("expected " + std::to_string(T) +
+                 " x 22 x 3 human joints (as many frames as the "
+                 "angles), got " +
+                 std::to_string(clip.joints.size()) + " values");
+    if (!all_finite(clip.joints)) throw fail("the human joints hold NaN or infinite values");
+  }
+  ClipMetrics m;
+  ClipSummary& s = m.summary;
+  s.name = clip.name;
+  s.frames = T;
+  s.fps = clip.fps;
+  s.warnings = clip.warnings;
+  m.dof = dof;
+  m.angles = clip.angles;
+  if (!clip.spec.empty()) {
+    if (clip.spec.size() != T * 28)
+      throw fail("expected " + std::to_string(T) +
+                 " x 28 limb specification values (as many "
+                 "frames as the angles), got " +
+                 std::to_string(clip.spec.size()));
+    if (!all_finite(clip.spec)) throw fail("the limb specification holds NaN or infinite values");
+    m.target_spec = clip.spec;
+  } else if (have_joints) {
+    mapper::SpecReport rep;
+    try {
+      m.target_spec = mapper::limb_spec(clip.joints, T, opt.spec, &rep);
+    } catch (const Error& e) {
+      throw fail(std::string("human limb specification: ") + e.what());
+    }
+    for (const auto& w : rep.warnings()) s.warnings.push_back(w);
+  } else {
+    throw fail("neither a human limb specification nor human joints were given");
+  }
+
+  // Forward kinematics, NPR, self-collision.
+  const std::array<double, 4> lengths = mapper::limb_lengths(model);
+  std::unique_ptr<SelfCollision> sc;
+  if (opt.collisions) sc = std::make_unique<SelfCollision>(model, opt.collision_exclude_m);
+  const std::size_t P = sc ? sc->pairs().size() : 0;
+  std::vector<double> dist(P);
+  std::vector<ContactPair> pair_stats(P);
+  for (std::size_t i = 0; i < P; ++i) {
+    pair_stats[i].name = sc->pairs()[i].name;
+    pair_stats[i].link_a = sc->pairs()[i].link_a;
+    pair_stats[i].link_b = sc->pairs()[i].link_b;
+  }
+  std::vector<std::vector<int>> contact_raw(T);
+  m.npr.resize(T);
+  m.robot_spec.resize(T * 28);
+  m.contacts.assign(T, 0);
+  m.penetration.assign(T, 0.0);
+  mapper::FkData<double> fk;
+  mapper::NprMean mean;
+  for (std::size_t t = 0; t < T; ++t) {
+    const double* q = clip.angles.data() + t * dof;
+    double* pred = m.robot_spec.data() + t * 28;
+    mapper::forward_kinematics(model, q, fk);
+    mapper::robot_spec(model, fk, pred);
+    m.npr[t] = mapper::npr_report(pred, m.target_spec.data() + t * 28, lengths);
+    mean.add(m.npr[t]);
+    if (m.npr[t].total > s.npr_max || t == 0) s.npr_max = m.npr[t].total, s.worst_frame = t;
+    if (sc) {
+      sc->distances(fk, dist.data());
+      for (std::size_t i = 0; i < P; ++i) {
+        if (!(dist[i] < -opt.collision_tolerance_m)) continue;
+        const double depth = -dist[i];
+        ContactPair& c = pair_stats[i];
+        if (c.frames == 0) c.first_frame = t;
+        if (depth > c.max_depth) c.max_depth = depth, c.worst_frame = t;
+        ++c.frames;
+        ++m.contacts[t];
+        m.penetration[t] = std::max(m.penetration[t], depth);
+        contact_raw[t].push_back(static_cast<int>(i));
+      }
+    }
+  }
+  s.npr = mean.mean();
+
+  // Per-limb and end-effector summaries.
+  const double dt = 1 / clip.fps;
+  for (std::size_t k = 0; k < 4; ++k) {
+    LimbSummary& l = s.limbs[k];
+    l.mean = s.npr.limbs[k];
+    double sq = 0;
+    for (std::size_t t = 0; t < T; ++t) {
+      const mapper::LimbError& e = m.npr[t].limbs[k];
+      if (e.position > l.max.position || t == 0) l.max.position = e.position, l.worst_frame = t;
+      l.max.position_m = std::max(l.max.position_m, e.position_m);
+      l.max.rotation_deg = std::max(l.max.rotation_deg, e.rotation_deg);
+      sq += e.position * e.position;
+    }
+    l.path_rms = std::sqrt(sq / static_cast<double>(T));
+    std::vector<double> ph(T * 3), pr(T * 3), vh, vr;
+    for (std::size_t t = 0; t < T; ++t)
+      for (std::size_t i = 0; i < 3; ++i) {
+        ph[t * 3 + i] = m.target_spec[t * 28 + 7 * k + i];
+        pr[t * 3 + i] = m.robot_spec[t * 28 + 7 * k + i];
+      }
+    gradient_columns(ph, T, 3, dt, vh);
+    gradient_columns(pr, T, 3, dt, vr);
+    double ve = 0;
+    for (std::size_t t = 0; t < T; ++t) {
+      ve += (Eigen::Map<const Eigen::Vector3d>(vh.data() + 3 * t) -
+             Eigen::Map<const Eigen::Vector3d>(vr.data() + 3 * t))
+                .norm();
+      if (t + 1 < T) {
+        l.path_length_human += (Eigen::Map<const Eigen::Vector3d>(ph.data() + 3 * t + 3) -
+                                Eigen::Map<const Eigen::Vector3d>(ph.data() + 3 * t))
+                                   .norm();
+        l.path_length_robot += (Eigen::Map<const Eigen::Vector3d>(pr.data() + 3 * t + 3) -
+                                Eigen::Map<const Eigen::Vector3d>(pr.data() + 3 * t))
+                                   .norm();
+      }
+    }
+    l.velocity_error = ve / static_cast<double>(T);
+  }
+
+  // Joints: limits, velocity, acceleration, jerk.
+  gradient_columns(clip.angles, T, dof, dt, m.velocity);
+  gradient_columns(m.velocity, T, dof, dt, m.acceleration);
+  gradient_columns(m.acceleration, T, dof, dt, m.jerk);
+  m.min_margin.assign(T, std::numeric_limits<double>::infinity());
+  m.velocity_ratio.assign(T, 0.0);
+  std::vector<unsigned char> violated(T, 0), over(T, 0);
+  s.joints.resize(dof);
+  for (std::size_t i = 0; i < dof; ++i) {
+    const Eigen::Index ki = static_cast<Eigen::Index>(i);
+    JointSummary& j = s.joints[i];
+    j.name = model.joints()[static_cast<std::size_t>(model.dof_joint(i))].name;
+    j.lower = model.lower()[ki];
+    j.upper = model.upper()[ki];
+    j.velocity_limit = model.velocity_limits()[ki];
+    j.min = std::numeric_limits<double>::infinity();
+    j.max = -j.min;
+    j.min_margin = j.min;
+    double v2 = 0;
+    for (std::size_t t = 0; t < T; ++t) {
+      const double q = clip.angles[t * dof + i];
+      const double margin = std::min(q - j.lower, j.upper - q);
+      j.min = std::min(j.min, q), j.max = std::max(j.max, q);
+      j.min_margin = std::min(j.min_margin, margin);
+      m.min_margin[t] = std::min(m.min_margin[t], margin);
+      if (margin < 0) {
+        ++j.violation_frames;
+        violated[t] = 1;
+      } else if (margin < opt.near_limit_rad) {
+        ++j.near_limit_frames;
+      }
+      const double v = std::fabs(m.velocity[t * dof + i]);
+      v2 += v * v;
+      j.peak_velocity = std::max(j.peak_velocity, v);
+      if (j.velocity_limit > 0) {
+        m.velocity_ratio[t] = std::max(m.velocity_ratio[t], v / j.velocity_limit);
+        if (v > j.velocity_limit) ++j.over_velocity_frames, over[t] = 1;
+      }
+      j.peak_acceleration = std::max(j.peak_acceleration, std::fabs(m.acceleration[t * dof + i]));
+      j.peak_jerk = std::max(j.peak_jerk, std::fabs(m.jerk[t * dof + i]));
+    }
+    j.rms_velocity = std::sqrt(v2 / static_cast<double>(T));
+    j.peak_velocity_ratio = j.velocity_limit > 0 ? j.peak_velocity / j.velocity_limit : 0;
+    if (j.peak_velocity_ratio > s.peak_velocity_ratio || i == 0)
+      s.peak_velocity_ratio = j.peak_velocity_ratio, s.peak_velocity_joint = j.name;
+  }
+  s.limit_violation_frames =
+      static_cast<std::size_t>(std::count(violated.begin(), violated.end(), 1));
+  s.over_velocity_frames = static_cast<std::size_t>(std::count(over.begin(), over.end(), 1));
+
+  // Hip coupling: foot headings of the leg rows (2 left, 3 right).
+  m.human_common_yaw_deg.resize(T);
+  m.robot_common_yaw_deg.resize(T);
+  {
+    HipCouplingSummary& h = s.hip;
+    for (std::size_t t = 0; t < T; ++t) {
+      const double* th = m.target_spec.data() + t * 28;
+      const double* tr = m.robot_spec.data() + t * 28;
+      const double hl = yaw_of(th + 7 * 2 + 3), hr = yaw_of(th + 7 * 3 + 3);
+      const double rl = yaw_of(tr + 7 * 2 + 3), rr = yaw_of(tr + 7 * 3 + 3);
+      // Half-angle means stay meaningful across the +-180 degree seam.
+      const double hc = wrap_pi(hr + wrap_pi(hl - hr) / 2), hd = wrap_pi(hl - hr) / 2;
+      const double rc = wrap_pi(rr + wrap_pi(rl - rr) / 2), rd = wrap_pi(rl - rr) / 2;
+      m.human_common_yaw_deg[t] = hc * kDeg;
+      m.robot_common_yaw_deg[t] = rc * kDeg;
+      h.human_common_mean_deg += std::fabs(hc) * kDeg;
+      h.human_common_max_deg = std::max(h.human_common_max_deg, std::fabs(hc) * kDeg);
+      h.robot_common_mean_deg += std::fabs(rc) * kDeg;
+      h.common_error_mean_deg += std::fabs(wrap_pi(hc - rc)) * kDeg;
+      h.differential_error_mean_deg += std::fabs(wrap_pi(hd - rd)) * kDeg;
+    }
+    const double n = static_cast<double>(T);
+    h.human_common_mean_deg /= n, h.robot_common_mean_deg /= n;
+    h.common_error_mean_deg /= n, h.differential_error_mean_deg /= n;
+    const int hyp = model.find_joint("LHipYawPitch");
+    for (std::size_t i = 0; i < dof; ++i)
+      if (model.dof_joint(i) == hyp) {
+        h.hip_yaw_pitch_min = s.joints[i].min;
+        h.hip_yaw_pitch_max = s.joints[i].max;
+      }
+  }
+
+  // Self-collision summary: pairs in contact, deepest first; per frame, indices into that list.
+  CollisionSummary& c = s.collision;
+  c.checked = static_cast<bool>(sc);
+  if (sc) {
+    c.pairs_checked = P;
+    for (const auto& p : sc->excluded()) c.excluded.push_back(p.name + ": " + p.reason);
+    std::vector<int> order;
+    for (std::size_t i = 0; i < P; ++i)
+      if (pair_stats[i].frames > 0) order.push_back(static_cast<int>(i));
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+      return pair_stats[static_cast<std::size_t>(a)].max_depth >
+             pair_stats[static_cast<std::size_t>(b)].max_depth;
+    });
+    std::vector<int> rank(P, -1);
+    for (std::size_t r = 0; r < order.size(); ++r) {
+      rank[static_cast<std::size_t>(order[r])] = static_cast<int>(r);
+      c.pairs.push_back(pair_stats[static_cast<std::size_t>(order[r])]);
+    }
+    m.contact_pairs.resize(T);
+    for (std::size_t t = 0; t < T; ++t) {
+      for (int i : contact_raw[t]) m.contact_pairs[t].push_back(rank[static_cast<std::size_t>(i)]);
+      if (m.contacts[t] > 0) ++c.frames_affected;
+      c.max_depth = std::max(c.max_depth, m.penetration[t]);
+    }
+  } else {
+    m.contact_pairs.assign(T, {});
+  }
+
+  // Human: bone lengths and foot sliding.
+  HumanSummary& hu = s.human;
+  hu.available = have_joints;
+  if (have_joints) {
+    const converters::Skeleton& sk = converters::Skeleton::humanml3d();
+    const std::size_t J = 22;
+    auto P3 = [&](std::size_t t, std::size_t j) {
+      return Eigen::Map<const Eigen::Vector3d>(clip.joints.data() + (t * J + j) * 3);
+    };
+    m.bone_deviation.assign(T, 0.0);
+    std::vector<double> len(T);
+    hu.ratio_min = std::numeric_limits<double>::infinity();
+    hu.ratio_max = -hu.ratio_min;
+    for (std::size_t j = 1; j < J; ++j) {
+      const std::size_t p = static_cast<std::size_t>(sk.parents[j]);
+      double sum = 0;
+      for (std::size_t t = 0; t < T; ++t) sum += len[t] = (P3(t, j) - P3(t, p)).norm();
+      BoneSummary b;
+      b.name = sk.names[j];
+      b.mean = sum / static_cast<double>(T);
+      double var = 0;
+      for (std::size_t t = 0; t < T; ++t) var += (len[t] - b.mean) * (len[t] - b.mean);
+      const double sd = std::sqrt(var / static_cast<double>(T));
+      b.cv = b.mean > 0 ? sd / b.mean : 0;
+      b.target = sk.target_lengths[j];
+      b.ratio = b.target > 0 ? b.mean / b.target : 0;
+      if (b.mean > 0)
+        for (std::size_t t = 0; t < T; ++t)
+          m.bone_deviation[t] = std::max(m.bone_deviation[t], std::fabs(len[t] / b.mean - 1));
+      if (b.cv > hu.max_cv || hu.max_cv_bone.empty()) hu.max_cv = b.cv, hu.max_cv_bone = b.name;
+      hu.ratio_min = std::min(hu.ratio_min, b.ratio);
+      hu.ratio_max = std::max(hu.ratio_max, b.ratio);
+      hu.bones.push_back(b);
+    }
+    // Feet: ankle and toe joints; each joint type's floor is its lowest height over the clip.
+    const std::size_t ankles[2] = {7, 8}, toes[2] = {10, 11};
+    double floor_ankle = std::numeric_limits<double>::infinity(), floor_toe = floor_ankle;
+    for (std::size_t t = 0; t < T; ++t)
+      for (std::size_t f = 0; f < 2; ++f) {
+        floor_ankle = std::min(floor_ankle, P3(t, ankles[f]).y());
+        floor_toe = std::min(floor_toe, P3(t, toes[f]).y());
+      }
+    m.foot_speed.assign(T * 2, 0.0);
+    m.foot_contact.assign(T * 2, 0);
+    for (std::size_t f = 0; f < 2; ++f) {
+      const std::size_t js[2] = {ankles[f], toes[f]};
+      const double floors[2] = {floor_ankle, floor_toe};
+      std::vector<double> speed[2];
+      for (std::size_t a = 0; a < 2; ++a) {
+        std::vector<double> xz(T * 2), v;
+        for (std::size_t t = 0; t < T; ++t)
+          xz[2 * t] = P3(t, js[a]).x(), xz[2 * t + 1] = P3(t, js[a]).z();
+        gradient_columns(xz, T, 2, dt, v);
+        speed[a].resize(T);
+        for (std::size_t t = 0; t < T; ++t) speed[a][t] = std::hypot(v[2 * t], v[2 * t + 1]);
+      }
+      FootSummary& fs = hu.feet[f];
+      double sum = 0;
+      for (std::size_t t = 0; t < T; ++t) {
+        bool on = false;
+        double sp = 0;
+        for (std::size_t a = 0; a < 2; ++a)
+          if (P3(t, js[a]).y() - floors[a] < opt.foot_height_m)
+            on = true, sp = std::max(sp, speed[a][t]);
+        if (!on) continue;
+        m.foot_contact[2 * t + f] = 1;
+        m.foot_speed[2 * t + f] = sp;
+        ++fs.contact_frames;
+        sum += sp;
+        fs.max_speed = std::max(fs.max_speed, sp);
+        fs.distance += sp * dt;
+      }
+      fs.mean_speed = fs.contact_frames ? sum / static_cast<double>(fs.contact_frames) : 0;
+    }
+  }
+  return m;
+}
+
+std::string summary_json(const ClipSummary& s) {
+  return summary_to_json(s).dump(1);
+}
+
+std::string ClipMetrics::to_json(bool per_frame) const {
+  json j;
+  j["limbs"] = kLimbNames;
+  j["summary"] = summary_to_json(summary);
+  if (per_frame) {
+    const std::size_t T = summary.frames;
+    json pf;
+    auto f32 = [](const std::vector<double>& v) { return std::vector<float>(v.begin(), v.end()); };
+    std::vector<double> total(T), trans(T), quat(T);
+    std::vector<std::array<float, 4>> pos(T), pos_m(T), rot(T);
+    for (std::size_t t = 0; t < T; ++t) {
+      total[t] = npr[t].total, trans[t] = npr[t].trans, quat[t] = npr[t].quat;
+      for (std::size_t k = 0; k < 4; ++k) {
+        pos[t][k] = static_cast<float>(npr[t].limbs[k].position);
+        pos_m[t][k] = static_cast<float>(npr[t].limbs[k].position_m);
+        rot[t][k] = static_cast<float>(npr[t].limbs[k].rotation_deg);
+      }
+    }
+    pf["npr_total"] = f32(total);
+    pf["npr_trans"] = f32(trans);
+    pf["npr_quat_deg"] = f32(quat);
+    pf["position_error"] = pos;
+    pf["position_error_m"] = pos_m;
+    pf["rotation_error_deg"] = rot;
+    // Series in float32 (7 significant digits: half the size of doubles).
+    auto rows = [&](const std::vector<double>& v, std::size_t cols) {
+      json a = json::array();
+      for (std::size_t t = 0; t < T; ++t)
+        a.push_back(std::vector<float>(v.begin() + static_cast<long>(t * cols),
+                                       v.begin() + static_cast<long>((t + 1) * cols)));
+      return a;
+    };
+    pf["angles"] = rows(angles, dof);
+    pf["velocity"] = rows(velocity, dof);
+    pf["acceleration"] = rows(acceleration, dof);
+    pf["jerk"] = rows(jerk, dof);
+    pf["human_spec"] = rows(target_spec, 28);
+    pf["robot_spec"] = rows(robot_spec, 28);
+    pf["min_limit_margin"] = f32(min_margin);
+    pf["max_velocity_ratio"] = f32(velocity_ratio);
+    pf["human_common_yaw_deg"] = f32(human_common_yaw_deg);
+    pf["robot_common_yaw_deg"] = f32(robot_common_yaw_deg);
+    pf["contacts"] = contacts;
+    pf["penetration_m"] = f32(penetration);
+    pf["contact_pairs"] = contact_pairs;
+    if (summary.human.available) {
+      pf["bone_deviation"] = f32(bone_deviation);
+      pf["foot_sliding_speed"] = rows(foot_speed, 2);
+      json fc = json::array();
+      for (std::size_t t = 0; t < T; ++t)
+        fc.push_back({foot_contact[2 * t] != 0, foot_contact[2 * t + 1] != 0});
+      pf["foot_contact"] = fc;
+    }
+    j["per_frame"] = pf;
+  }
+  return j.dump() + "\n";
+}
+
+// --- Corpus
+// --------------------------------------------------------------------------------------------
+
+ClipEntry failed_entry(const std::string& name, const std::string& error) {
+  ClipEntry e;
+  e.name = name;
+  e.ok = false;
+  e.error = error;
+  return e;
+}
+
+CorpusMetrics CorpusMetrics::from(const std::vector<ClipEntry>& entries) {
+  CorpusMetrics c;
+  c.clips = entries.size();
+  double slide_sum = 0, slide_frames = 0;
+  for (const ClipEntry& e : entries) {
+    if (!e.ok) {
+      ++c.failed;
+      continue;
+    }
+    ++c.ok;
+    const ClipSummary& s = e.summary;
+    const double f = static_cast<double>(s.frames);
+    c.frames += s.frames;
+    c.npr.total += f * s.npr.total, c.npr.trans += f * s.npr.trans, c.npr.quat += f * s.npr.quat;
+    for (std::size_t k = 0; k < 4; ++k) {
+      c.npr.limbs[k].position += f * s.npr.limbs[k].position;
+      c.npr.limbs[k].position_m += f * s.npr.limbs[k].position_m;
+      c.npr.limbs[k].rotation_deg += f * s.npr.limbs[k].rotation_deg;
+    }
+    c.npr_clip_mean += s.npr.total;
+    if (s.npr.total > c.npr_clip_max || c.worst_clip.empty())
+      c.npr_clip_max = s.npr.total, c.worst_clip = s.name;
+    if (s.limit_violation_frames) ++c.clips_with_limit_violations;
+    if (s.over_velocity_frames) ++c.clips_over_velocity;
+    if (s.collision.frames_affected) ++c.clips_with_collisions;
+    c.collision_frames += s.collision.frames_affected;
+    c.max_penetration = std::max(c.max_penetration, s.collision.max_depth);
+    if (s.human.available) {
+      for (const FootSummary& fs : s.human.feet) {
+        slide_sum += fs.mean_speed * static_cast<double>(fs.contact_frames);
+        slide_frames += static_cast<double>(fs.contact_frames);
+      }
+      c.bone_cv_max = std::max(c.bone_cv_max, s.human.max_cv);
+    }
+  }
+  if (c.frames > 0) {
+    const double n = static_cast<double>(c.frames);
+    c.npr.total /= n, c.npr.trans /= n, c.npr.quat /= n;
+    for (auto& l : c.npr.limbs) l.position /= n, l.position_m /= n, l.rotation_deg /= n;
+  }
+  if (c.ok > 0) c.npr_clip_mean /= static_cast<double>(c.ok);
+  c.foot_sliding_mean = slide_frames > 0 ? slide_sum / slide_frames : 0;
+  return c;
+}
+
+namespace {
+json corpus_to_json(const CorpusMetrics& c) {
+  json j;
+  j["clips"] = c.clips;
+  j["ok"] = c.ok;
+  j["failed"] = c.failed;
+  j["frames"] = c.frames;
+  j["npr"] = npr_json(c.npr);
+  j["npr_clip_mean"] = c.npr_clip_mean;
+  j["npr_clip_max"] = c.npr_clip_max;
+  j["worst_clip"] = c.worst_clip;
+  j["clips_with_limit_violations"] = c.clips_with_limit_violations;
+  j["clips_over_velocity"] = c.clips_over_velocity;
+  j["clips_with_collisions"] = c.clips_with_collisions;
+  j["collision_frames"] = c.collision_frames;
+  j["max_penetration_m"] = c.max_penetration;
+  j["foot_sliding_mean_speed"] = c.foot_sliding_mean;
+  j["bone_cv_max"] = c.bone_cv_max;
+  return j;
+}
+}  // namespace
+
+std::string CorpusMetrics::to_json() const {
+  return corpus_to_json(*this).dump(1);
+}
+
+std::vector<std::size_t> worst_first(const std::vector<ClipEntry>& entries) {
+  std::vector<std::size_t> idx(entries.size());
+  std::iota(idx.begin(), idx.end(), std::size_t{0});
+  std::stable_sort(idx.begin(), idx.end(), [&](std::size_t a, std::size_t b) {
+    const ClipEntry &x = entries[a], &y = entries[b];
+    if (x.ok != y.ok) return !x.ok;  // failed first
+    if (!x.ok) return false;
+    return x.summary.npr.total > y.summary.npr.total;
+  });
+  return idx;
+}
+
+std::string corpus_json(const std::vector<ClipEntry>& entries, const CorpusMetrics& totals) {
+  json j;
+  j["tool"] = "h3d report";
+  j["format"] = 1;
+  j["limbs"] = kLimbNames;
+  j["corpus"] = corpus_to_json(totals);
+  json clips = json::array();
+  for (std::size_t i : worst_first(entries)) {
+    const ClipEntry& e = entries[i];
+    json c;
+    if (e.ok) {
+      c = summary_to_json(e.summary);
+      c["status"] = "ok";
+    } else {
+      c["name"] = e.name;
+      c["status"] = "failed";
+      c["error"] = e.error;
+    }
+    c["page"] = e.page;
+    if (!e.warnings.empty()) c["report_warnings"] = e.warnings;
+    clips.push_back(c);
+  }
+  j["clips"] = clips;
+  return j.dump(1) + "\n";
+}
+
+}  // namespace h3d::validate
