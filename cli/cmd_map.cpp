@@ -9,7 +9,6 @@
 #include <string>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 
 #include "cli/commands.hpp"
 #include "converters/convert_job.hpp"
@@ -18,6 +17,7 @@
 #include "formats/error.hpp"
 #include "formats/npy.hpp"
 #include "mapper/angle_net.hpp"
+#include "mapper/clip_mapper.hpp"
 #include "mapper/ik.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/limb_spec.hpp"
@@ -54,14 +54,6 @@ bool is_spec_shape(std::vector<std::size_t> s, std::size_t& frames) {
   if (s.size() == 2 && s[0] == 4 && s[1] == 7) return frames = 1, true;
   if (s.size() == 2 && s[1] == 28) return frames = s[0], true;
   return false;
-}
-
-// float32 of an angle within [lo, hi] that stays within them after rounding.
-float within(double v, double lo, double hi) {
-  float f = static_cast<float>(v);
-  if (static_cast<double>(f) < lo) f = std::nextafter(f, HUGE_VALF);
-  if (static_cast<double>(f) > hi) f = std::nextafter(f, -HUGE_VALF);
-  return f;
 }
 
 std::string limbs_line(const char* what, const std::array<double, 4>& v, const char* fmt) {
@@ -162,11 +154,12 @@ int run_map(const MapArgs& a) {
 
   // One workspace per worker: the solver, the clip buffers, and the run's mean error.
   const int threads = batch::thread_count(a.jobs);
+  mapper::MappingSetup setup;
+  setup.use_net = use_net;
+  setup.ik = ik;
+  setup.net = net.get();
   struct Worker {
-    std::unique_ptr<mapper::IkSolver> solver;
-    std::unique_ptr<mapper::AnglePredictor> predictor;
-    std::vector<float> specf, qf;
-    mapper::FkData<double> fk;
+    std::unique_ptr<mapper::ClipMapper> mapper;
     converters::ClipWorkspace clip;
     converters::ClipOutput decoded;
     std::vector<double> spec, q;
@@ -175,12 +168,7 @@ int run_map(const MapArgs& a) {
   };
   std::vector<Worker> workers(static_cast<std::size_t>(threads));
   try {
-    for (Worker& w : workers) {
-      if (use_net)
-        w.predictor = std::make_unique<mapper::AnglePredictor>(*net);
-      else
-        w.solver = std::make_unique<mapper::IkSolver>(*model, ik);
-    }
+    for (Worker& w : workers) w.mapper = std::make_unique<mapper::ClipMapper>(*model, setup);
   } catch (const Error& e) {
     return usage(e.what());
   }
@@ -238,51 +226,16 @@ int run_map(const MapArgs& a) {
           for (const auto& m : rep.warnings()) out.warnings.push_back(m);
         }
         w.q.assign(T * dof, 0.0);
-        if (use_net) {
-          // One batched pass of the network; then each frame's NPR by forward kinematics, for the
-          // report (the mapping itself needs no kinematics).
-          w.specf.assign(w.spec.begin(), w.spec.begin() + static_cast<long>(T * 28));
-          w.qf.resize(T * dof);
-          w.predictor->predict(w.specf.data(), T, w.qf.data());
-          w.summary = mapper::IkClipSummary{};
-          w.summary.frames.resize(T);
-          const std::array<double, 4> lengths = mapper::limb_lengths(*model);
-          mapper::NprMean clip_mean;
-          double pred[28];
-          for (std::size_t t = 0; t < T; ++t) {
-            for (std::size_t i = 0; i < dof; ++i) w.q[t * dof + i] = w.qf[t * dof + i];
-            mapper::robot_spec(*model, w.q.data() + t * dof, w.fk, pred);
-            mapper::IkFrameSummary& f = w.summary.frames[t];
-            f.converged = true;
-            f.npr = mapper::npr_report(pred, w.spec.data() + t * 28, lengths);
-            f.cost = f.npr.total;
-            f.message = "network";
-            clip_mean.add(f.npr);
-          }
-          w.summary.mean = clip_mean.mean();
-          w.summary.converged = T;
-        } else {
-          w.solver->solve_clip(w.spec.data(), T, w.q.data(), w.summary);
-        }
+        w.mapper->map(w.spec.data(), T, w.q.data(), w.summary);
         out.shape = {T, dof};
         out.data.resize(T * dof);
         for (std::size_t t = 0; t < T; ++t)
           for (std::size_t i = 0; i < dof; ++i) {
             const Eigen::Index k = static_cast<Eigen::Index>(i);
-            out.data[t * dof + i] = within(w.q[t * dof + i], model->lower()[k], model->upper()[k]);
+            out.data[t * dof + i] =
+                mapper::angle_within(w.q[t * dof + i], model->lower()[k], model->upper()[k]);
           }
-        if (use_net) {
-          auto js = nlohmann::ordered_json::parse(w.summary.to_json(ik));
-          js["method"] = "net";
-          js["model"] = net->info().source;
-          js["spec_mode"] = mode;
-          js.erase("algorithm");
-          js.erase("derivatives");
-          js.erase("iterations");
-          out.extras.emplace_back(".ik.json", js.dump(1) + "\n");
-        } else {
-          out.extras.emplace_back(".ik.json", w.summary.to_json(ik));
-        }
+        out.extras.emplace_back(".ik.json", w.mapper->summary_json(w.summary, mode));
         if (w.summary.converged < T)
           out.warnings.push_back(std::to_string(T - w.summary.converged) + " of " +
                                  std::to_string(T) + " frames did not converge (see " +

@@ -1,0 +1,51 @@
+#pragma once
+/// @file
+/// @brief One clip's mapping, whatever the method: the IK baselines (NLopt, Ceres) or the angle
+/// signal network. What `h3d map` and `h3d pipeline` run per clip; one ClipMapper per thread.
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "mapper/angle_net.hpp"
+#include "mapper/ik.hpp"
+#include "mapper/kinematics.hpp"
+#include "mapper/robot_model.hpp"
+
+namespace h3d::mapper {
+
+/// @brief How clips are mapped.
+struct MappingSetup {
+  bool use_net = false;             ///< the network instead of the IK
+  IkOptions ik;                     ///< the IK (and its NPR weights, used by the summary)
+  const AngleNet* net = nullptr;    ///< use_net: the model (must outlive the mappers)
+};
+
+/// @brief Maps clips for one thread. The model and the network must outlive it.
+class ClipMapper {
+ public:
+  /// @throws h3d::Error when the IK options are invalid or use_net without a network.
+  ClipMapper(const RobotModel& model, const MappingSetup& setup);
+
+  /// @brief Maps T frames of limb specifications (T x 28, row-major) to joint angles q (T x dof,
+  /// rad, within the limits). Fills `summary` (per frame NPR; the network's frames count as
+  /// converged, with message "network").
+  void map(const double* spec, std::size_t T, double* q, IkClipSummary& summary);
+
+  /// @brief The clip's `.ik.json` text for a summary map() filled.
+  std::string summary_json(const IkClipSummary& summary, const std::string& spec_mode) const;
+
+ private:
+  const RobotModel& model_;
+  MappingSetup setup_;
+  std::unique_ptr<IkSolver> solver_;
+  std::unique_ptr<AnglePredictor> predictor_;
+  std::vector<float> specf_, qf_;
+  FkData<double> fk_;
+};
+
+/// @brief float32 of an angle within [lo, hi] that stays within them after rounding (how mapped
+/// angles are written).
+float angle_within(double v, double lo, double hi);
+
+}  // namespace h3d::mapper

@@ -1,0 +1,74 @@
+// One clip's mapping by the IK or the angle signal network (see clip_mapper.hpp).
+
+#include "mapper/clip_mapper.hpp"
+
+#include <cmath>
+
+#include <nlohmann/json.hpp>
+
+#include "formats/error.hpp"
+#include "mapper/npr.hpp"
+
+namespace h3d::mapper {
+
+ClipMapper::ClipMapper(const RobotModel& model, const MappingSetup& setup)
+    : model_(model), setup_(setup) {
+  if (setup_.use_net) {
+    if (setup_.net == nullptr) throw Error("the network mapper needs a model");
+    predictor_ = std::make_unique<AnglePredictor>(*setup_.net);
+  } else {
+    solver_ = std::make_unique<IkSolver>(model_, setup_.ik);
+  }
+}
+
+void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary& summary) {
+  if (!setup_.use_net) {
+    solver_->solve_clip(spec, T, q, summary);
+    return;
+  }
+  // One batched pass of the network; then each frame's NPR by forward kinematics, for the
+  // summary (the mapping itself needs no kinematics).
+  const std::size_t dof = model_.dof();
+  specf_.assign(spec, spec + T * 28);
+  qf_.resize(T * dof);
+  predictor_->predict(specf_.data(), T, qf_.data());
+  summary = IkClipSummary{};
+  summary.frames.resize(T);
+  const std::array<double, 4> lengths = limb_lengths(model_);
+  NprMean mean;
+  double pred[28];
+  for (std::size_t t = 0; t < T; ++t) {
+    for (std::size_t i = 0; i < dof; ++i) q[t * dof + i] = qf_[t * dof + i];
+    robot_spec(model_, q + t * dof, fk_, pred);
+    IkFrameSummary& f = summary.frames[t];
+    f.converged = true;
+    f.npr = npr_report(pred, spec + t * 28, lengths);
+    f.cost = f.npr.total;
+    f.message = "network";
+    mean.add(f.npr);
+  }
+  summary.mean = mean.mean();
+  summary.converged = T;
+}
+
+std::string ClipMapper::summary_json(const IkClipSummary& summary,
+                                     const std::string& spec_mode) const {
+  if (!setup_.use_net) return summary.to_json(setup_.ik);
+  auto js = nlohmann::ordered_json::parse(summary.to_json(setup_.ik));
+  js["method"] = "net";
+  js["model"] = setup_.net->info().source;
+  js["spec_mode"] = spec_mode;
+  js.erase("algorithm");
+  js.erase("derivatives");
+  js.erase("iterations");
+  return js.dump(1) + "\n";
+}
+
+float angle_within(double v, double lo, double hi) {
+  float f = static_cast<float>(v);
+  if (static_cast<double>(f) < lo) f = std::nextafter(f, HUGE_VALF);
+  if (static_cast<double>(f) > hi) f = std::nextafter(f, -HUGE_VALF);
+  return f;
+}
+
+}  // namespace h3d::mapper
