@@ -3,7 +3,7 @@
 set(H3D_CLI_SOURCES main.cpp cmd_convert.cpp cmd_corpus.cpp cmd_synth.cpp cmd_bvh.cpp)
 set(H3D_CLI_LIBS h3d::converters h3d::formats)
 if(TARGET h3d_mapper)
-  list(APPEND H3D_CLI_SOURCES cmd_spec.cpp cmd_map.cpp cmd_net.cpp)
+  list(APPEND H3D_CLI_SOURCES cmd_spec.cpp cmd_map.cpp cmd_export.cpp cmd_report.cpp cmd_net.cpp cmd_pipeline.cpp)
   list(APPEND H3D_CLI_LIBS h3d::mapper h3d::validate)
 endif()
 add_executable(h3d ${H3D_CLI_SOURCES})

@@ -23,7 +23,10 @@ void add_bvh(CLI::App& app, Registry& reg);  // h3d bvh import|export (cmd_bvh.c
 #ifdef H3D_WITH_MAPPER
 void add_spec(CLI::App& app, Registry& reg);  // h3d spec, h3d fk (cmd_spec.cpp)
 void add_map(CLI::App& app, Registry& reg);   // h3d map (cmd_map.cpp)
+void add_export(CLI::App& app, Registry& reg);  // h3d export (cmd_export.cpp)
+void add_report(CLI::App& app, Registry& reg);  // h3d report (cmd_report.cpp)
 void add_net(CLI::App& app, Registry& reg);   // h3d dataset, h3d train-net (cmd_net.cpp)
+void add_pipeline(CLI::App& app, Registry& reg);  // h3d pipeline (cmd_pipeline.cpp)
 #endif
 
 /// The command line as one string, for summaries.

@@ -32,7 +32,10 @@ int main(int argc, char** argv) {
 #ifdef H3D_WITH_MAPPER
   h3d::cli::add_spec(app, reg);
   h3d::cli::add_map(app, reg);
+  h3d::cli::add_export(app, reg);
+  h3d::cli::add_report(app, reg);
   h3d::cli::add_net(app, reg);
+  h3d::cli::add_pipeline(app, reg);
 #endif
   try {
     app.parse(argc, argv);
