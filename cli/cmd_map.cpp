@@ -42,7 +42,7 @@ struct MapArgs {
   // the objective and the solver
   double w_trans = 1, w_quat = 1, rotation_smoothing = 1, smooth_weight = 0;
   std::vector<double> limb_position, limb_rotation;
-  int max_iterations = 200, random_starts = 4;
+  int max_iterations = 200, random_starts = 4, refine = 0;
   double reseed_cost = -1;
   bool no_warm = false, autodiff = false, ceres_box = false;
 };
@@ -158,6 +158,7 @@ int run_map(const MapArgs& a) {
   setup.use_net = use_net;
   setup.ik = ik;
   setup.net = net.get();
+  setup.refine_iterations = a.refine;
   struct Worker {
     std::unique_ptr<mapper::ClipMapper> mapper;
     converters::ClipWorkspace clip;
@@ -296,6 +297,10 @@ void add_map(CLI::App& app, Registry& reg) {
       ->check(CLI::IsMember({"nlopt", "ceres", "net"}));
   c->add_option("--model", a->model_path,
                 "--method net: the model file (default: the bundled data/nao/angle_net.npz)");
+  c->add_option("--refine", a->refine,
+                "--method net: refine each frame by up to N IK evaluations started from the "
+                "network's angles (default 0: the network alone)")
+      ->check(CLI::NonNegativeNumber);
   c->add_option("--algorithm", a->algorithm,
                 "nlopt: LD_LBFGS (default), LD_SLSQP, LD_TNEWTON_PRECOND_RESTART, LD_VAR2, or "
                 "derivative-free LN_BOBYQA, LN_COBYLA, LN_NELDERMEAD, LN_SBPLX; ceres: "

@@ -46,7 +46,7 @@ struct PipelineArgs {
   std::vector<std::string> denorm, formats{"npy"};
   std::size_t length = 0;
   double smooth = 0, rate_ms = 12, blend_s = 3;
-  int max_iterations = 200, jobs = 0;
+  int max_iterations = 200, jobs = 0, refine = 0;
   bool quiet = false, restart = false, sync = false, no_figures = false, animation = false,
        no_joints = false;
 };
@@ -164,6 +164,7 @@ int run_pipeline(const PipelineArgs& a) {
                      " outputs, the robot " + std::to_string(dof) + " joints");
       if (a.mode.empty()) mode = net->info().spec_mode;
       setup.net = net.get();
+      setup.refine_iterations = a.refine;
     } else {
       setup.ik.method = mapper::parse_ik_method(a.method);
       setup.ik.max_iterations = a.max_iterations;
@@ -429,6 +430,10 @@ void add_pipeline(CLI::App& app, Registry& reg) {
       ->check(CLI::IsMember({"net", "nlopt", "ceres"}));
   c->add_option("--model", a->model_path,
                 "--method net: the model file (default: the bundled data/nao/angle_net.npz)");
+  c->add_option("--refine", a->refine,
+                "--method net: refine each frame by up to N IK evaluations started from the "
+                "network's angles (default 0: the network alone)")
+      ->check(CLI::NonNegativeNumber);
   c->add_option("--mode", a->mode,
                 "Human limb specification: paper (the seed's) or robust (default: paper, or the "
                 "mode the network was trained on)")

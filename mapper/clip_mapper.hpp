@@ -19,6 +19,10 @@ struct MappingSetup {
   bool use_net = false;             ///< the network instead of the IK
   IkOptions ik;                     ///< the IK (and its NPR weights, used by the summary)
   const AngleNet* net = nullptr;    ///< use_net: the model (must outlive the mappers)
+  /// use_net: refine each frame's prediction by this many IK iterations (evaluations) started from
+  /// it (0 = the network alone, the default). A few close most of the gap to the full IK at a
+  /// fraction of its cost (see the README).
+  int refine_iterations = 0;
 };
 
 /// @brief Maps clips for one thread. The model and the network must outlive it.

@@ -16,6 +16,12 @@ ClipMapper::ClipMapper(const RobotModel& model, const MappingSetup& setup)
   if (setup_.use_net) {
     if (setup_.net == nullptr) throw Error("the network mapper needs a model");
     predictor_ = std::make_unique<AnglePredictor>(*setup_.net);
+    if (setup_.refine_iterations > 0) {
+      IkOptions ik = setup_.ik;
+      ik.max_iterations = setup_.refine_iterations;
+      ik.smooth_weight = 0;
+      solver_ = std::make_unique<IkSolver>(model_, ik);
+    }
   } else {
     solver_ = std::make_unique<IkSolver>(model_, setup_.ik);
   }
@@ -39,12 +45,19 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
   double pred[28];
   for (std::size_t t = 0; t < T; ++t) {
     for (std::size_t i = 0; i < dof; ++i) q[t * dof + i] = qf_[t * dof + i];
-    robot_spec(model_, q + t * dof, fk_, pred);
     IkFrameSummary& f = summary.frames[t];
-    f.converged = true;
-    f.npr = npr_report(pred, spec + t * 28, lengths);
-    f.cost = f.npr.total;
-    f.message = "network";
+    if (solver_) {
+      solver_->solve(spec + t * 28, q + t * dof, true, nullptr, f);
+      f.converged = true;
+      f.message = "network + IK refinement";
+      summary.iterations += f.iterations;
+    } else {
+      robot_spec(model_, q + t * dof, fk_, pred);
+      f.converged = true;
+      f.npr = npr_report(pred, spec + t * 28, lengths);
+      f.cost = f.npr.total;
+      f.message = "network";
+    }
     mean.add(f.npr);
   }
   summary.mean = mean.mean();
@@ -58,9 +71,10 @@ std::string ClipMapper::summary_json(const IkClipSummary& summary,
   js["method"] = "net";
   js["model"] = setup_.net->info().source;
   js["spec_mode"] = spec_mode;
+  js["refine_iterations"] = setup_.refine_iterations;
   js.erase("algorithm");
   js.erase("derivatives");
-  js.erase("iterations");
+  if (setup_.refine_iterations == 0) js.erase("iterations");
   return js.dump(1) + "\n";
 }
 

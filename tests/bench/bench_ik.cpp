@@ -13,6 +13,11 @@
 //   BM_ColdRoundTrip/VARIANT   one frame from a cold start (default strategy) on the spec of random
 //     angles within the limits; ok = fraction recovered within 1e-4 and 0.05 degree
 //
+//   BM_Net/CORPUS/MODEL   the angle signal network on the same clips (one batched pass per clip:
+//     what `h3d map --method net` does), MODEL = default (data/nao/angle_net.npz) or seed (the
+//     seed's weights, ../shared/reference/text2motion-nao/angle_signal_net_best.npz); counters as
+//     BM_Map, the errors measured by the same forward kinematics afterwards (not timed)
+//
 // Variants: nlopt (LD_LBFGS, analytic gradients: the default), nlopt_slsqp, nlopt_jets (gradients
 // by ceres::Jet), nlopt_bobyqa (derivative-free), ceres (Levenberg-Marquardt, analytic Jacobians,
 // limits as a penalty), ceres_jets, ceres_box (Ceres's own bounds), nlopt_smooth2 (smoothness
@@ -30,6 +35,7 @@
 
 #include "converters/synth.hpp"
 #include "formats/npy.hpp"
+#include "mapper/angle_net.hpp"
 #include "mapper/ik.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/limb_spec.hpp"
@@ -192,6 +198,58 @@ void BM_ColdRoundTrip(benchmark::State& state, const Variant* v) {
   state.counters["ok"] = static_cast<double>(ok) / static_cast<double>(n);
 }
 
+std::string seed_model_path() {
+  const char* env = std::getenv("H3D_REFERENCE_DIR");
+  return (fs::path(env ? env : H3D_BENCH_REFERENCE_DIR) / "text2motion-nao" /
+          "angle_signal_net_best.npz")
+      .string();
+}
+
+void BM_Net(benchmark::State& state, const Corpus& (*get)(), bool seed) {
+  const Corpus* corpus = &get();
+  const std::string path = seed ? seed_model_path() : default_model_path();
+  std::error_code ec;
+  if (corpus->specs.empty() || !fs::exists(path, ec)) {
+    state.SkipWithError("corpus or model absent (set H3D_REFERENCE_DIR)");
+    return;
+  }
+  const AngleNet net = AngleNet::load(path);
+  AnglePredictor predictor(net);
+  const RobotModel& m = RobotModel::nao();
+  std::vector<std::vector<float>> specf, qf;
+  for (const auto& spec : corpus->specs) {
+    specf.emplace_back(spec.begin(), spec.end());
+    qf.emplace_back(spec.size() / 28 * m.dof());
+  }
+  for (auto _ : state) {
+    for (std::size_t c = 0; c < specf.size(); ++c) {
+      predictor.predict(specf[c].data(), specf[c].size() / 28, qf[c].data());
+      benchmark::DoNotOptimize(qf[c].data());
+    }
+  }
+  // The errors, by the same kinematics as the IK's.
+  NprMean mean;
+  FkData<double> fk;
+  const std::array<double, 4> lengths = limb_lengths(m);
+  std::vector<double> q(m.dof());
+  double pred[28];
+  for (std::size_t c = 0; c < specf.size(); ++c)
+    for (std::size_t t = 0; t < specf[c].size() / 28; ++t) {
+      for (std::size_t i = 0; i < m.dof(); ++i) q[i] = qf[c][t * m.dof() + i];
+      robot_spec(m, q.data(), fk, pred);
+      mean.add(npr_report(pred, corpus->specs[c].data() + t * 28, lengths));
+    }
+  const NprReport r = mean.mean();
+  double pos = 0, rot = 0;
+  for (const auto& l : r.limbs) pos += l.position / 4, rot += l.rotation_deg / 4;
+  state.counters["frames/s"] =
+      benchmark::Counter(static_cast<double>(corpus->frames) * static_cast<double>(state.iterations()),
+                         benchmark::Counter::kIsRate);
+  state.counters["NPR"] = r.total;
+  state.counters["pos"] = pos;
+  state.counters["rot"] = rot;
+}
+
 const bool registered = [] {
   for (const Variant& v : variants()) {
     benchmark::RegisterBenchmark(("BM_Map/reference/" + std::string(v.name)).c_str(), BM_Map,
@@ -215,6 +273,13 @@ const bool registered = [] {
                          ? 40
                          : 200);
   }
+  for (const char* corpus : {"reference", "synth"})
+    for (const bool seed : {false, true})
+      benchmark::RegisterBenchmark(
+          ("BM_Net/" + std::string(corpus) + (seed ? "/seed" : "/default")).c_str(), BM_Net,
+          std::string(corpus) == "reference" ? &reference_corpus : &synth_corpus, seed)
+          ->Unit(benchmark::kMillisecond)
+          ->MinTime(1.0);
   return true;
 }();
 
