@@ -17,6 +17,8 @@
 //     what `h3d map --method net` does), MODEL = default (data/nao/angle_net.npz) or seed (the
 //     seed's weights, ../shared/reference/text2motion-nao/angle_signal_net_best.npz); counters as
 //     BM_Map, the errors measured by the same forward kinematics afterwards (not timed)
+//   BM_NetRefine/CORPUS/N   the default model's angles refined by N IK evaluations per frame
+//     (mapper::ClipMapper, what `h3d map --method net --refine N` runs)
 //
 // Variants: nlopt (LD_LBFGS, analytic gradients: the default), nlopt_slsqp, nlopt_jets (gradients
 // by ceres::Jet), nlopt_bobyqa (derivative-free), ceres (Levenberg-Marquardt, analytic Jacobians,
@@ -36,6 +38,7 @@
 #include "converters/synth.hpp"
 #include "formats/npy.hpp"
 #include "mapper/angle_net.hpp"
+#include "mapper/clip_mapper.hpp"
 #include "mapper/ik.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/limb_spec.hpp"
@@ -250,6 +253,44 @@ void BM_Net(benchmark::State& state, const Corpus& (*get)(), bool seed) {
   state.counters["rot"] = rot;
 }
 
+void BM_NetRefine(benchmark::State& state, const Corpus& (*get)(), int refine) {
+  const Corpus* corpus = &get();
+  std::error_code ec;
+  if (corpus->specs.empty() || !fs::exists(default_model_path(), ec)) {
+    state.SkipWithError("corpus or model absent (set H3D_REFERENCE_DIR)");
+    return;
+  }
+  const AngleNet net = AngleNet::load(default_model_path());
+  const RobotModel& m = RobotModel::nao();
+  MappingSetup setup;
+  setup.use_net = true;
+  setup.net = &net;
+  setup.refine_iterations = refine;
+  ClipMapper mapper(m, setup);
+  std::vector<double> q;
+  IkClipSummary cs;
+  NprMean mean;
+  for (auto _ : state) {
+    mean = NprMean{};
+    for (const auto& spec : corpus->specs) {
+      const std::size_t T = spec.size() / 28;
+      q.resize(T * m.dof());
+      mapper.map(spec.data(), T, q.data(), cs);
+      for (const auto& f : cs.frames) mean.add(f.npr);
+      benchmark::DoNotOptimize(q.data());
+    }
+  }
+  const NprReport r = mean.mean();
+  double pos = 0, rot = 0;
+  for (const auto& l : r.limbs) pos += l.position / 4, rot += l.rotation_deg / 4;
+  state.counters["frames/s"] =
+      benchmark::Counter(static_cast<double>(corpus->frames) * static_cast<double>(state.iterations()),
+                         benchmark::Counter::kIsRate);
+  state.counters["NPR"] = r.total;
+  state.counters["pos"] = pos;
+  state.counters["rot"] = rot;
+}
+
 const bool registered = [] {
   for (const Variant& v : variants()) {
     benchmark::RegisterBenchmark(("BM_Map/reference/" + std::string(v.name)).c_str(), BM_Map,
@@ -278,6 +319,14 @@ const bool registered = [] {
       benchmark::RegisterBenchmark(
           ("BM_Net/" + std::string(corpus) + (seed ? "/seed" : "/default")).c_str(), BM_Net,
           std::string(corpus) == "reference" ? &reference_corpus : &synth_corpus, seed)
+          ->Unit(benchmark::kMillisecond)
+          ->MinTime(1.0);
+  for (const char* corpus : {"reference", "synth"})
+    for (const int refine : {5, 10})
+      benchmark::RegisterBenchmark(
+          ("BM_NetRefine/" + std::string(corpus) + "/" + std::to_string(refine)).c_str(),
+          BM_NetRefine, std::string(corpus) == "reference" ? &reference_corpus : &synth_corpus,
+          refine)
           ->Unit(benchmark::kMillisecond)
           ->MinTime(1.0);
   return true;

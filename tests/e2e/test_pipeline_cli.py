@@ -172,6 +172,7 @@ check(r.returncode == 0, f"h3d fk: {r.stderr}")
 r = h3d("spec", os.path.join(O, "new_joints"), "-o", P, "--float64", "-q")
 check(r.returncode == 0, f"h3d spec: {r.stderr}")
 SCALE = [219.6, 219.6, 248.09, 248.09]  # pipeline.md section 3: the seed's per-limb scales
+worst_rel = 0.0
 for name in GOOD:
     _, _, pred = read_npy(os.path.join(F, name + ".npy.f64.npy"))
     spec_file = [os.path.join(d, name + ".npy.f64.npy") for d in (P, os.path.join(P, "limb_spec"))]
@@ -193,7 +194,9 @@ for name in GOOD:
             lq += 2 * math.degrees(math.acos(min(w, 1 - 1e-6))) / 4
         total += (lt + lq) / T
     got = clips[name]["npr"]["total"]
+    worst_rel = max(worst_rel, abs(got - total) / total)
     check(abs(got - total) <= 0.01 * total, f"{name}: NPR {got} vs independent {total}")
+print(f"NPR of metrics.json vs the independent computation: worst relative difference {worst_rel:.2e}")
 
 # --- 3. the controller clips ---------------------------------------------------------------------
 

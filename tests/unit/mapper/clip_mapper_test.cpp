@@ -1,0 +1,106 @@
+// ClipMapper: the IK path is IkSolver::solve_clip's; the network path's angles are within the limits
+// and its summary is the NPR of those angles; IK refinement of the network's angles lowers the error.
+
+#include <gtest/gtest.h>
+#include <cmath>
+
+#include "converters/synth.hpp"
+#include "formats/error.hpp"
+#include "mapper/angle_net.hpp"
+#include "mapper/clip_mapper.hpp"
+#include "mapper/ik.hpp"
+#include "mapper/kinematics.hpp"
+#include "mapper/limb_spec.hpp"
+#include "mapper/npr.hpp"
+
+using namespace h3d;
+using namespace h3d::mapper;
+
+namespace {
+
+// The spec of the first bundled synth motion (paper mode).
+std::vector<double> synth_spec(std::size_t& T) {
+  const auto motions = converters::load_motions(converters::default_motion_dir());
+  const std::vector<double> j = converters::synthesize(motions.at(0), T);
+  return limb_spec(j, T, SpecOptions{});
+}
+
+double mean_npr(const IkClipSummary& s) {
+  double m = 0;
+  for (const auto& f : s.frames) m += f.npr.total / static_cast<double>(s.frames.size());
+  return m;
+}
+
+}  // namespace
+
+TEST(ClipMapper, IkPathIsTheSolversClip) {
+  std::size_t T = 0;
+  const std::vector<double> spec = synth_spec(T);
+  const RobotModel& m = RobotModel::nao();
+  MappingSetup setup;
+  ClipMapper cm(m, setup);
+  std::vector<double> q(T * m.dof()), q2(T * m.dof());
+  IkClipSummary s, s2;
+  cm.map(spec.data(), T, q.data(), s);
+  IkSolver(m, setup.ik).solve_clip(spec.data(), T, q2.data(), s2);
+  EXPECT_EQ(q, q2);
+  EXPECT_EQ(s.frames.size(), T);
+  EXPECT_DOUBLE_EQ(s.mean.total, s2.mean.total);
+}
+
+TEST(ClipMapper, NetworkWithoutModelThrows) {
+  MappingSetup setup;
+  setup.use_net = true;
+  EXPECT_THROW(ClipMapper(RobotModel::nao(), setup), Error);
+}
+
+TEST(ClipMapper, NetworkAnglesWithinLimitsAndSummaryIsTheirNpr) {
+  const AngleNet net = AngleNet::load(default_model_path());
+  std::size_t T = 0;
+  const std::vector<double> spec = synth_spec(T);
+  const RobotModel& m = RobotModel::nao();
+  MappingSetup setup;
+  setup.use_net = true;
+  setup.net = &net;
+  ClipMapper cm(m, setup);
+  std::vector<double> q(T * m.dof());
+  IkClipSummary s;
+  cm.map(spec.data(), T, q.data(), s);
+  ASSERT_EQ(s.frames.size(), T);
+  FkData<double> fk;
+  double pred[28];
+  const auto lengths = limb_lengths(m);
+  for (std::size_t t = 0; t < T; ++t) {
+    for (std::size_t i = 0; i < m.dof(); ++i) {
+      const Eigen::Index k = static_cast<Eigen::Index>(i);
+      EXPECT_GE(q[t * m.dof() + i], m.lower()[k]);
+      EXPECT_LE(q[t * m.dof() + i], m.upper()[k]);
+    }
+    robot_spec(m, q.data() + t * m.dof(), fk, pred);
+    EXPECT_NEAR(s.frames[t].npr.total, npr_report(pred, spec.data() + t * 28, lengths).total, 1e-12);
+  }
+  // Refinement from the network's angles: lower error, still within the limits.
+  setup.refine_iterations = 30;
+  ClipMapper refined(m, setup);
+  std::vector<double> qr(T * m.dof());
+  IkClipSummary sr;
+  refined.map(spec.data(), T, qr.data(), sr);
+  EXPECT_LT(mean_npr(sr), mean_npr(s));
+  for (std::size_t n = 0; n < qr.size(); ++n) {
+    const Eigen::Index k = static_cast<Eigen::Index>(n % m.dof());
+    EXPECT_GE(qr[n], m.lower()[k]);
+    EXPECT_LE(qr[n], m.upper()[k]);
+  }
+  for (std::size_t t = 0; t < T; ++t) {
+    robot_spec(m, qr.data() + t * m.dof(), fk, pred);
+    EXPECT_NEAR(sr.frames[t].npr.total, npr_report(pred, spec.data() + t * 28, lengths).total,
+                1e-9);
+  }
+}
+
+TEST(ClipMapper, AngleWithinStaysWithinAfterRounding) {
+  const double lo = 0.1 + 1e-12, hi = 0.3 - 1e-12;
+  EXPECT_GE(static_cast<double>(angle_within(lo, lo, hi)), lo);
+  EXPECT_LE(static_cast<double>(angle_within(hi, lo, hi)), hi);
+  EXPECT_FLOAT_EQ(angle_within(0.2, lo, hi), 0.2f);
+}
