@@ -11,6 +11,7 @@
 
 
 #include "cli/commands.hpp"
+#include "cli/robot_arg.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
 #include "formats/corpus.hpp"
@@ -76,18 +77,7 @@ int run_map(const MapArgs& a) {
   std::unique_ptr<mapper::RobotModel> owned;
   const mapper::RobotModel* model = nullptr;
   try {
-    const mapper::JointMap& nao = mapper::JointMap::nao();
-    const bool urdf_hands = a.hand == "urdf";
-    if (a.urdf.empty() && !urdf_hands) {
-      model = &mapper::RobotModel::nao();
-    } else {
-      mapper::LoadOptions lo;
-      lo.load_meshes = false;  // kinematics only
-      const std::string path = a.urdf.empty() ? mapper::RobotModel::nao().source() : a.urdf;
-      owned = std::make_unique<mapper::RobotModel>(
-          mapper::RobotModel::from_urdf_file(path, urdf_hands ? nao.with_urdf_hands() : nao, lo));
-      model = owned.get();
-    }
+    model = robot_for(a.urdf, a.hand, owned);
   } catch (const Error& e) {
     return usage(e.what());
   }

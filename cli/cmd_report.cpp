@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "cli/robot_arg.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
 #include "formats/corpus.hpp"
@@ -75,16 +76,7 @@ int run_report(const ReportArgs& a) {
   std::unique_ptr<mapper::RobotModel> owned;
   const mapper::RobotModel* model = nullptr;
   try {
-    const mapper::JointMap& nao = mapper::JointMap::nao();
-    const bool urdf_hands = a.hand == "urdf";
-    if (a.urdf.empty() && !urdf_hands) {
-      model = &mapper::RobotModel::nao();
-    } else {
-      const std::string path = a.urdf.empty() ? mapper::RobotModel::nao().source() : a.urdf;
-      owned = std::make_unique<mapper::RobotModel>(
-          mapper::RobotModel::from_urdf_file(path, urdf_hands ? nao.with_urdf_hands() : nao));
-      model = owned.get();
-    }
+    model = robot_for(a.urdf, a.hand, owned, true);
   } catch (const Error& e) {
     return usage(e.what());
   }

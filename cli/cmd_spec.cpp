@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "cli/robot_arg.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
 #include "formats/corpus.hpp"
@@ -192,18 +193,7 @@ int run_fk(const FkArgs& a) {
   std::unique_ptr<mapper::RobotModel> owned;
   const mapper::RobotModel* model = nullptr;
   try {
-    const mapper::JointMap& nao = mapper::JointMap::nao();
-    const bool urdf_hands = a.hand == "urdf";
-    if (a.urdf.empty() && !urdf_hands) {
-      model = &mapper::RobotModel::nao();
-    } else {
-      const std::string path = a.urdf.empty() ? mapper::RobotModel::nao().source() : a.urdf;
-      mapper::LoadOptions lo;
-      lo.load_meshes = false;  // kinematics only
-      owned = std::make_unique<mapper::RobotModel>(
-          mapper::RobotModel::from_urdf_file(path, urdf_hands ? nao.with_urdf_hands() : nao, lo));
-      model = owned.get();
-    }
+    model = robot_for(a.urdf, a.hand, owned);
   } catch (const Error& e) {
     std::fprintf(stderr, "h3d fk: error: %s\n", e.what());
     return 2;

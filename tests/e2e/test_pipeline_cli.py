@@ -20,50 +20,15 @@ Environment: H3D_BIN, H3D_TEST_TMP. Exit 0 = pass, 1 = failure (each printed).
 import json
 import math
 import os
-import re
 import shutil
-import struct
-import subprocess
 import sys
 import xml.etree.ElementTree as ET
 
-H3D = os.environ.get("H3D_BIN", "")
-if not os.access(H3D, os.X_OK):
-    print(f"h3d program not found: H3D_BIN={H3D!r}")
-    sys.exit(1)
+from h3dtest import check, finish, h3d, read_npy, require_h3d, scratch
+
+require_h3d()
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-TMP = os.path.join(os.environ.get("H3D_TEST_TMP", "/tmp/h3d-tests"), "e2e_pipeline")
-shutil.rmtree(TMP, ignore_errors=True)
-os.makedirs(TMP)
-failures = []
-
-
-def check(cond, what):
-    if not cond:
-        failures.append(what)
-        print("FAIL:", what)
-    return cond
-
-
-def h3d(*args):
-    return subprocess.run([H3D, *args], capture_output=True, text=True, errors="replace")
-
-
-def read_npy(path):
-    with open(path, "rb") as f:
-        raw = f.read()
-    assert raw[:6] == b"\x93NUMPY", path
-    n = 2 if raw[6] == 1 else 4
-    hlen = struct.unpack("<H" if n == 2 else "<I", raw[8:8 + n])[0]
-    header = raw[8 + n:8 + n + hlen].decode("latin1")
-    descr = re.search(r"'descr':\s*'([^']+)'", header).group(1)
-    shape = tuple(int(x) for x in re.search(r"'shape':\s*\(([^)]*)\)", header).group(1).split(",") if x.strip())
-    code = {"<f4": "f", "<f8": "d"}[descr]
-    count = 1
-    for s in shape:
-        count *= s
-    data = struct.unpack(f"<{count}{code}", raw[8 + n + hlen:8 + n + hlen + count * struct.calcsize(code)])
-    return shape, descr, data
+TMP = scratch("e2e_pipeline")
 
 
 # --- the robot, read here: limits and speed limits from the URDF, default pose from the joint map
@@ -258,7 +223,4 @@ with open(os.path.join(TMP, "restart.json")) as f:
     rs = json.load(f)
 check(rs["ok"] == len(GOOD) and rs["skipped"] == 0, f"--restart redoes every clip: {rs['ok']} ok")
 
-if failures:
-    print(f"{len(failures)} failure(s)")
-    sys.exit(1)
-print("pipeline e2e: all checks passed")
+finish("pipeline e2e")

@@ -27,49 +27,18 @@ import subprocess
 import sys
 import zlib
 
-H3D = os.environ.get("H3D_BIN", "")
-if not os.access(H3D, os.X_OK):
-    print(f"h3d program not found: H3D_BIN={H3D!r}")
-    sys.exit(1)
+from h3dtest import check, finish, h3d, read_npy as _read_npy, require_h3d, scratch
+
+require_h3d()
 CHROMIUM = "/usr/bin/chromium"
 if not os.access(CHROMIUM, os.X_OK):
     print("chromium is not installed (Debian package `chromium`): skipped")
     sys.exit(77)
+TMP = scratch("e2e_report_chromium")
 
-TMP = os.path.join(os.environ.get("H3D_TEST_TMP", "/tmp/h3d-tests"), "e2e_report_chromium")
-shutil.rmtree(TMP, ignore_errors=True)
-os.makedirs(TMP)
-
-failures = []
-
-
-def check(cond, what):
-    if not cond:
-        failures.append(what)
-        print("FAIL:", what)
-    return cond
-
-
-def h3d(*args):
-    return subprocess.run([H3D, *args], capture_output=True, text=True, errors="replace")
-
-
-# --- .npy (float32/float64, little-endian, C order) and PNG readers --------------------------
 
 def read_npy(path):
-    with open(path, "rb") as f:
-        raw = f.read()
-    assert raw[:6] == b"\x93NUMPY", path
-    n = 2 if raw[6] == 1 else 4
-    hlen = struct.unpack("<H" if n == 2 else "<I", raw[8:8 + n])[0]
-    header = raw[8 + n:8 + n + hlen].decode("latin1")
-    descr = re.search(r"'descr':\s*'([^']+)'", header).group(1)
-    shape = tuple(int(x) for x in re.search(r"'shape':\s*\(([^)]*)\)", header).group(1).split(",") if x.strip())
-    code = {"<f4": "f", "<f8": "d"}[descr]
-    count = 1
-    for s in shape:
-        count *= s
-    data = struct.unpack(f"<{count}{code}", raw[8 + n + hlen:8 + n + hlen + count * struct.calcsize(code)])
+    shape, _, data = _read_npy(path)
     return shape, data
 
 
@@ -326,7 +295,4 @@ for label, path in pages:
         check(len(found["images"]) == 6, f"clip page: 6 figures: {found['images']}")
         check(all(i["w"] > 100 for i in found["images"]), "clip page: figures have their size")
 
-if failures:
-    print(f"{len(failures)} failure(s)")
-    sys.exit(1)
-print("report e2e: all checks passed")
+finish("report e2e")
