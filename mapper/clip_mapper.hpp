@@ -48,8 +48,8 @@ class ClipMapper {
   FkData<double> fk_;
 };
 
-/// @brief float32 of an angle within [lo, hi] that stays within them after rounding (how mapped
-/// angles are written).
+/// @brief float32 of an angle clamped to [lo, hi] that stays within them after rounding (how
+/// mapped angles are written).
 float angle_within(double v, double lo, double hi);
 
 }  // namespace h3d::mapper

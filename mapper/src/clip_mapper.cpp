@@ -2,6 +2,7 @@
 
 #include "mapper/clip_mapper.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include <nlohmann/json.hpp>
@@ -44,7 +45,11 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
   NprMean mean;
   double pred[28];
   for (std::size_t t = 0; t < T; ++t) {
-    for (std::size_t i = 0; i < dof; ++i) q[t * dof + i] = qf_[t * dof + i];
+    for (std::size_t i = 0; i < dof; ++i) {  // float32 sigmoid outputs: a few ulps outside
+      const Eigen::Index k = static_cast<Eigen::Index>(i);
+      q[t * dof + i] = std::clamp(static_cast<double>(qf_[t * dof + i]), model_.lower()[k],
+                                  model_.upper()[k]);
+    }
     IkFrameSummary& f = summary.frames[t];
     if (solver_) {
       solver_->solve(spec + t * 28, q + t * dof, true, nullptr, f);
@@ -79,7 +84,9 @@ std::string ClipMapper::summary_json(const IkClipSummary& summary,
 }
 
 float angle_within(double v, double lo, double hi) {
-  float f = static_cast<float>(v);
+  // Clamped first (the network's float32 sigmoid can land a few ulps outside), then rounded and
+  // nudged back inside where the rounding crossed a limit.
+  float f = static_cast<float>(std::clamp(v, lo, hi));
   if (static_cast<double>(f) < lo) f = std::nextafter(f, HUGE_VALF);
   if (static_cast<double>(f) > hi) f = std::nextafter(f, -HUGE_VALF);
   return f;

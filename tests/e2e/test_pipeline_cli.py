@@ -138,6 +138,14 @@ r = h3d("spec", os.path.join(O, "new_joints"), "-o", P, "--float64", "-q")
 check(r.returncode == 0, f"h3d spec: {r.stderr}")
 SCALE = [219.6, 219.6, 248.09, 248.09]  # pipeline.md section 3: the seed's per-limb scales
 worst_rel = 0.0
+JOINTS = [j["name"] if isinstance(j, dict) else j for j in jmap["joints"]]
+for name in GOOD:
+    shape, _, q = read_npy(os.path.join(O, "nao_angles", name + ".npy"))
+    check(shape == (clips[name]["frames"], len(JOINTS)), f"{name}: angle file shape {shape}")
+    excess = max(max(LIMITS[JOINTS[i % len(JOINTS)]][0] - v, v - LIMITS[JOINTS[i % len(JOINTS)]][1])
+                 for i, v in enumerate(q))
+    check(excess <= 0, f"{name}: angles within the URDF limits (worst excess {excess})")
+    check(clips[name]["limit_violation_frames"] == 0, f"{name}: the report finds no limit violation")
 for name in GOOD:
     _, _, pred = read_npy(os.path.join(F, name + ".npy.f64.npy"))
     spec_file = [os.path.join(d, name + ".npy.f64.npy") for d in (P, os.path.join(P, "limb_spec"))]

@@ -103,4 +103,8 @@ TEST(ClipMapper, AngleWithinStaysWithinAfterRounding) {
   EXPECT_GE(static_cast<double>(angle_within(lo, lo, hi)), lo);
   EXPECT_LE(static_cast<double>(angle_within(hi, lo, hi)), hi);
   EXPECT_FLOAT_EQ(angle_within(0.2, lo, hi), 0.2f);
+  // Several float32 ulps outside (the network's sigmoid at a limit): clamped.
+  const float above = std::nextafter(std::nextafter(std::nextafter(static_cast<float>(hi), 1.f), 1.f), 1.f);
+  EXPECT_LE(static_cast<double>(angle_within(above, lo, hi)), hi);
+  EXPECT_GE(static_cast<double>(angle_within(-5.0, lo, hi)), lo);
 }
