@@ -230,7 +230,7 @@ window.addEventListener('load', function(){
 def chromium(url, *extra):
     prof = os.path.join(TMP, "profile-%d" % len(os.listdir(TMP)))
     os.makedirs(prof)
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--disable-quic", "--no-first-run",
            "--disable-background-networking", "--disable-component-update", "--disable-sync",
            "--disable-extensions", "--user-data-dir=" + prof, "--enable-logging=stderr", "--v=0",
            *extra, url]
