@@ -11,6 +11,7 @@
 
 
 #include "cli/commands.hpp"
+#include "cli/human_clip.hpp"
 #include "cli/robot_arg.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
@@ -194,22 +195,8 @@ int run_map(const MapArgs& a) {
           w.spec.assign(w.clip.input.data.begin(),
                         w.clip.input.data.begin() + static_cast<long>(T * 28));
         } else {
-          auto& shp = w.clip.input.shape;  // a one-frame (1, 22, 3) clip: hand it over as (1, 66)
-          while (shp.size() > 3 && shp.front() == 1) shp.erase(shp.begin());
-          if (shp == std::vector<std::size_t>{1, 22, 3}) shp = {1, 66};
-          converters::ClipShape cs;
-          try {
-            cs = converters::classify(shp);
-          } catch (const Error&) {
-            throw Error(
-                "expected (T, 4, 7) limb specifications, (T, 22, 3) joints or (T, 263) "
-                "features, got shape " +
-                npy::shape_str(shp));
-          }
-          if (cs.joints != static_cast<std::size_t>(mapper::hml::kJoints))
-            throw Error("expected the 22 joints of HumanML3D, got shape " + npy::shape_str(shp));
-          converters::convert_clip(clip, w.clip, w.decoded);
-          T = w.decoded.shape[0];
+          T = decode_human(clip, w.clip, w.decoded,
+                           "(T, 4, 7) limb specifications, (T, 22, 3) joints or (T, 263) features");
           w.spec.resize(T * 28);
           mapper::SpecReport rep;
           mapper::limb_spec(w.clip.joints.data(), T, so, w.spec.data(), &rep);

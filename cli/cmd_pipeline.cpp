@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "cli/human_clip.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
 #include "formats/corpus.hpp"
@@ -239,20 +240,14 @@ int run_pipeline(const PipelineArgs& a) {
   auto read_human = [&](const Clip& c, Worker& w, validate::ClipInput& in) {
     if (c.missing) throw Error(c.input, "missing: the file does not exist");
     npy::load(c.input, w.clip.input, w.clip.file);
-    auto& shp = w.clip.input.shape;
-    while (shp.size() > 3 && shp.front() == 1) shp.erase(shp.begin());
-    if (shp == std::vector<std::size_t>{1, 22, 3}) shp = {1, 66};
-    converters::ClipShape cs;
+    std::size_t T = 0;
     try {
-      cs = converters::classify(shp);
-    } catch (const Error&) {
-      throw Error(c.input, "expected (T, 263) HumanML3D features or (T, 22, 3) joints, got shape " +
-                               npy::shape_str(shp));
+      T = decode_human(clip_opt, w.clip, w.decoded,
+                       "(T, 263) HumanML3D features or (T, 22, 3) joints");
+    } catch (const Error& e) {
+      if (e.file().empty()) throw Error(c.input, e.what());
+      throw;
     }
-    if (cs.joints != 22)
-      throw Error(c.input, "expected the 22 joints of HumanML3D, got shape " + npy::shape_str(shp));
-    converters::convert_clip(clip_opt, w.clip, w.decoded);
-    const std::size_t T = w.decoded.shape[0];
     in.name = c.name;
     in.frames = T;
     in.fps = 20;

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "cli/human_clip.hpp"
 #include "cli/robot_arg.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
@@ -220,22 +221,8 @@ int run_report(const ReportArgs& a) {
             in.spec.assign(w.clip.input.data.begin(),
                            w.clip.input.data.begin() + static_cast<long>(T * 28));
           } else {
-            auto& shp = w.clip.input.shape;
-            while (shp.size() > 3 && shp.front() == 1) shp.erase(shp.begin());
-            if (shp == std::vector<std::size_t>{1, 22, 3}) shp = {1, 66};
-            converters::ClipShape cs;
-            try {
-              cs = converters::classify(shp);
-            } catch (const Error&) {
-              throw Error(
-                  "expected (T, 22, 3) joints, (T, 263) features or (T, 4, 7) limb "
-                  "specifications, got shape " +
-                  npy::shape_str(shp));
-            }
-            if (cs.joints != static_cast<std::size_t>(mapper::hml::kJoints))
-              throw Error("expected the 22 joints of HumanML3D, got shape " + npy::shape_str(shp));
-            converters::convert_clip(clip_opt, w.clip, w.decoded);
-            T = w.decoded.shape[0];
+            T = decode_human(clip_opt, w.clip, w.decoded,
+                             "(T, 22, 3) joints, (T, 263) features or (T, 4, 7) limb specifications");
             in.joints = w.clip.joints;
             in.joints.resize(T * 66);
             in.warnings = w.decoded.warnings;

@@ -127,6 +127,17 @@ const std::vector<Variant>& variants() {
   return v;
 }
 
+// frames/s over the run, and the mean NPR, position and rotation errors over frames and limbs.
+void set_counters(benchmark::State& state, double frames, const NprReport& r) {
+  double pos = 0, rot = 0;
+  for (const auto& l : r.limbs) pos += l.position / 4, rot += l.rotation_deg / 4;
+  state.counters["frames/s"] = benchmark::Counter(frames * static_cast<double>(state.iterations()),
+                                                  benchmark::Counter::kIsRate);
+  state.counters["NPR"] = r.total;
+  state.counters["pos"] = pos;
+  state.counters["rot"] = rot;
+}
+
 void BM_Map(benchmark::State& state, const Corpus& (*get)(), const Variant* v) {
   const Corpus* corpus = &get();
   if (corpus->specs.empty()) {
@@ -155,14 +166,7 @@ void BM_Map(benchmark::State& state, const Corpus& (*get)(), const Variant* v) {
     }
   }
   const double frames = static_cast<double>(corpus->frames);
-  const NprReport r = mean.mean();
-  double pos = 0, rot = 0;
-  for (const auto& l : r.limbs) pos += l.position / 4, rot += l.rotation_deg / 4;
-  state.counters["frames/s"] = benchmark::Counter(frames * static_cast<double>(state.iterations()),
-                                                  benchmark::Counter::kIsRate);
-  state.counters["NPR"] = r.total;
-  state.counters["pos"] = pos;
-  state.counters["rot"] = rot;
+  set_counters(state, frames, mean.mean());
   state.counters["it"] = iterations / frames;
   state.counters["conv"] = converged / frames;
 }
@@ -242,15 +246,7 @@ void BM_Net(benchmark::State& state, const Corpus& (*get)(), bool seed) {
       robot_spec(m, q.data(), fk, pred);
       mean.add(npr_report(pred, corpus->specs[c].data() + t * 28, lengths));
     }
-  const NprReport r = mean.mean();
-  double pos = 0, rot = 0;
-  for (const auto& l : r.limbs) pos += l.position / 4, rot += l.rotation_deg / 4;
-  state.counters["frames/s"] =
-      benchmark::Counter(static_cast<double>(corpus->frames) * static_cast<double>(state.iterations()),
-                         benchmark::Counter::kIsRate);
-  state.counters["NPR"] = r.total;
-  state.counters["pos"] = pos;
-  state.counters["rot"] = rot;
+  set_counters(state, static_cast<double>(corpus->frames), mean.mean());
 }
 
 void BM_NetRefine(benchmark::State& state, const Corpus& (*get)(), int refine) {
@@ -280,15 +276,7 @@ void BM_NetRefine(benchmark::State& state, const Corpus& (*get)(), int refine) {
       benchmark::DoNotOptimize(q.data());
     }
   }
-  const NprReport r = mean.mean();
-  double pos = 0, rot = 0;
-  for (const auto& l : r.limbs) pos += l.position / 4, rot += l.rotation_deg / 4;
-  state.counters["frames/s"] =
-      benchmark::Counter(static_cast<double>(corpus->frames) * static_cast<double>(state.iterations()),
-                         benchmark::Counter::kIsRate);
-  state.counters["NPR"] = r.total;
-  state.counters["pos"] = pos;
-  state.counters["rot"] = rot;
+  set_counters(state, static_cast<double>(corpus->frames), mean.mean());
 }
 
 const bool registered = [] {
