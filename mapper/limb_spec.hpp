@@ -111,6 +111,10 @@ struct SpecReport {
   std::size_t heading_held = 0;    ///< frames whose heading was partly carried over
   std::size_t heading_none = 0;    ///< frames before any heading could be measured (+x used)
   std::size_t rotations_held = 0;  ///< limb rotations kept from the previous frame (degenerate)
+  /// Paper mode: how far (degrees, about Y) frame 0's root forward vector is from +Z, HumanML3D's
+  /// canonical facing. Paper mode keeps frame 0's world heading in every frame's spec (the seed's
+  /// quirk), so a clip that does not start facing +Z is mapped worse; warnings() says so above 15.
+  double frame0_heading_deg = 0;
   /// @brief Human-readable lines, empty when nothing was made up.
   std::vector<std::string> warnings() const;
 };

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdio>
 
 #include "formats/error.hpp"
 #include "mapper/kinematics.hpp"
@@ -60,7 +61,7 @@ std::string frame_str(std::size_t t) {
 
 // --- paper mode: pipeline.md section 2 exactly -------------------------------------------------
 
-void paper_spec(const Clip& J, std::size_t T, double* spec) {
+void paper_spec(const Clip& J, std::size_t T, double* spec, SpecReport& rep) {
   std::vector<Mat> R(T);
   Vec f0 = Vec::Zero();
   for (std::size_t t = 0; t < T; ++t) {
@@ -72,7 +73,11 @@ void paper_spec(const Clip& J, std::size_t T, double* spec) {
                   ": the root forward vector (J_rhip - J_root) x (J_lhip - J_root) is zero (hips "
                   "level with the root); paper mode cannot handle it, use --mode robust");
     f /= n;
-    if (t == 0) f0 = f;
+    if (t == 0) {
+      f0 = f;
+      // Robot axes: x forward (HumanML3D +Z), y left, z up.
+      rep.frame0_heading_deg = std::abs(std::atan2(f.y(), f.x())) * 180 / M_PI;
+    }
     R[t] = procedure1(f, f0);
   }
   // Per-clip limb lengths: max over frames of upper + lower, floored.
@@ -271,6 +276,14 @@ std::vector<std::string> SpecReport::warnings() const {
   else if (heading_held)
     w.push_back("heading partly carried over from earlier frames in " +
                 std::to_string(heading_held) + " frames (body lying on its side or degenerate)");
+  if (frame0_heading_deg > 15) {
+    char b[48];
+    std::snprintf(b, sizeof b, "%.0f", frame0_heading_deg);
+    w.push_back(std::string("frame 0 faces ") + b +
+                " degrees away from +Z (HumanML3D's canonical facing); paper mode keeps that "
+                "heading in every frame's spec (the seed's quirk), which maps worse: use --mode "
+                "robust, or re-encode the clip (h3d convert --to features) to canonicalise it");
+  }
   if (rotations_held)
     w.push_back(std::to_string(rotations_held) +
                 " limb rotations kept from the previous frame (zero-length forearm or foot)");
@@ -333,7 +346,7 @@ void limb_spec(const double* joints_W, std::size_t frames, const SpecOptions& op
   SpecReport rep;
   const Clip J{joints_W};
   if (opt.mode == SpecMode::kPaper)
-    paper_spec(J, frames, spec);
+    paper_spec(J, frames, spec, rep);
   else
     robust_spec(J, frames, opt, spec, rep);
   if (report) *report = rep;

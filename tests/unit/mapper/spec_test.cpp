@@ -649,3 +649,16 @@ TEST(SpecCli, PaperModeFailureNamesFileFrameAndFix) {
       0)
       << log;
 }
+
+TEST(SpecPaper, WarnsWhenFrameZeroDoesNotFaceZ) {
+  // Facing +Z: no warning; turned 60 degrees: frame0_heading_deg 60 and a warning naming robust mode.
+  for (const double deg : {0.0, 10.0, 60.0, -120.0}) {
+    const std::vector<Pose> frames = {Pose().yaw(deg * M_PI / 180), Pose().yaw(deg * M_PI / 180)};
+    SpecReport rep;
+    limb_spec(clip(frames), frames.size(), mode(SpecMode::kPaper), &rep);
+    EXPECT_NEAR(rep.frame0_heading_deg, std::abs(deg), 1e-9) << deg;
+    const auto w = rep.warnings();
+    const bool warned = !w.empty() && w.back().find("--mode robust") != std::string::npos;
+    EXPECT_EQ(warned, std::abs(deg) > 15) << deg;
+  }
+}
