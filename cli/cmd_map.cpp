@@ -93,8 +93,8 @@ int run_map(const MapArgs& a) {
     } catch (const Error& e) {
       return usage(e.what());
     }
-    if (static_cast<std::size_t>(net->mlp().spec().outputs) != model->dof())
-      return usage("the model has " + std::to_string(net->mlp().spec().outputs) +
+    if (static_cast<std::size_t>(net->outputs()) != model->dof())
+      return usage("the model has " + std::to_string(net->outputs()) +
                    " outputs, the robot " + std::to_string(model->dof()) + " joints");
     if (a.mode.empty())
       mode = net->info().spec_mode;  // the spec the model was trained on

@@ -33,8 +33,9 @@ struct DatasetArgs {
 };
 
 struct TrainArgs {
-  std::string dataset, output, log, plot, activation = "relu", schedule = "plateau";
-  std::vector<int> hidden{128, 128};
+  std::string dataset, output, log, plot, activation = "relu", schedule = "plateau", arch = "full";
+  std::vector<int> hidden{128, 128}, leg_hidden;
+  std::string features = "rich", output_layer = "sigmoid";
   bool no_bn = false, quiet = false;
   int epochs = 3000, batch = 64, check_every = 10, patience = 10, early_stop = 0, jobs = 0;
   double lr = 1e-3, eps = 1e-5, clip = 1.0, min_lr = 1e-6, max_seconds = 0, w_trans = 1, w_quat = 1,
@@ -42,6 +43,7 @@ struct TrainArgs {
   std::size_t robot_samples = 0, random_poses = 30000;
   double teacher_weight = 0;
   int teacher_epochs = 0;
+  std::string teacher_model;
   std::uint64_t seed = 1;
 };
 
@@ -90,6 +92,11 @@ int run_train(const TrainArgs& a) {
   }
   mapper::TrainOptions opt;
   opt.net.hidden = a.hidden;
+  opt.arch = a.arch;
+  opt.limbs.arm_hidden = a.hidden;
+  opt.limbs.leg_hidden = a.leg_hidden.empty() ? a.hidden : a.leg_hidden;
+  opt.limbs.features = a.features == "raw" ? 0 : a.features == "frame" ? 1 : 2;
+  opt.output = a.output_layer == "clamp" ? mapper::NetOutput::kClamp : mapper::NetOutput::kSigmoid;
   opt.net.batch_norm = !a.no_bn;
   opt.net.activation =
       a.activation == "elu" ? mapper::nn::Activation::kELU : mapper::nn::Activation::kReLU;
@@ -109,6 +116,7 @@ int run_train(const TrainArgs& a) {
   opt.random_poses = a.random_poses;
   opt.teacher_weight = a.teacher_weight;
   opt.teacher_epochs = a.teacher_epochs;
+  opt.teacher_model = a.teacher_model;
   opt.seed = a.seed;
   opt.threads = a.jobs;
   opt.weights.trans = a.w_trans;
@@ -150,6 +158,7 @@ int run_train(const TrainArgs& a) {
   t["random_poses"] = a.random_poses;
   t["teacher_weight"] = a.teacher_weight;
   t["teacher_epochs"] = a.teacher_epochs;
+  if (!a.teacher_model.empty()) t["teacher_model"] = a.teacher_model;
   t["epochs"] = rep.log.size();
   t["best_epoch"] = rep.best_epoch;
   t["best_validation_npr"] = rep.best_val_loss;
@@ -241,6 +250,23 @@ void add_net(CLI::App& app, Registry& reg) {
       ->check(CLI::PositiveNumber);
   tc->add_option("--clip", t->clip, "Gradient-norm clip (default 1.0)")->check(CLI::PositiveNumber);
   tc->add_option("--hidden", t->hidden, "Hidden layer widths (default 128 128)")->expected(0, 16);
+  tc->add_option("--arch", t->arch,
+                 "full: one MLP 28 -> hidden -> 21 (the seed's); limbs: an arm MLP (7 -> hidden -> 5) "
+                 "and a leg MLP (14 -> hidden -> 6), each shared by both sides through the mirror, "
+                 "HipYawPitch the mean of both legs' outputs (default full)")
+      ->check(CLI::IsMember({"full", "limbs"}));
+  tc->add_option("--leg-hidden", t->leg_hidden,
+                 "limbs: hidden widths of the leg network (default: those of --hidden)")
+      ->expected(0, 16);
+  tc->add_option("--features", t->features,
+                 "limbs: inputs per limb: raw (its 7 spec values), frame (position and rotation "
+                 "matrix, 12) or rich (position, quaternion, rotation matrix, reach and direction, "
+                 "20; default)")
+      ->check(CLI::IsMember({"raw", "frame", "rich"}));
+  tc->add_option("--output-layer", t->output_layer,
+                 "Output layer: sigmoid (scaled to the limits, the seed's; default) or clamp (linear "
+                 "over the limits and clamped: reaches a limit exactly)")
+      ->check(CLI::IsMember({"sigmoid", "clamp"}));
   tc->add_option("--activation", t->activation, "relu (default) or elu")
       ->check(CLI::IsMember({"relu", "elu"}));
   tc->add_flag("--no-batch-norm", t->no_bn, "Hidden layers without BatchNorm");
@@ -257,6 +283,9 @@ void add_net(CLI::App& app, Registry& reg) {
   tc->add_option("--teacher-weight", t->teacher_weight,
                  "Weight of |q - q_ik|^2 against the IK's solution of each training sample (default 0: off)")
       ->check(CLI::NonNegativeNumber);
+  tc->add_option("--teacher-model", t->teacher_model,
+                 "The teacher is this model's angles instead of the IK's (distillation)")
+      ->check(CLI::ExistingFile);
   tc->add_option("--teacher-epochs", t->teacher_epochs,
                  "Epochs over which the teacher's weight decays to 0 (default 0)")
       ->check(CLI::NonNegativeNumber);

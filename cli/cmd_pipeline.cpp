@@ -160,8 +160,8 @@ int run_pipeline(const PipelineArgs& a) {
     if (use_net) {
       net = std::make_unique<mapper::AngleNet>(mapper::AngleNet::load(
           a.model_path.empty() ? mapper::default_model_path() : a.model_path));
-      if (static_cast<std::size_t>(net->mlp().spec().outputs) != dof)
-        return usage("the model has " + std::to_string(net->mlp().spec().outputs) +
+      if (static_cast<std::size_t>(net->outputs()) != dof)
+        return usage("the model has " + std::to_string(net->outputs()) +
                      " outputs, the robot " + std::to_string(dof) + " joints");
       if (a.mode.empty()) mode = net->info().spec_mode;
       setup.net = net.get();

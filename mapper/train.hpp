@@ -22,6 +22,11 @@ namespace h3d::mapper {
 
 struct TrainOptions {
   nn::MlpSpec net;  ///< architecture (seed: 28 -> 128 -> 128 -> 21, BatchNorm, ReLU)
+  /// full: one MLP (the seed's); limbs: the arm and leg MLPs of angle_net.hpp, each with net's
+  /// hidden widths (LimbLayout::from_model of the robot).
+  std::string arch = "full";
+  LimbNetSpec limbs;  ///< widths and inputs of the limbs architecture
+  NetOutput output = NetOutput::kSigmoid;  ///< the output layer (angle_net.hpp)
   int max_epochs = 3000;
   int batch = 64;
   double lr = 1e-3, adam_eps = 1e-5, clip_norm = 1.0;
@@ -43,6 +48,9 @@ struct TrainOptions {
   /// over the first teacher_epochs epochs (0 = no teacher).
   double teacher_weight = 0;
   int teacher_epochs = 0;
+  /// With a model file here, the teacher is that network's angles instead of the IK's
+  /// (distillation: e.g. a wide network teaching a narrow, fast one).
+  std::string teacher_model;
   double rotation_smoothing_deg = 1;  ///< the loss's pseudo-Huber delta (see npr.hpp)
   NprWeights weights;
   std::uint64_t seed = 1;

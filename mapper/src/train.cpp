@@ -30,6 +30,7 @@ bool TrainOptions::IsValid(std::string* why) const {
   if (plateau_patience < 0 || check_every < 1)
     return no("plateau_patience >= 0 and check_every >= 1 needed");
   if (!(rotation_smoothing_deg > 0)) return no("rotation_smoothing_deg must be > 0");
+  if (arch != "full" && arch != "limbs") return no("arch must be full or limbs");
   if (schedule != "plateau" && schedule != "cosine")
     return no("schedule must be plateau or cosine");
   return weights.IsValid(why);
@@ -119,7 +120,7 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
                          const std::function<void(const EpochLog&)>& progress) {
   std::string why;
   if (!opt.IsValid(&why)) throw Error("invalid training options: " + why);
-  if (static_cast<std::size_t>(opt.net.outputs) != model.dof())
+  if (opt.arch == "full" && static_cast<std::size_t>(opt.net.outputs) != model.dof())
     throw Error("the network has " + std::to_string(opt.net.outputs) + " outputs, the robot " +
                 std::to_string(model.dof()) + " joints");
   const auto t0 = std::chrono::steady_clock::now();
@@ -155,11 +156,15 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
       n_val ? val.data() : train.data();  // without held-out clips, check on training
   const std::size_t n_check = n_val ? n_val : std::min<std::size_t>(n_train, 4096);
 
-  AngleNet net(opt.net, model.lower(), model.upper());
+  AngleNet net = opt.arch == "limbs"
+                     ? AngleNet(opt.net, opt.limbs, LimbLayout::from_model(model), model.lower(),
+                                model.upper())
+                     : AngleNet(opt.net, model.lower(), model.upper());
+  net.set_output(opt.output);
   net.info().spec_mode = opt.spec_mode;
   net.info().hand_offset = opt.hand_offset;
   nn::Rng rng(opt.seed);
-  net.mlp().init(rng);
+  net.init(rng);
   nn::Adam<double> adam(nn::AdamOptions{opt.lr, 0.9, 0.999, opt.adam_eps, 0});
   nn::ReduceLROnPlateau plateau(opt.plateau_factor, opt.plateau_patience);
   double lr = opt.lr;
@@ -174,7 +179,16 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
 
   // The teacher: each training sample's IK solution (cold starts), solved once, in parallel.
   std::vector<double> teacher;
-  if (opt.teacher_weight > 0 && opt.teacher_epochs > 0) {
+  if (opt.teacher_weight > 0 && opt.teacher_epochs > 0 && !opt.teacher_model.empty()) {
+    const AngleNet t = AngleNet::load(opt.teacher_model);
+    if (t.outputs() != static_cast<int>(model.dof()))
+      throw Error(opt.teacher_model, "the teacher has " + std::to_string(t.outputs()) +
+                                         " outputs, the robot " + std::to_string(model.dof()) +
+                                         " joints");
+    std::vector<float> qt(n_train * model.dof());
+    AnglePredictor(t).predict(train.data(), n_train, qt.data());
+    teacher.assign(qt.begin(), qt.end());
+  } else if (opt.teacher_weight > 0 && opt.teacher_epochs > 0) {
     teacher.resize(n_train * model.dof());
     IkOptions tik = ik;
     tik.warm_start = false;
@@ -191,9 +205,9 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
   std::vector<std::size_t> order(n_train);
   std::iota(order.begin(), order.end(), 0);
   const std::size_t B = static_cast<std::size_t>(opt.batch);
-  nn::Mat<double> X, Q, dQ, dZ;
+  nn::Mat<double> X, Q, Zraw, dZ;
   std::vector<double> sample_loss;
-  std::vector<nn::Tensor> best_state = net.mlp().state();
+  std::vector<nn::Tensor> best_state = net.state();
   double best = std::numeric_limits<double>::infinity();
   int checks_without_gain = 0;
   const std::size_t dof = model.dof();
@@ -215,9 +229,10 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
         for (int k = 0; k < 28; ++k)
           X(k, static_cast<Eigen::Index>(j)) =
               train[order[b0 + j] * 28 + static_cast<std::size_t>(k)];
-      net.mlp().zero_grad();
-      Q = net.mlp().forward(X, true);
-      net.scale_outputs(Q, &dQ);
+      net.zero_grad();
+      Q = net.forward(X, true);
+      Zraw = Q;
+      net.scale_outputs(Q);
       dZ.setZero(Q.rows(), Q.cols());
       sample_loss.assign(nb, 0.0);
       // dL/dq per sample through the forward kinematics, in parallel over samples.
@@ -245,14 +260,15 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
               }
             }
             for (std::size_t k = 0; k < dofs.size(); ++k)
-              dZ(dofs[k], col) = g[k] * dQ(dofs[k], col) / static_cast<double>(nb);
+              dZ(dofs[k], col) =
+                  net.output_gradient(dofs[k], Zraw(dofs[k], col), g[k]) / static_cast<double>(nb);
           }
         }
       });
-      net.mlp().backward(dZ);
-      nn::clip_grad_norm(net.mlp().params(), opt.clip_norm);
+      net.backward(dZ);
+      nn::clip_grad_norm(net.params(), opt.clip_norm);
       adam.set_lr(lr);
-      adam.step(net.mlp().params());
+      adam.step(net.params());
       loss_sum +=
           std::accumulate(sample_loss.begin(), sample_loss.end(), 0.0) / static_cast<double>(nb);
       ++batches;
@@ -273,7 +289,7 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
                            4;
       if (r.total < best) {
         best = r.total;
-        best_state = net.mlp().state();
+        best_state = net.state();
         report.best_epoch = epoch;
         checks_without_gain = 0;
       } else {
@@ -303,7 +319,7 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
     }
     if (last) report.stop_reason = "epoch limit";
   }
-  net.mlp().load_state(best_state, "the best checkpoint");
+  net.load_state(best_state, "the best checkpoint");
   report.best_val_loss = best;
   if (report_out) *report_out = report;
   return net;

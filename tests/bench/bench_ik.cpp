@@ -16,7 +16,8 @@
 //   BM_Net/CORPUS/MODEL   the angle signal network on the same clips (one batched pass per clip:
 //     what `h3d map --method net` does), MODEL = default (data/nao/angle_net.npz) or seed (the
 //     seed's weights, ../shared/reference/text2motion-nao/angle_signal_net_best.npz); counters as
-//     BM_Map, the errors measured by the same forward kinematics afterwards (not timed)
+//     BM_Map, the errors measured by the same forward kinematics afterwards (not timed); more
+//     models: H3D_BENCH_MODELS=NAME=PATH[,NAME=PATH...] adds BM_Net/CORPUS/NAME
 //   BM_NetRefine/CORPUS/N   the default model's angles refined by N IK evaluations per frame
 //     (mapper::ClipMapper, what `h3d map --method net --refine N` runs)
 //
@@ -212,9 +213,8 @@ std::string seed_model_path() {
       .string();
 }
 
-void BM_Net(benchmark::State& state, const Corpus& (*get)(), bool seed) {
+void BM_Net(benchmark::State& state, const Corpus& (*get)(), std::string path) {
   const Corpus* corpus = &get();
-  const std::string path = seed ? seed_model_path() : default_model_path();
   std::error_code ec;
   if (corpus->specs.empty() || !fs::exists(path, ec)) {
     state.SkipWithError("corpus or model absent (set H3D_REFERENCE_DIR)");
@@ -302,11 +302,27 @@ const bool registered = [] {
                          ? 40
                          : 200);
   }
+  // Models: the bundled one, the seed's, and NAME=PATH pairs of $H3D_BENCH_MODELS (comma-separated).
+  std::vector<std::pair<std::string, std::string>> models{{"default", default_model_path()},
+                                                          {"seed", seed_model_path()}};
+  if (const char* extra = std::getenv("H3D_BENCH_MODELS")) {
+    std::string list = extra;
+    std::size_t a = 0;
+    while (a < list.size()) {
+      std::size_t b = list.find(',', a);
+      if (b == std::string::npos) b = list.size();
+      const std::string item = list.substr(a, b - a);
+      const std::size_t eq = item.find('=');
+      if (eq != std::string::npos) models.emplace_back(item.substr(0, eq), item.substr(eq + 1));
+      a = b + 1;
+    }
+  }
   for (const char* corpus : {"reference", "synth"})
-    for (const bool seed : {false, true})
-      benchmark::RegisterBenchmark(
-          ("BM_Net/" + std::string(corpus) + (seed ? "/seed" : "/default")).c_str(), BM_Net,
-          std::string(corpus) == "reference" ? &reference_corpus : &synth_corpus, seed)
+    for (const auto& [name, path] : models)
+      benchmark::RegisterBenchmark(("BM_Net/" + std::string(corpus) + "/" + name).c_str(), BM_Net,
+                                   std::string(corpus) == "reference" ? &reference_corpus
+                                                                      : &synth_corpus,
+                                   path)
           ->Unit(benchmark::kMillisecond)
           ->MinTime(1.0);
   for (const char* corpus : {"reference", "synth"})

@@ -112,3 +112,43 @@ TEST(Train, ReproducibleForASeed) {
   bad.batch = 1;
   EXPECT_THROW(train_angle_net(d, RobotModel::nao(), bad), Error);
 }
+
+// The limbs architecture trains like the full one, and a network teacher (distillation) pulls the
+// student's angles towards the teacher's.
+TEST(Train, LimbsNetworkLearnsAndFollowsANetworkTeacher) {
+  DatasetOptions dopt;
+  dopt.quiet = true;
+  dopt.random_poses = 256;
+  const LimbDataset d = build_dataset({}, dopt);
+  TrainOptions opt;
+  opt.arch = "limbs";
+  opt.limbs.arm_hidden = {16, 16};
+  opt.limbs.leg_hidden = {16};
+  opt.max_epochs = 20;
+  opt.check_every = 5;
+  opt.threads = 2;
+  TrainReport rep;
+  const AngleNet teacher = train_angle_net(d, RobotModel::nao(), opt, &rep);
+  ASSERT_EQ(teacher.arch(), NetArch::kLimbs);
+  EXPECT_LT(rep.log.back().train_loss, 0.7 * rep.log.front().train_loss);
+  const std::string path = test::scratch_dir() + "/teacher.npz";
+  teacher.save(path);
+
+  auto distance = [&](const AngleNet& a, const AngleNet& b) {
+    std::vector<float> qa(d.frames() * 21), qb(d.frames() * 21);
+    AnglePredictor(a).predict(d.spec.data(), d.frames(), qa.data());
+    AnglePredictor(b).predict(d.spec.data(), d.frames(), qb.data());
+    double s = 0;
+    for (std::size_t k = 0; k < qa.size(); ++k) s += (qa[k] - qb[k]) * (qa[k] - qb[k]);
+    return s / static_cast<double>(qa.size());
+  };
+  TrainOptions student = opt;
+  student.seed = 2;
+  student.max_epochs = 40;
+  const AngleNet alone = train_angle_net(d, RobotModel::nao(), student);
+  student.teacher_model = path;
+  student.teacher_weight = 1000;
+  student.teacher_epochs = 80;  // still large at the end
+  const AngleNet taught = train_angle_net(d, RobotModel::nao(), student);
+  EXPECT_LT(distance(taught, teacher), 0.5 * distance(alone, teacher));
+}
