@@ -89,7 +89,7 @@ int run_map(const MapArgs& a) {
   if (use_net) {
     try {
       net = std::make_unique<mapper::AngleNet>(mapper::AngleNet::load(
-          a.model_path.empty() ? mapper::default_model_path() : a.model_path));
+          mapper::resolve_model_path(a.model_path)));
     } catch (const Error& e) {
       return usage(e.what());
     }
@@ -273,7 +273,8 @@ void add_map(CLI::App& app, Registry& reg) {
                 "nlopt (default), ceres, or net: the angle signal network (one pass per clip)")
       ->check(CLI::IsMember({"nlopt", "ceres", "net"}));
   c->add_option("--model", a->model_path,
-                "--method net: the model file (default: the bundled data/nao/angle_net.npz)");
+                "--method net: the model file, or default (the bundled data/nao/angle_net.npz) or fast (the "
+                "bundled data/nao/angle_net_fast.npz)");
   c->add_option("--refine", a->refine,
                 "--method net: refine each frame by up to N IK evaluations started from the "
                 "network's angles (default 0: the network alone)")

@@ -36,6 +36,7 @@ struct TrainArgs {
   std::string dataset, output, log, plot, activation = "relu", schedule = "plateau", arch = "full";
   std::vector<int> hidden{128, 128}, leg_hidden;
   std::string features = "rich", output_layer = "sigmoid";
+  double random_pose_scale = 1.0, random_pose_tilt = 10;
   bool no_bn = false, quiet = false;
   int epochs = 3000, batch = 64, check_every = 10, patience = 10, early_stop = 0, jobs = 0;
   double lr = 1e-3, eps = 1e-5, clip = 1.0, min_lr = 1e-6, max_seconds = 0, w_trans = 1, w_quat = 1,
@@ -114,6 +115,8 @@ int run_train(const TrainArgs& a) {
   opt.max_seconds = a.max_seconds;
   opt.robot_samples = a.robot_samples;
   opt.random_poses = a.random_poses;
+  opt.random_pose_scale = a.random_pose_scale;
+  opt.random_pose_tilt_deg = a.random_pose_tilt;
   opt.teacher_weight = a.teacher_weight;
   opt.teacher_epochs = a.teacher_epochs;
   opt.teacher_model = a.teacher_model;
@@ -156,6 +159,8 @@ int run_train(const TrainArgs& a) {
   t["validation_frames"] = rep.val_frames;
   t["robot_samples"] = a.robot_samples;
   t["random_poses"] = a.random_poses;
+  t["random_pose_scale"] = a.random_pose_scale;
+  t["random_pose_tilt_deg"] = a.random_pose_tilt;
   t["teacher_weight"] = a.teacher_weight;
   t["teacher_epochs"] = a.teacher_epochs;
   if (!a.teacher_model.empty()) t["teacher_model"] = a.teacher_model;
@@ -280,6 +285,13 @@ void add_net(CLI::App& app, Registry& reg) {
   tc->add_option("--random-poses", t->random_poses,
                  "Add N random human poses of the synthetic body to the training set (default 30000; they "
                  "teach the network the poses a few clips do not show)");
+  tc->add_option("--random-pose-scale", t->random_pose_scale,
+                 "Scale of the random poses' joint ranges (default 1: the full human range; smaller "
+                 "keeps them nearer everyday poses)")
+      ->check(CLI::Range(0.05, 1.5));
+  tc->add_option("--random-pose-tilt", t->random_pose_tilt,
+                 "Degrees: random pitch and roll of the whole body of the random poses (default 10)")
+      ->check(CLI::Range(0.0, 180.0));
   tc->add_option("--teacher-weight", t->teacher_weight,
                  "Weight of |q - q_ik|^2 against the IK's solution of each training sample (default 0: off)")
       ->check(CLI::NonNegativeNumber);

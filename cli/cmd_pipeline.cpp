@@ -159,7 +159,7 @@ int run_pipeline(const PipelineArgs& a) {
   try {
     if (use_net) {
       net = std::make_unique<mapper::AngleNet>(mapper::AngleNet::load(
-          a.model_path.empty() ? mapper::default_model_path() : a.model_path));
+          mapper::resolve_model_path(a.model_path)));
       if (static_cast<std::size_t>(net->outputs()) != dof)
         return usage("the model has " + std::to_string(net->outputs()) +
                      " outputs, the robot " + std::to_string(dof) + " joints");
@@ -424,7 +424,8 @@ void add_pipeline(CLI::App& app, Registry& reg) {
                 "net (default: the angle signal network), nlopt or ceres (per-frame IK)")
       ->check(CLI::IsMember({"net", "nlopt", "ceres"}));
   c->add_option("--model", a->model_path,
-                "--method net: the model file (default: the bundled data/nao/angle_net.npz)");
+                "--method net: the model file, or default (the bundled data/nao/angle_net.npz) or fast (the "
+                "bundled data/nao/angle_net_fast.npz)");
   c->add_option("--refine", a->refine,
                 "--method net: refine each frame by up to N IK evaluations started from the "
                 "network's angles (default 0: the network alone)")

@@ -180,6 +180,11 @@ class AngleNet {
 
 /// @brief The bundled default model: data/nao/angle_net.npz (or $H3D_DATA/nao/angle_net.npz).
 std::string default_model_path();
+/// @brief The bundled fast model: data/nao/angle_net_fast.npz (or under $H3D_DATA).
+std::string fast_model_path();
+/// @brief A --model argument: "" or "default" -> default_model_path(), "fast" ->
+/// fast_model_path() (unless files of those names exist), anything else a path.
+std::string resolve_model_path(const std::string& arg);
 
 /// @brief Fast inference (float, eval mode) for one thread; make one per worker.
 /// BatchNorm is folded into the linear layers (eval mode); blocks of 32 samples (frames, or limbs

@@ -43,6 +43,12 @@ struct TrainOptions {
   double max_seconds = 0;             ///< also stop after this long (0 = no limit)
   std::size_t robot_samples = 0;      ///< robot-reachable specs added to the training set
   std::size_t random_poses = 0;       ///< random human poses (converters::random_poses) added to training
+  /// Scales the joint ranges of those poses (1 = the full human range; smaller gathers them
+  /// nearer the everyday poses that motion corpora are made of).
+  double random_pose_scale = 1.0;
+  /// deg: the random pitch and roll of the whole body of those poses (leaning, bending over,
+  /// lying down), uniform in [-tilt, tilt].
+  double random_pose_tilt_deg = 10;
   /// Weight of |q - q_ik|^2 (rad^2, mean over joints): the IK's solution of each training sample
   /// (solved once, cold, before training) as a teacher beside the NPR loss; it decays linearly to 0
   /// over the first teacher_epochs epochs (0 = no teacher).

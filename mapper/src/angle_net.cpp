@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 
 #include <nlohmann/json.hpp>
 
@@ -20,6 +21,19 @@ namespace h3d::mapper {
 std::string default_model_path() {
   const char* env = std::getenv("H3D_DATA");
   return std::string(env ? env : H3D_SOURCE_DATA_DIR) + "/nao/angle_net.npz";
+}
+
+std::string fast_model_path() {
+  const char* env = std::getenv("H3D_DATA");
+  return std::string(env ? env : H3D_SOURCE_DATA_DIR) + "/nao/angle_net_fast.npz";
+}
+
+std::string resolve_model_path(const std::string& arg) {
+  std::error_code ec;
+  if (arg.empty() || (arg == "default" && !std::filesystem::exists(arg, ec)))
+    return default_model_path();
+  if (arg == "fast" && !std::filesystem::exists(arg, ec)) return fast_model_path();
+  return arg;
 }
 
 AngleNet::AngleNet(const nn::MlpSpec& spec, Eigen::VectorXd lower, Eigen::VectorXd upper)

@@ -31,6 +31,10 @@ bool TrainOptions::IsValid(std::string* why) const {
     return no("plateau_patience >= 0 and check_every >= 1 needed");
   if (!(rotation_smoothing_deg > 0)) return no("rotation_smoothing_deg must be > 0");
   if (arch != "full" && arch != "limbs") return no("arch must be full or limbs");
+  if (!(random_pose_scale > 0 && random_pose_scale <= 1.5))
+    return no("random_pose_scale must be in (0, 1.5]");
+  if (!(random_pose_tilt_deg >= 0 && random_pose_tilt_deg <= 180))
+    return no("random_pose_tilt_deg must be in [0, 180]");
   if (schedule != "plateau" && schedule != "cosine")
     return no("schedule must be plateau or cosine");
   return weights.IsValid(why);
@@ -136,7 +140,11 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
   if (opt.random_poses > 0) {
     SpecOptions so;
     parse_spec_mode(opt.spec_mode, &so.mode);
-    const std::vector<double> poses = converters::random_poses(opt.random_poses, opt.seed ^ 0x9e37ULL);
+    converters::RandomPoseOptions ro;
+    ro.arm = ro.leg = ro.spine = opt.random_pose_scale;
+    ro.body_tilt = opt.random_pose_tilt_deg;
+    const std::vector<double> poses =
+        converters::random_poses(opt.random_poses, opt.seed ^ 0x9e37ULL, ro);
     double spec[28];
     for (std::size_t i = 0; i < opt.random_poses; ++i) {
       limb_spec(poses.data() + i * 66, 1, so, spec);

@@ -220,7 +220,13 @@ void BM_Net(benchmark::State& state, const Corpus& (*get)(), std::string path) {
     state.SkipWithError("corpus or model absent (set H3D_REFERENCE_DIR)");
     return;
   }
-  const AngleNet net = AngleNet::load(path);
+  AngleNet net;
+  try {
+    net = AngleNet::load(path);
+  } catch (const std::exception& e) {
+    state.SkipWithError(e.what());
+    return;
+  }
   AnglePredictor predictor(net);
   const RobotModel& m = RobotModel::nao();
   std::vector<std::vector<float>> specf, qf;

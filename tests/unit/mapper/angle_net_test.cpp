@@ -88,3 +88,23 @@ TEST(AngleNet, DamagedModelFilesAreErrors) {
     EXPECT_NE(std::string(e.what()).find("not an angle network"), std::string::npos);
   }
 }
+
+TEST(AngleNet, ModelArgumentsNameTheBundledModels) {
+  EXPECT_EQ(resolve_model_path(""), default_model_path());
+  EXPECT_EQ(resolve_model_path("default"), default_model_path());
+  EXPECT_EQ(resolve_model_path("fast"), fast_model_path());
+  EXPECT_EQ(resolve_model_path("some/model.npz"), "some/model.npz");
+  // Both bundled models load, are limbs networks and keep their angles within the limits.
+  for (const std::string& path : {default_model_path(), fast_model_path()}) {
+    const AngleNet net = AngleNet::load(path);
+    EXPECT_EQ(net.arch(), NetArch::kLimbs) << path;
+    std::vector<float> spec(28, 0.0f), q(21);
+    for (int limb = 0; limb < 4; ++limb) spec[static_cast<std::size_t>(limb * 7 + 3)] = 1.0f;
+    AnglePredictor(net).predict(spec.data(), 1, q.data());
+    const RobotModel& m = RobotModel::nao();
+    for (int j = 0; j < 21; ++j) {
+      EXPECT_GE(q[static_cast<std::size_t>(j)], m.lower()[j]) << path;
+      EXPECT_LE(q[static_cast<std::size_t>(j)], m.upper()[j]) << path;
+    }
+  }
+}
