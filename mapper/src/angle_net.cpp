@@ -421,10 +421,11 @@ void AngleNet::save(const std::string& path) const {
       w.add(t.name, t.shape, f.data());
     }
   }
-  std::vector<float> lim(2 * static_cast<std::size_t>(lower_.size()));
+  // float64: limits rounded to float32 could lie outside the robot's (the seed's file has float32).
+  std::vector<double> lim(2 * static_cast<std::size_t>(lower_.size()));
   for (Eigen::Index i = 0; i < lower_.size(); ++i) {
-    lim[2 * static_cast<std::size_t>(i)] = static_cast<float>(lower_[i]);
-    lim[2 * static_cast<std::size_t>(i) + 1] = static_cast<float>(upper_[i]);
+    lim[2 * static_cast<std::size_t>(i)] = lower_[i];
+    lim[2 * static_cast<std::size_t>(i) + 1] = upper_[i];
   }
   w.add("joint_limits", {static_cast<std::size_t>(lower_.size()), 2}, lim.data());
   if (arch_ == NetArch::kLimbs) {
@@ -509,16 +510,21 @@ __attribute__((always_inline)) inline void store16(float* p, v16sf v) { std::mem
 
 // Y (out_padded x kBlock) = act(W X + b) for X (in x kBlock); accumulators of kGroup outputs x
 // kBlock samples (16 vectors with AVX-512) stay in registers over the whole input loop.
-__attribute__((always_inline)) inline void layer_impl(const AnglePredictor::Layer& l, const float* X, float* Y) {
-  const int groups = l.out_padded / kGroup;
+__attribute__((always_inline)) inline void layer_impl(const AnglePredictor::Layer& l,
+                                                      const float* X, float* Y) {
+  // Locals: the stores below are byte copies, after which members would be read again.
+  const int groups = l.out_padded / kGroup, in = l.in;
+  const bool relu = l.relu, elu = l.elu;
+  const float* const W = l.W.data();
+  const float* const B = l.b.data();
   const v16sf zero = {};
   for (int g = 0; g < groups; ++g) {
     v16sf acc[kGroup][2];
-    const float* bias = l.b.data() + static_cast<std::size_t>(g) * kGroup;
+    const float* bias = B + static_cast<std::size_t>(g) * kGroup;
 #pragma GCC unroll 8
     for (int r = 0; r < kGroup; ++r) acc[r][0] = acc[r][1] = zero + bias[r];
-    const float* w = l.W.data() + static_cast<std::size_t>(g) * static_cast<std::size_t>(l.in) * kGroup;
-    for (int i = 0; i < l.in; ++i) {
+    const float* w = W + static_cast<std::size_t>(g) * static_cast<std::size_t>(in) * kGroup;
+    for (int i = 0; i < in; ++i) {
       const v16sf x0 = load16(X + static_cast<std::size_t>(i) * kBlock);
       const v16sf x1 = load16(X + static_cast<std::size_t>(i) * kBlock + 16);
       const float* wi = w + static_cast<std::size_t>(i) * kGroup;
@@ -529,17 +535,19 @@ __attribute__((always_inline)) inline void layer_impl(const AnglePredictor::Laye
       }
     }
     float* y = Y + static_cast<std::size_t>(g) * kGroup * kBlock;
+    if (relu) {
+#pragma GCC unroll 8
+      for (int r = 0; r < kGroup; ++r) {
+        acc[r][0] = acc[r][0] > zero ? acc[r][0] : zero;
+        acc[r][1] = acc[r][1] > zero ? acc[r][1] : zero;
+      }
+    }
 #pragma GCC unroll 8
     for (int r = 0; r < kGroup; ++r) {
-      v16sf a0 = acc[r][0], a1 = acc[r][1];
-      if (l.relu) {
-        a0 = a0 > zero ? a0 : zero;
-        a1 = a1 > zero ? a1 : zero;
-      }
-      store16(y + r * kBlock, a0);
-      store16(y + r * kBlock + 16, a1);
+      store16(y + r * kBlock, acc[r][0]);
+      store16(y + r * kBlock + 16, acc[r][1]);
     }
-    if (l.elu)
+    if (elu)
       for (int k = 0; k < kGroup * kBlock; ++k) y[k] = y[k] > 0.0f ? y[k] : std::expm1(y[k]);
   }
 }
