@@ -160,9 +160,8 @@ class AngleNet {
   AngleNetInfo& info() { return info_; }
   const AngleNetInfo& info() const { return info_; }
 
-  /// @brief Raw outputs -> angles (outputs x batch) by the output layer, in place; also returns
-  /// dq/draw when `dq_draw` is set.
-  void scale_outputs(nn::Mat<double>& raw_to_q, nn::Mat<double>* dq_draw = nullptr) const;
+  /// @brief Raw outputs -> angles (outputs x batch) by the output layer, in place.
+  void scale_outputs(nn::Mat<double>& raw_to_q) const;
   /// @brief dL/draw of output `joint` for its raw value and dL/dq (training): the chain rule
   /// through the output layer, with the clamp output's rule beyond the limits (kClampPull).
   double output_gradient(int joint, double raw, double dL_dq) const;
@@ -207,7 +206,6 @@ class AnglePredictor {
   };
 
  private:
-  void run(const std::vector<Layer>& layers, float* x, float* y, float** result);
   NetArch arch_ = NetArch::kFull;
   std::vector<Layer> layers_, leg_layers_;
   LimbLayout layout_;

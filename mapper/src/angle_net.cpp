@@ -310,6 +310,8 @@ AngleNet AngleNet::load(const std::string& path) {
       throw Error(path, std::string("its h3d_metadata entry is not JSON: ") + e.what());
     }
   }
+  if (output != "sigmoid" && output != "clamp")
+    throw Error(path, "h3d_metadata names an unknown output \"" + output + "\"");
   // The architecture from the tensor shapes: Linear layers are the 2-d "network.K.weight".
   auto read_spec = [&](const std::string& prefix) {
     nn::MlpSpec spec;
@@ -403,8 +405,6 @@ AngleNet AngleNet::load(const std::string& path) {
     tensors.push_back({t.name, v.shape, v.data});
   }
   net.load_state(tensors, path);
-  if (output != "sigmoid" && output != "clamp")
-    throw Error(path, "h3d_metadata names an unknown output \"" + output + "\"");
   net.output_ = output == "clamp" ? NetOutput::kClamp : NetOutput::kSigmoid;
   net.info_ = info;
   return net;
@@ -462,20 +462,16 @@ void AngleNet::save(const std::string& path) const {
   w.save(path);
 }
 
-void AngleNet::scale_outputs(nn::Mat<double>& z, nn::Mat<double>* dq_draw) const {
-  if (dq_draw) dq_draw->resize(z.rows(), z.cols());
+void AngleNet::scale_outputs(nn::Mat<double>& z) const {
   for (Eigen::Index c = 0; c < z.cols(); ++c)
     for (Eigen::Index r = 0; r < z.rows(); ++r) {
       const double range = upper_[r] - lower_[r];
       if (output_ == NetOutput::kClamp) {  // linear over the range, clamped
-        const double q = lower_[r] + range * 0.5 * (1 + z(r, c));
-        z(r, c) = std::min(std::max(q, lower_[r]), upper_[r]);
-        if (dq_draw) (*dq_draw)(r, c) = q > lower_[r] && q < upper_[r] ? 0.5 * range : 0.0;
-        continue;
+        z(r, c) = std::min(std::max(lower_[r] + range * 0.5 * (1 + z(r, c)), lower_[r]), upper_[r]);
+      } else {
+        const double s = 1.0 / (1.0 + std::exp(-z(r, c)));
+        z(r, c) = s * range + lower_[r];
       }
-      const double s = 1.0 / (1.0 + std::exp(-z(r, c)));
-      z(r, c) = s * range + lower_[r];
-      if (dq_draw) (*dq_draw)(r, c) = s * (1 - s) * range;
     }
 }
 
@@ -552,11 +548,6 @@ __attribute__((always_inline)) inline void layer_impl(const AnglePredictor::Laye
   }
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default"))) void block_layer(
-    const AnglePredictor::Layer& l, const float* X, float* Y) {
-  layer_impl(l, X, Y);
-}
-
 // exp for x in [-87, 88] (clamped): 2^n p(r), Cody-Waite reduction and a degree-6 polynomial on
 // [-ln2/2, ln2/2]; relative error ~2 ulp.
 __attribute__((always_inline)) inline v16sf exp16(v16sf x) {
@@ -594,11 +585,6 @@ __attribute__((always_inline)) inline void output_impl(const float* z, int n, fl
   }
 }
 
-__attribute__((target_clones("avx512f", "avx2", "default"))) void output_to_limits(
-    const float* z, int n, float lo, float range, float hi, bool clamp, float* out) {
-  output_impl(z, n, lo, range, hi, clamp, out);
-}
-
 // One limb's input rows for 16 frames (lanes) from the transposed spec S (28 x 16), as
 // limb_inputs() computes them (feature set `features`), written as rows of a (features x kBlock)
 // block starting at dst.
@@ -632,9 +618,10 @@ __attribute__((always_inline)) inline void limb_rows(const float* S, int limb, b
   for (int k = 0; k < 3; ++k) store16(dst + (17 + k) * kBlock, v[k] * inv);
 }
 
-struct LimbsBlock {
-  const std::vector<AnglePredictor::Layer>* arm;
-  const std::vector<AnglePredictor::Layer>* leg;
+// What a block of frames needs: the folded layers, the output layer and scratch buffers.
+struct Block {
+  const std::vector<AnglePredictor::Layer>* arm;  // the full MLP, or the arm MLP
+  const std::vector<AnglePredictor::Layer>* leg;  // limbs only
   const LimbLayout* layout;
   int features;
   bool clamp;
@@ -652,9 +639,30 @@ __attribute__((always_inline)) inline const float* run_layers(
   return x;
 }
 
-// Angles of n <= 16 frames (rows of 28 spec values) into q (rows of `out`).
+// Raw outputs z (out x lanes) -> angles, then n frames out as rows of q.
+__attribute__((always_inline)) inline void finish_block(const Block& b, int lanes, std::size_t n,
+                                                        float* q) {
+  const auto stride = static_cast<std::size_t>(lanes);
+  for (std::size_t j = 0; j < b.out; ++j)
+    output_impl(b.z + j * stride, lanes, b.lower[j], b.range[j], b.upper[j], b.clamp,
+                b.z + j * stride);
+  for (std::size_t k = 0; k < n; ++k)
+    for (std::size_t j = 0; j < b.out; ++j) q[k * b.out + j] = b.z[j * stride + k];
+}
+
+// Full architecture: angles of n <= 32 frames (rows of 28 spec values) into q.
+__attribute__((target_clones("avx512f", "avx2", "default"))) void full_block(
+    const Block& b, const float* spec, std::size_t n, float* q) {
+  for (std::size_t i = 0; i < 28; ++i)
+    for (std::size_t k = 0; k < kBlock; ++k) b.xa[i * kBlock + k] = k < n ? spec[k * 28 + i] : 0.0f;
+  const float* y = run_layers(*b.arm, b.xa, b.ya);
+  std::memcpy(b.z, y, b.out * kBlock * sizeof(float));
+  finish_block(b, kBlock, n, q);
+}
+
+// Limbs architecture: angles of n <= 16 frames into q.
 __attribute__((target_clones("avx512f", "avx2", "default"))) void limbs_block(
-    const LimbsBlock& b, const float* spec, std::size_t n, float* q) {
+    const Block& b, const float* spec, std::size_t n, float* q) {
   for (std::size_t k = 0; k < kHalf; ++k) {
     const float* f = spec + std::min(k, n - 1) * 28;  // pad with the last frame
     for (std::size_t i = 0; i < 28; ++i) b.S[i * kHalf + k] = f[i];
@@ -684,11 +692,7 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void limbs_block(
     add(L.leg[0][r], yl + r * kBlock, w);
     add(L.leg[1][r], yl + r * kBlock + kHalf, w * static_cast<float>(L.leg_sign[r]));
   }
-  for (std::size_t j = 0; j < b.out; ++j)
-    output_impl(b.z + j * kHalf, kHalf, b.lower[j], b.range[j], b.upper[j], b.clamp,
-                b.z + j * kHalf);
-  for (std::size_t k = 0; k < n; ++k)
-    for (std::size_t j = 0; j < b.out; ++j) q[k * b.out + j] = b.z[j * kHalf + k];
+  finish_block(b, kHalf, n, q);
 }
 
 AnglePredictor::Layer fold(const nn::Mlp<double>& mlp, const nn::Mlp<double>::Layer& L) {
@@ -747,47 +751,17 @@ AnglePredictor::AnglePredictor(const AngleNet& net)
   }
 }
 
-void AnglePredictor::run(const std::vector<Layer>& layers, float* x, float* y, float** result) {
-  for (const Layer& l : layers) {
-    block_layer(l, x, y);
-    std::swap(x, y);
-  }
-  *result = x;
-}
-
 void AnglePredictor::predict(const float* spec, std::size_t frames, float* q) {
   const std::size_t out = lower_.size();
+  const Block b{&layers_,       &leg_layers_,  &layout_,      features_, clamp_,
+                lower_.data(),  range_.data(), upper_.data(), out,       S_.data(),
+                a_.data(),      b_.data(),     c_.data(),     d_.data(), z_.data()};
   // Frames per block: 32 (full), 16 (limbs: each frame gives two arm and two leg samples).
-  const std::size_t per = arch_ == NetArch::kFull ? kBlock : kHalf;
-  float* z = z_.data();
+  const bool full = arch_ == NetArch::kFull;
+  const std::size_t per = full ? kBlock : kHalf;
   for (std::size_t t0 = 0; t0 < frames; t0 += per) {
     const std::size_t n = std::min(per, frames - t0);
-    if (arch_ == NetArch::kFull) {
-      const int in = layers_.front().in;
-      for (int i = 0; i < in; ++i)
-        for (std::size_t k = 0; k < kBlock; ++k)
-          a_[static_cast<std::size_t>(i) * kBlock + k] =
-              k < n ? spec[(t0 + k) * 28 + static_cast<std::size_t>(i)] : 0.0f;
-      float* y = nullptr;
-      run(layers_, a_.data(), b_.data(), &y);
-      for (std::size_t r = 0; r < out; ++r)
-        std::memcpy(z + r * kBlock, y + r * kBlock, kBlock * sizeof(float));
-    } else {
-      const LimbsBlock blk{&layers_,      &leg_layers_, &layout_,  features_, clamp_,
-                           lower_.data(), range_.data(), upper_.data(), out,      S_.data(),
-                           a_.data(),     b_.data(),     c_.data(), d_.data(),
-                           z};
-      limbs_block(blk, spec + t0 * 28, n, q + t0 * out);
-      continue;
-    }
-    // Sigmoid to the limits, in place, then frames out as rows.
-    for (std::size_t r = 0; r < out; ++r)
-      output_to_limits(z + r * per, static_cast<int>(per), lower_[r], range_[r], upper_[r], clamp_,
-                       z + r * per);
-    for (std::size_t k = 0; k < n; ++k) {
-      float* row = q + (t0 + k) * out;
-      for (std::size_t r = 0; r < out; ++r) row[r] = z[r * per + k];
-    }
+    (full ? full_block : limbs_block)(b, spec + t0 * 28, n, q + t0 * out);
   }
 }
 

@@ -213,7 +213,7 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
   std::vector<std::size_t> order(n_train);
   std::iota(order.begin(), order.end(), 0);
   const std::size_t B = static_cast<std::size_t>(opt.batch);
-  nn::Mat<double> X, Q, Zraw, dZ;
+  nn::Mat<double> X, Q, dZ;
   std::vector<double> sample_loss;
   std::vector<nn::Tensor> best_state = net.state();
   double best = std::numeric_limits<double>::infinity();
@@ -238,8 +238,8 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
           X(k, static_cast<Eigen::Index>(j)) =
               train[order[b0 + j] * 28 + static_cast<std::size_t>(k)];
       net.zero_grad();
-      Q = net.forward(X, true);
-      Zraw = Q;
+      const nn::Mat<double>& raw = net.forward(X, true);  // valid until the next forward
+      Q = raw;
       net.scale_outputs(Q);
       dZ.setZero(Q.rows(), Q.cols());
       sample_loss.assign(nb, 0.0);
@@ -269,7 +269,7 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
             }
             for (std::size_t k = 0; k < dofs.size(); ++k)
               dZ(dofs[k], col) =
-                  net.output_gradient(dofs[k], Zraw(dofs[k], col), g[k]) / static_cast<double>(nb);
+                  net.output_gradient(dofs[k], raw(dofs[k], col), g[k]) / static_cast<double>(nb);
           }
         }
       });

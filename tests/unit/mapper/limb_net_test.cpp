@@ -241,15 +241,13 @@ TEST(LimbNet, ClampOutputReachesTheLimitsAndOnlyComesBack) {
   z.col(0).setConstant(1.5);   // beyond the upper limit
   z.col(1).setConstant(-1.5);  // beyond the lower limit
   z.col(2).setConstant(0.3);   // inside
-  nn::Mat<double> dq;
-  net.scale_outputs(z, &dq);
+  net.scale_outputs(z);
   for (int j = 0; j < 21; ++j) {
     const double range = m.upper()[j] - m.lower()[j];
     EXPECT_EQ(z(j, 0), m.upper()[j]);
     EXPECT_EQ(z(j, 1), m.lower()[j]);
     EXPECT_NEAR(z(j, 2), m.lower()[j] + range * 0.65, 1e-12);
-    EXPECT_NEAR(dq(j, 2), range / 2, 1e-12);
-    EXPECT_EQ(dq(j, 0), 0.0);
+    EXPECT_NEAR(net.output_gradient(j, 0.3, 1.0), range / 2, 1e-12);
     // Inside: the chain rule. Above the limit: a loss that wants q lower (dL/dq > 0) passes, one
     // that wants it higher does not; the pull back is there either way.
     EXPECT_NEAR(net.output_gradient(j, 0.3, 2.0), range, 1e-12);
