@@ -96,7 +96,8 @@ int run_train(const TrainArgs& a) {
   opt.arch = a.arch;
   opt.limbs.arm_hidden = a.hidden;
   opt.limbs.leg_hidden = a.leg_hidden.empty() ? a.hidden : a.leg_hidden;
-  opt.limbs.features = a.features == "raw" ? 0 : a.features == "frame" ? 1 : 2;
+  for (int f = 0; f < 3; ++f)
+    if (a.features == mapper::kLimbFeatureNames[f]) opt.limbs.features = f;
   opt.output = a.output_layer == "clamp" ? mapper::NetOutput::kClamp : mapper::NetOutput::kSigmoid;
   opt.net.batch_norm = !a.no_bn;
   opt.net.activation =

@@ -65,6 +65,9 @@ inline constexpr int limb_feature_count(int features) {
   return features == 0 ? 7 : features == 1 ? 12 : 20;
 }
 
+/// @brief Names of the feature sets, by index: raw, frame, rich.
+inline constexpr const char* kLimbFeatureNames[3] = {"raw", "frame", "rich"};
+
 /// @brief Shape of a limbs network.
 struct LimbNetSpec {
   std::vector<int> arm_hidden{64, 64}, leg_hidden{32, 32};

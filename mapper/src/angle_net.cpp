@@ -450,7 +450,7 @@ void AngleNet::save(const std::string& path) const {
   meta["hidden"] = mlp_.spec().hidden;
   if (arch_ == NetArch::kLimbs) {
     meta["leg_hidden"] = leg_.spec().hidden;
-    meta["limb_features"] = limbs_.features == 0 ? "raw" : limbs_.features == 1 ? "frame" : "rich";
+    meta["limb_features"] = kLimbFeatureNames[limbs_.features];
   }
   meta["outputs"] = lower_.size();
   meta["batch_norm"] = mlp_.spec().batch_norm;
