@@ -85,7 +85,7 @@ int run_map(const MapArgs& a) {
   // The network (--method net) or the IK.
   const bool use_net = a.method == "net";
   std::unique_ptr<mapper::AngleNet> net;
-  std::string mode = a.mode.empty() ? "paper" : a.mode;
+  std::string mode = a.mode.empty() ? "heading" : a.mode;
   if (use_net) {
     try {
       net = std::make_unique<mapper::AngleNet>(mapper::AngleNet::load(
@@ -284,9 +284,9 @@ void add_map(CLI::App& app, Registry& reg) {
                 "derivative-free LN_BOBYQA, LN_COBYLA, LN_NELDERMEAD, LN_SBPLX; ceres: "
                 "LEVENBERG_MARQUARDT (default), DOGLEG");
   c->add_option("--mode", a->mode,
-                "Human limb specification of joint inputs: paper (the seed's, default) or robust; "
-                "with --method net, default: the mode the model was trained on")
-      ->check(CLI::IsMember({"paper", "robust"}));
+                "Human limb specification of joint inputs: heading (default), paper (the seed's) or "
+                "robust; with --method net, default: the mode the model was trained on")
+      ->check(CLI::IsMember({"heading", "paper", "robust"}));
   c->add_option("--urdf", a->urdf, "Robot model (default: the bundled data/nao/nao.urdf)");
   c->add_option("--hand-offset", a->hand,
                 "seed: the seed's hand point, 12.31 mm ABOVE the wrist axis (default); urdf: the "

@@ -24,7 +24,7 @@ namespace {
 
 struct DatasetArgs {
   std::vector<std::string> inputs;
-  std::string output, mode = "paper";
+  std::string output, mode = "heading";
   bool no_mirror = false, quiet = false;
   double validation = 0.2;
   std::uint64_t seed = 1;
@@ -222,8 +222,8 @@ void add_net(CLI::App& app, Registry& reg) {
   c->add_option("inputs", d->inputs,
                 "Input files, folders or HumanML3D roots (may be empty with --random-poses)");
   c->add_option("-o,--output", d->output, "Dataset file (.npz)")->required();
-  c->add_option("--mode", d->mode, "Limb specification: paper (default) or robust")
-      ->check(CLI::IsMember({"paper", "robust"}));
+  c->add_option("--mode", d->mode, "Limb specification: heading (default), paper (the seed's) or robust")
+      ->check(CLI::IsMember({"heading", "paper", "robust"}));
   c->add_flag("--no-mirror", d->no_mirror, "Do not add the mirror of each clip");
   c->add_option("--validation", d->validation, "Fraction of clips held out (default 0.2)");
   c->add_option("--seed", d->seed, "Seed of the split and the random poses (default 1)");

@@ -153,7 +153,7 @@ int run_pipeline(const PipelineArgs& a) {
   // The mapper.
   const bool use_net = a.method == "net";
   std::unique_ptr<mapper::AngleNet> net;
-  std::string mode = a.mode.empty() ? "paper" : a.mode;
+  std::string mode = a.mode.empty() ? "heading" : a.mode;
   mapper::MappingSetup setup;
   setup.use_net = use_net;
   try {
@@ -431,9 +431,9 @@ void add_pipeline(CLI::App& app, Registry& reg) {
                 "network's angles (default 0: the network alone)")
       ->check(CLI::NonNegativeNumber);
   c->add_option("--mode", a->mode,
-                "Human limb specification: paper (the seed's) or robust (default: paper, or the "
-                "mode the network was trained on)")
-      ->check(CLI::IsMember({"paper", "robust"}));
+                "Human limb specification: heading, paper (the seed's) or robust (default: the mode "
+                "the network was trained on; heading for the IK)")
+      ->check(CLI::IsMember({"heading", "paper", "robust"}));
   c->add_option("--from", a->from,
                 "HumanML3D roots: read features (new_joint_vecs/), joints (new_joints/) or auto "
                 "(features when there, default)")

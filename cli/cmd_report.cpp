@@ -29,7 +29,7 @@ namespace {
 
 struct ReportArgs {
   std::vector<std::string> inputs, human;
-  std::string output, summary, mode = "paper", urdf, hand = "seed", title;
+  std::string output, summary, mode = "heading", urdf, hand = "seed", title;
   std::vector<std::string> denorm;
   std::size_t length = 0;
   double smooth = 0, fps = 20, collision_tolerance_mm = 0;
@@ -295,8 +295,8 @@ void add_report(CLI::App& app, Registry& reg) {
       ->required();
   c->add_option("-o,--output", a->output, "Report folder")->required();
   c->add_option("--mode", a->mode,
-                "Human limb specification, as given to h3d map: paper (default) or robust")
-      ->check(CLI::IsMember({"paper", "robust"}));
+                "Human limb specification, as given to h3d map: heading (default), paper or robust")
+      ->check(CLI::IsMember({"heading", "paper", "robust"}));
   c->add_option("--urdf", a->urdf, "Robot model (default: the bundled data/nao/nao.urdf)");
   c->add_option("--hand-offset", a->hand, "seed (default) or urdf, as given to h3d map")
       ->check(CLI::IsMember({"seed", "urdf"}));

@@ -102,7 +102,7 @@ void put_float64(const std::vector<std::size_t>& shape, const std::vector<double
 // --------------------------------------------------------------------------------------
 
 struct SpecArgs : BatchArgs {
-  std::string mode = "paper";
+  std::string mode = "heading";
   std::vector<std::string> denorm;
   std::size_t length = 0;
   double smooth = 0;
@@ -281,14 +281,15 @@ void add_spec(CLI::App& app, Registry& reg) {
       "Limb specification of human motion (docs/pipeline.md section 2): (T,22,3) HumanML3D joints\n"
       "(or (T,263) features, decoded first) -> (T,4,7) float32, rows [left arm, right arm, left "
       "leg,\nright leg] x [px, py, pz, qw, qx, qy, qz] in the robot axes (x forward, y left, z "
-      "up).\n--mode paper (default) reproduces the seed's scripts exactly; --mode robust fixes "
-      "their\nweaknesses (README: exact rotations for opposite vectors, heading about the "
-      "vertical,\nper-frame lengths, foot pitch kept). INPUT is files, folders or HumanML3D roots "
+      "up).\n--mode heading (default): the seed's formulas in each frame's own heading (invariant "
+      "to where\nthe body faces, exact rotations); --mode paper reproduces the seed's scripts "
+      "exactly; --mode\nrobust also uses per-frame lengths and keeps the foot pitch "
+      "(docs/spec.md). INPUT is files, folders or HumanML3D roots "
       "(new_joints/ ->\nOUT/limb_spec/). Exit 0 all done, 1 some failed, 2 usage error.");
   c->add_option("inputs", a->inputs, "Input files, folders or HumanML3D roots")->required();
   add_batch_options(c, *a);
-  c->add_option("--mode", a->mode, "paper (the seed's, default) or robust")
-      ->check(CLI::IsMember({"paper", "robust"}));
+  c->add_option("--mode", a->mode, "heading (default), paper (the seed's) or robust")
+      ->check(CLI::IsMember({"heading", "paper", "robust"}));
   c->add_option("--denorm", a->denorm,
                 "MEAN.npy STD.npy: denormalise feature inputs (generator outputs)")
       ->expected(2);

@@ -5,7 +5,22 @@
 /// [px, py, pz, qw, qx, qy, qz], in the ROBOT axes (x forward, y left, z up). The robot side of the
 /// same quantities is mapper::robot_spec (kinematics.hpp).
 ///
-/// Two modes with the same layout:
+/// Three modes with the same layout:
+///
+/// - **heading** (the default) is paper mode with its two faults that make a playable mapping
+///   impossible removed, and nothing else changed: every frame is expressed in the human's own
+///   heading at that frame, a rotation about the world vertical only, R_t = Rz(-psi_t) with
+///   psi_t = atan2 of the root's horizontal forward (the horizontal part of the hips' across
+///   vector J_lhip - J_rhip turned by -90 degrees, i.e. the heading of paper mode's root forward
+///   without its tilt; the chest normal fills in when the body lies on its side, and the previous
+///   frame's heading, blended smoothly, when neither is measurable, as in robust mode), instead of Procedure 1 from f_t to f_0,
+///   which degenerates for a body turned by 180 degrees and keeps frame 0's world heading; and
+///   limb rotations by the exact shortest arc (rotation_between()) instead of Procedure 1, which
+///   gives the identity for a forearm pointing backwards. The per-clip limb lengths and the
+///   heading-only feet of paper mode stay. So the same motion facing any direction, or turning
+///   in place, gives the same spec; on a clip that faces +Z throughout with an upright pelvis it
+///   is paper mode (Procedure 1's 1e-2 threshold and the pelvis tilt that paper mode's f_t
+///   carries are the only differences: see the tests).
 ///
 /// - **paper** reproduces the seed's scripts exactly, quirks included: robot (x, y, z) = human
 ///   (z, x, y); root forward f_t = normalise((J_rhip - J_root) x (J_lhip - J_root)); R_t =
@@ -66,11 +81,11 @@
 namespace h3d::mapper {
 
 /// @brief Which human-side limb specification to compute.
-enum class SpecMode { kPaper, kRobust };
+enum class SpecMode { kPaper, kRobust, kHeading };
 
-/// @brief "paper" or "robust".
+/// @brief "paper", "robust" or "heading".
 const char* spec_mode_name(SpecMode m);
-/// @brief Parses "paper" / "robust". @return false for anything else.
+/// @brief Parses "paper" / "robust" / "heading". @return false for anything else.
 bool parse_spec_mode(const std::string& s, SpecMode* m);
 
 /// @brief HumanML3D joint indices the limb specification uses (SMPL order).
@@ -87,8 +102,8 @@ inline constexpr double kProcedure1Threshold = 1e-2;  ///< |v1 x v2| below it: i
 
 /// @brief Options of limb_spec().
 struct SpecOptions {
-  SpecMode mode = SpecMode::kPaper;
-  /// Robust mode, heading: the measured forward direction's weight rises smoothly (smoothstep)
+  SpecMode mode = SpecMode::kHeading;
+  /// Heading and robust modes: the measured forward direction's weight rises smoothly (smoothstep)
   /// from 0 to 1 as its horizontal strength (1 = upright body, 0 = no horizontal forward) goes from
   /// heading_lo to heading_hi; the remaining weight keeps the previous frame's heading.
   double heading_lo = 0.1;
@@ -99,14 +114,16 @@ struct SpecOptions {
   /// (toe-base) joint: over the reference clips' foot-on-floor frames the median is 15.7 degrees
   /// (10th-90th percentile 11-20), hence 16 degrees.
   double foot_rest_pitch = 16.0 * 3.14159265358979323846 / 180.0;
-  /// Robust mode: segments shorter than this (m) count as degenerate (zero-length limb, foot).
+  /// Heading and robust modes: segments shorter than this (m) count as degenerate (zero-length
+  /// limb, foot).
   double min_segment = 1e-9;
 
   /// @brief false, with the reason in *why, when an option is out of range.
   bool IsValid(std::string* why) const;
 };
 
-/// @brief What robust mode had to make up (for warnings); paper mode leaves it at zero.
+/// @brief What heading and robust modes had to make up (for warnings); paper mode leaves it at
+/// zero.
 struct SpecReport {
   std::size_t heading_held = 0;    ///< frames whose heading was partly carried over
   std::size_t heading_none = 0;    ///< frames before any heading could be measured (+x used)

@@ -71,7 +71,8 @@ void paper_spec(const Clip& J, std::size_t T, double* spec, SpecReport& rep) {
     if (!(n >= kPaperDegenerate))
       throw Error(frame_str(t) +
                   ": the root forward vector (J_rhip - J_root) x (J_lhip - J_root) is zero (hips "
-                  "level with the root); paper mode cannot handle it, use --mode robust");
+                  "level with the root); paper mode cannot handle it, use --mode heading (the "
+                  "default) or robust");
     f /= n;
     if (t == 0) {
       f0 = f;
@@ -101,15 +102,16 @@ void paper_spec(const Clip& J, std::size_t T, double* spec, SpecReport& rep) {
         if (!(d.norm() >= kPaperDegenerate))
           throw Error(frame_str(t) + ": the " + L.name +
                       "'s forearm (elbow -> wrist) has zero length; paper mode cannot handle it, "
-                      "use --mode robust");
+                      "use --mode heading (the default) or robust");
       } else {
         d = R[t] * (J(t, L.foot) - J(t, L.end));
         d.z() = 0;  // the seed keeps the foot's heading only
         const double n = d.norm();
         if (!(n >= kPaperDegenerate))
-          throw Error(frame_str(t) + ": the " + L.name +
-                      "'s foot (ankle -> foot) points straight up or down, its heading is "
-                      "undefined; paper mode cannot handle it, use --mode robust");
+          throw Error(
+              frame_str(t) + ": the " + L.name +
+              "'s foot (ankle -> foot) points straight up or down, its heading is "
+              "undefined; paper mode cannot handle it, use --mode heading (the default) or robust");
         d /= n;
       }
       double q[4];
@@ -119,14 +121,19 @@ void paper_spec(const Clip& J, std::size_t T, double* spec, SpecReport& rep) {
   }
 }
 
-// --- robust mode ---------------------------------------------------------------------------------
+// --- the heading (heading and robust modes) ---------------------------------------------------
 
 // Horizontal forward evidence of frame t, |h| in [0, 1]: the across vector's horizontal part turned
 // to forward, topped up by the horizontal part of the chest normal (across x spine) when the across
 // vector is near vertical.
-Vec heading_evidence(const Clip& J, std::size_t t, double min_segment) {
-  const Vec a =
-      (J(t, hml::kLHip) - J(t, hml::kRHip)) + (J(t, hml::kLShoulder) - J(t, hml::kRShoulder));
+// Heading mode takes the across vector of the hips alone (the root's facing: the pelvis, which
+// the robot's legs and torso follow; paper mode's root forward is its normal), and the hips alone
+// while their horizontal part is strong (>= heading_hi), the chest normal filling in smoothly below;
+// robust mode takes the hips + shoulders, topped up by the chest normal by 1 - strength.
+Vec heading_evidence(const Clip& J, std::size_t t, const SpecOptions& opt, bool hips_only) {
+  const double min_segment = opt.min_segment;
+  Vec a = J(t, hml::kLHip) - J(t, hml::kRHip);
+  if (!hips_only) a += J(t, hml::kLShoulder) - J(t, hml::kRShoulder);
   const double an = a.norm();
   if (!(an > min_segment)) return Vec::Zero();
   const Vec ah = a / an;
@@ -138,19 +145,22 @@ Vec heading_evidence(const Clip& J, std::size_t t, double min_segment) {
     const Vec n = ah.cross(s / sn);
     g2 = Vec(n.x(), n.y(), 0);
   }
-  return g1 + (1 - g1.norm()) * g2;
+  const double top_up =
+      hips_only ? 1 - smoothstep((g1.norm() - opt.heading_lo) / (opt.heading_hi - opt.heading_lo))
+                : 1 - g1.norm();
+  return g1 + top_up * g2;
 }
 
-void robust_spec(const Clip& J, std::size_t T, const SpecOptions& opt, double* spec,
-                 SpecReport& rep) {
-  const double eps = opt.min_segment;
-  // Heading: evidence per frame, confidence, smooth hand-over to the previous frame's heading.
+// Per frame, the rotation about z that takes the body's heading onto +x: the evidence per frame,
+// its confidence, and a smooth hand-over to the previous frame's heading where it is weak.
+std::vector<Mat> heading_rotations(const Clip& J, std::size_t T, const SpecOptions& opt,
+                                   bool hips_only, SpecReport& rep) {
   std::vector<Vec> ev(T);
   std::vector<double> conf(T);
   std::size_t first_sure = T, strongest = T;
   double best = 0;
   for (std::size_t t = 0; t < T; ++t) {
-    ev[t] = heading_evidence(J, t, eps);
+    ev[t] = heading_evidence(J, t, opt, hips_only);
     const double s = ev[t].norm();
     conf[t] = smoothstep((s - opt.heading_lo) / (opt.heading_hi - opt.heading_lo));
     if (conf[t] >= 1 && first_sure == T) first_sure = t;
@@ -165,20 +175,72 @@ void robust_spec(const Clip& J, std::size_t T, const SpecOptions& opt, double* s
   } else {
     rep.heading_none = T;
   }
-  // Ry(-rest pitch): the ankle->foot vector of a flat foot points down by the rest pitch.
-  const Mat R_rest = Eigen::AngleAxisd(-opt.foot_rest_pitch, Vec::UnitY()).toRotationMatrix();
-  std::array<Eigen::Quaterniond, 4> q_prev;
-  q_prev.fill(Eigen::Quaterniond::Identity());
+  std::vector<Mat> R(T);
   for (std::size_t t = 0; t < T; ++t) {
     Vec h = h_prev;
-    if (conf[t] > 0) {
+    if (conf[t] >= 1) {
+      h = ev[t].normalized();
+    } else if (conf[t] > 0) {
       const Vec m = conf[t] * ev[t].normalized() + (1 - conf[t]) * h_prev;
       if (m.norm() > 1e-9) h = m.normalized();
     }
     if (conf[t] < 1) ++rep.heading_held;
     h_prev = h;
-    Mat R_t;  // about z, takes the heading h onto +x
-    R_t << h.x(), h.y(), 0, -h.y(), h.x(), 0, 0, 0, 1;
+    // psi = atan2(h_y, h_x); Rz(-psi) written with cos psi = h_x, sin psi = h_y (|h| = 1).
+    R[t] << h.x(), h.y(), 0, -h.y(), h.x(), 0, 0, 0, 1;
+  }
+  return R;
+}
+
+// --- heading mode: paper mode in the frame's own heading, exact rotations ----------------------
+
+void heading_spec(const Clip& J, std::size_t T, const SpecOptions& opt, double* spec,
+                  SpecReport& rep) {
+  const double eps = opt.min_segment;
+  const std::vector<Mat> R = heading_rotations(J, T, opt, true, rep);
+  std::array<double, 4> len{};  // paper mode's per-clip lengths
+  for (std::size_t k = 0; k < 4; ++k) {
+    double m = 0;
+    for (std::size_t t = 0; t < T; ++t) {
+      const LimbJoints& L = kLimbs[k];
+      m = std::max(m,
+                   (J(t, L.middle) - J(t, L.base)).norm() + (J(t, L.end) - J(t, L.middle)).norm());
+    }
+    len[k] = std::max(kPaperMinLimbLength, m);
+  }
+  std::array<Eigen::Quaterniond, 4> q_prev;
+  q_prev.fill(Eigen::Quaterniond::Identity());
+  for (std::size_t t = 0; t < T; ++t) {
+    for (std::size_t k = 0; k < 4; ++k) {
+      const LimbJoints& L = kLimbs[k];
+      const Vec p = R[t] * (J(t, L.end) - J(t, L.base)) / len[k];
+      Vec d = L.foot < 0 ? Vec(R[t] * (J(t, L.end) - J(t, L.middle)))
+                         : Vec(R[t] * (J(t, L.foot) - J(t, L.end)));
+      if (L.foot >= 0) d.z() = 0;  // the foot's heading only, as in paper mode
+      Eigen::Quaterniond q = q_prev[k];
+      if (d.norm() > eps) {
+        q = rotation_between(kX, d, kZ);
+      } else {
+        ++rep.rotations_held;
+      }
+      q_prev[k] = q;
+      put(spec + (t * 4 + k) * 7, p, q);
+    }
+  }
+}
+
+// --- robust mode ---------------------------------------------------------------------------------
+
+void robust_spec(const Clip& J, std::size_t T, const SpecOptions& opt, double* spec,
+                 SpecReport& rep) {
+  const double eps = opt.min_segment;
+  const std::vector<Mat> R_head = heading_rotations(J, T, opt, false, rep);
+  // Ry(-rest pitch): the ankle->foot vector of a flat foot points down by the rest pitch.
+  const Mat R_rest = Eigen::AngleAxisd(-opt.foot_rest_pitch, Vec::UnitY()).toRotationMatrix();
+  std::array<Eigen::Quaterniond, 4> q_prev;
+  q_prev.fill(Eigen::Quaterniond::Identity());
+  for (std::size_t t = 0; t < T; ++t) {
+    const Mat& R_t = R_head[t];  // about z, takes the heading onto +x
 
     for (std::size_t k = 0; k < 4; ++k) {
       const LimbJoints& L = kLimbs[k];
@@ -236,7 +298,15 @@ void robust_spec(const Clip& J, std::size_t T, const SpecOptions& opt, double* s
 }  // namespace
 
 const char* spec_mode_name(SpecMode m) {
-  return m == SpecMode::kPaper ? "paper" : "robust";
+  switch (m) {
+    case SpecMode::kPaper:
+      return "paper";
+    case SpecMode::kRobust:
+      return "robust";
+    case SpecMode::kHeading:
+      break;
+  }
+  return "heading";
 }
 
 bool parse_spec_mode(const std::string& s, SpecMode* m) {
@@ -248,6 +318,10 @@ bool parse_spec_mode(const std::string& s, SpecMode* m) {
     *m = SpecMode::kRobust;
     return true;
   }
+  if (s == "heading") {
+    *m = SpecMode::kHeading;
+    return true;
+  }
   return false;
 }
 
@@ -256,7 +330,8 @@ bool SpecOptions::IsValid(std::string* why) const {
     if (why) *why = w;
     return false;
   };
-  if (mode != SpecMode::kPaper && mode != SpecMode::kRobust) return fail("unknown spec mode");
+  if (mode != SpecMode::kPaper && mode != SpecMode::kRobust && mode != SpecMode::kHeading)
+    return fail("unknown spec mode");
   if (!(heading_lo >= 0 && heading_lo < heading_hi && heading_hi <= 1))
     return fail("heading_lo and heading_hi must satisfy 0 <= lo < hi <= 1, got " +
                 std::to_string(heading_lo) + " and " + std::to_string(heading_hi));
@@ -282,7 +357,8 @@ std::vector<std::string> SpecReport::warnings() const {
     w.push_back(std::string("frame 0 faces ") + b +
                 " degrees away from +Z (HumanML3D's canonical facing); paper mode keeps that "
                 "heading in every frame's spec (the seed's quirk), which maps worse: use --mode "
-                "robust, or re-encode the clip (h3d convert --to features) to canonicalise it");
+                "heading (the default), or re-encode the clip (h3d convert --to features) to "
+                "canonicalise it");
   }
   if (rotations_held)
     w.push_back(std::to_string(rotations_held) +
@@ -347,6 +423,8 @@ void limb_spec(const double* joints_W, std::size_t frames, const SpecOptions& op
   const Clip J{joints_W};
   if (opt.mode == SpecMode::kPaper)
     paper_spec(J, frames, spec, rep);
+  else if (opt.mode == SpecMode::kHeading)
+    heading_spec(J, frames, opt, spec, rep);
   else
     robust_spec(J, frames, opt, spec, rep);
   if (report) *report = rep;

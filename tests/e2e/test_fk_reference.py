@@ -10,8 +10,8 @@
 2. Spec: an independent implementation of paper mode (pipeline.md section 2, the seed's recipe),
    checked first against the seed's own 001_limb_spec.npy, compared with `h3d spec` within 1e-5
    (quaternion sign aside) on the reference clips and on turned, tilted, scaled, moved, reversed,
-   cut, float64 and (T,66) variants of them; and robust mode's invariance to turning a clip about
-   the vertical.
+   cut, float64 and (T,66) variants of them; the same for heading mode (the default) within 1e-9;
+   and the invariance of heading and robust modes to turning a clip about the vertical.
 Needs Debian's python3-numpy. Exit 0 = pass, 1 = failure (each printed), 77 = skipped (no
 reference folder).
 """
@@ -359,7 +359,7 @@ for name, J in cases.items():
         np.save(os.path.join(src, name + ".npy"), J.reshape(len(J), 66).astype(np.float32))  # (T,66)
     else:
         np.save(os.path.join(src, name + ".npy"), J.astype(np.float32))
-r = h3d("spec", "-q", src, "-o", os.path.join(TMP, "spec_paper"))
+r = h3d("spec", "-q", "--mode", "paper", src, "-o", os.path.join(TMP, "spec_paper"))
 check(r.returncode == 0, f"h3d spec on {len(cases)} clips exits 0 (got {r.returncode})")
 worst = (0.0, "")
 for name, J in cases.items():
@@ -376,11 +376,67 @@ for name, J in cases.items():
 print(f"h3d spec --mode paper vs NumPy on {len(cases)} clips: worst {worst[0]:.2e} ({worst[1]})")
 
 # Features: h3d decodes (T,263) first.
-r = h3d("spec", "-q", os.path.join(REF, "humanml3d", "new_joint_vecs", "007005.npy"), "-o", os.path.join(TMP, "spec_feat"))
+r = h3d("spec", "-q", "--mode", "paper", os.path.join(REF, "humanml3d", "new_joint_vecs", "007005.npy"), "-o", os.path.join(TMP, "spec_feat"))
 if check(r.returncode == 0, "h3d spec on features exits 0"):
     d = quat_sign_aside(np.load(os.path.join(TMP, "spec_feat", "007005.npy")).astype(np.float64),
                         paper_spec(clips["007005"]))
     check(d < 1e-5, f"features 007005: spec of the decoded joints within 1e-5 (got {d:.3e})")
+
+# Heading mode (the default): an independent implementation of its formulas (the frame's own
+# heading from the hips' across vector by atan2, exact shortest-arc rotations, paper mode's lengths
+# and heading-only feet) on the same 81 clips, and its invariance to turning.
+
+
+def shortest_arc_from_x(d):
+    d = d / np.linalg.norm(d)
+    q = np.array([1 + d[0], 0.0, -d[2], d[1]])  # (1 + x.d, x cross d)
+    if q[0] < 1e-12:  # opposite to x: half a turn about the vertical
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    return q / np.linalg.norm(q)
+
+
+def heading_spec(joints):
+    J = np.asarray(joints, np.float64).reshape(-1, 22, 3)[..., [2, 0, 1]]
+    T = len(J)
+    arms = [(16, 18, 20), (17, 19, 21)]
+    legs = [(1, 4, 7, 10), (2, 5, 8, 11)]
+    arm_len = [max(0.5, np.max(np.linalg.norm(J[:, e] - J[:, s], axis=1) + np.linalg.norm(J[:, w] - J[:, e], axis=1)))
+               for s, e, w in arms]
+    leg_len = [max(0.5, np.max(np.linalg.norm(J[:, k] - J[:, h], axis=1) + np.linalg.norm(J[:, a] - J[:, k], axis=1)))
+               for h, k, a, _ in legs]
+    out = np.zeros((T, 4, 7))
+    for t in range(T):
+        a = J[t, 1] - J[t, 2]
+        a = a / np.linalg.norm(a)
+        fwd = np.array([a[1], -a[0]])
+        assert np.linalg.norm(fwd) > 0.3, "a clip whose heading needs the fallbacks"
+        psi = math.atan2(fwd[1], fwd[0])
+        c, s_ = math.cos(psi), math.sin(psi)
+        R = np.array([[c, s_, 0], [-s_, c, 0], [0, 0, 1]])  # Rz(-psi)
+        for i, (sh, e, w) in enumerate(arms):
+            out[t, i, :3] = R @ (J[t, w] - J[t, sh]) / arm_len[i]
+            out[t, i, 3:] = shortest_arc_from_x(R @ (J[t, w] - J[t, e]))
+        for i, (h, k, an, ft) in enumerate(legs):
+            out[t, 2 + i, :3] = R @ (J[t, an] - J[t, h]) / leg_len[i]
+            d = R @ (J[t, ft] - J[t, an])
+            d[2] = 0
+            out[t, 2 + i, 3:] = shortest_arc_from_x(d)
+    return out
+
+
+r = h3d("spec", "-q", "--float64", src, "-o", os.path.join(TMP, "spec_heading"))
+check(r.returncode == 0, f"h3d spec (default mode) on {len(cases)} clips exits 0 (got {r.returncode})")
+worst = (0.0, "")
+for name, J in cases.items():
+    out = os.path.join(TMP, "spec_heading", name + ".npy.f64.npy")
+    if not check(os.path.exists(out), f"{name}: heading spec written"):
+        continue
+    got = np.load(out)
+    J32 = J.astype(np.float32).astype(np.float64) if not name.endswith("_big") else J
+    d = quat_sign_aside(got, heading_spec(J32))
+    worst = max(worst, (d, name))
+    check(d < 1e-9, f"{name}: h3d spec (heading) vs NumPy within 1e-9 (got {d:.3e})")
+print(f"h3d spec (heading, the default) vs NumPy on {len(cases)} clips: worst {worst[0]:.2e} ({worst[1]})")
 
 # Robust mode: turning a clip about the vertical does not change its spec.
 rob = os.path.join(TMP, "robust_in")
@@ -388,13 +444,14 @@ os.makedirs(rob)
 for name, J in clips.items():
     np.save(os.path.join(rob, name + ".npy"), J)
     np.save(os.path.join(rob, name + "_yaw.npy"), yaw(J, rng.uniform(-math.pi, math.pi)))
-r = h3d("spec", "-q", "--mode", "robust", "--float64", rob, "-o", os.path.join(TMP, "spec_robust"))
-if check(r.returncode == 0, "h3d spec --mode robust exits 0"):
-    for name in clips:
-        a = np.load(os.path.join(TMP, "spec_robust", name + ".npy.f64.npy"))
-        b = np.load(os.path.join(TMP, "spec_robust", name + "_yaw.npy.f64.npy"))
-        d = quat_sign_aside(a, b)
-        check(d < 1e-9, f"robust {name}: invariant to turning the clip (got {d:.3e})")
+for mode in ("robust", "heading"):
+    r = h3d("spec", "-q", "--mode", mode, "--float64", rob, "-o", os.path.join(TMP, "spec_" + mode + "_yaw"))
+    if check(r.returncode == 0, f"h3d spec --mode {mode} exits 0"):
+        for name in clips:
+            a = np.load(os.path.join(TMP, "spec_" + mode + "_yaw", name + ".npy.f64.npy"))
+            b = np.load(os.path.join(TMP, "spec_" + mode + "_yaw", name + "_yaw.npy.f64.npy"))
+            d = quat_sign_aside(a, b)
+            check(d < 1e-9, f"{mode} {name}: invariant to turning the clip (got {d:.3e})")
 
 if failures:
     print(f"{len(failures)} failure(s)")

@@ -7,7 +7,7 @@
    failed ones with their errors) plus the corpus page; metrics.json and summary.json name both
    failures; the other clips are processed.
 2. metrics.json's NPR of every clip against an independent computation: the seed's NPR evaluated
-   here on `h3d fk` of the written angle files and `h3d spec` (paper mode) of the decoded joints,
+   here on `h3d fk` of the written angle files and `h3d spec` (in the spec mode the .ik.json files record) of the decoded joints,
    within 1% (in fact 1e-6).
 3. The controller clips, read here (.npy, CSV, JSON, NAOqi, ROS 2 YAML): (N,26) float32 in NAOqi's
    order, at the requested rate, within the URDF's limits (parsed here) and its speed limits,
@@ -134,7 +134,10 @@ for b in BAD:
 F, P = os.path.join(TMP, "fk"), os.path.join(TMP, "spec")
 r = h3d("fk", os.path.join(O, "nao_angles"), "-o", F, "--float64", "-q")
 check(r.returncode == 0, f"h3d fk: {r.stderr}")
-r = h3d("spec", os.path.join(O, "new_joints"), "-o", P, "--float64", "-q")
+# The spec mode the angles were mapped against, as the clips' .ik.json record it.
+modes = {json.load(open(os.path.join(O, "nao_angles", n + ".npy.ik.json")))["spec_mode"] for n in GOOD}
+check(len(modes) == 1, f"one spec mode for every clip: {modes}")
+r = h3d("spec", os.path.join(O, "new_joints"), "-o", P, "--float64", "-q", "--mode", sorted(modes)[0])
 check(r.returncode == 0, f"h3d spec: {r.stderr}")
 SCALE = [219.6, 219.6, 248.09, 248.09]  # pipeline.md section 3: the seed's per-limb scales
 worst_rel = 0.0

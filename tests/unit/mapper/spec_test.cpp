@@ -1,10 +1,12 @@
 // The human limb specification (mapper/limb_spec.hpp): conformance of paper mode with the seed's
 // files, one test per weakness of paper mode (each shows the property failing in paper mode and
-// holding in robust mode), robust mode's own guarantees, the building blocks, and `h3d spec`.
+// holding in the modes that fix it), heading mode's guarantees (invariance to the heading, paper
+// mode where paper mode is right), robust mode's own, the building blocks, and `h3d spec`.
 
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <functional>
 #include <iostream>
 #include <random>
 #include <sstream>
@@ -165,13 +167,19 @@ Vector3d robot(const Vector3d& h) {
 }
 
 // A weakness: the property fails in paper mode (its message is printed, it shows the weakness)
-// and holds in robust mode.
+// and holds in robust mode and, where `heading` says so, in heading mode (which fixes the heading
+// and the rotations, and keeps paper mode's lengths and heading-only feet).
 template <class Property>
-void expect_weakness(const Property& property) {
+void expect_weakness(const Property& property, bool heading) {
   const ::testing::AssertionResult paper = property(SpecMode::kPaper);
   EXPECT_FALSE(paper) << "paper mode was expected to show the weakness";
   if (!paper) std::cout << "paper mode (the weakness): " << paper.message() << "\n";
   EXPECT_TRUE(property(SpecMode::kRobust));
+  const ::testing::AssertionResult h = property(SpecMode::kHeading);
+  if (heading)
+    EXPECT_TRUE(h) << "heading mode";
+  else
+    EXPECT_FALSE(h) << "heading mode keeps this property of paper mode";
 }
 
 // --- conformance with the seed's own files
@@ -204,7 +212,7 @@ TEST(SpecPaper, FeatureInputGivesTheSpecOfItsDecodedJoints) {
   // h3d spec on (T,263) features decodes first; the official joints are the decoding to 2.4e-7.
   const std::string d = test::scratch_dir();
   const std::string cmd =
-      h3d_program() + " spec -q " + ref("humanml3d/new_joint_vecs/012314.npy") + " -o " + d + "/f";
+      h3d_program() + " spec -q --mode paper " + ref("humanml3d/new_joint_vecs/012314.npy") + " -o " + d + "/f";
   std::string log;
   ASSERT_EQ(test::run(cmd, &log), 0) << log;
   std::vector<std::size_t> shape;
@@ -250,7 +258,7 @@ TEST(SpecPaper, QuaternionsAreUnitWithWNonNegativeAndNoXTerm) {
 }
 
 TEST(SpecWeakness, OppositeVectorsArmPointingBackwards) {
-  expect_weakness([](SpecMode m) { return forearm_rotation_is_exact(m); });
+  expect_weakness([](SpecMode m) { return forearm_rotation_is_exact(m); }, true);
 }
 
 // Weakness 1b: a person who has turned around by exactly 180 degrees is not turned back (R_t =
@@ -265,7 +273,7 @@ TEST(SpecWeakness, OppositeVectorsArmPointingBackwards) {
 }
 
 TEST(SpecWeakness, OppositeVectorsTurnedAround) {
-  expect_weakness([](SpecMode m) { return turning_around_keeps_the_arms(m); });
+  expect_weakness([](SpecMode m) { return turning_around_keeps_the_arms(m); }, true);
 }
 
 // Weakness 2a: the root forward vector (J_rhip - J_root) x (J_lhip - J_root) is zero when the hips
@@ -283,8 +291,8 @@ TEST(SpecWeakness, OppositeVectorsTurnedAround) {
 }
 
 TEST(SpecWeakness, HeadingHipsLevelWithTheRoot) {
-  expect_weakness([](SpecMode m) { return level_hips_keep_the_arms(m, 0.0); });
-  expect_weakness([](SpecMode m) { return level_hips_keep_the_arms(m, 0.001); });
+  expect_weakness([](SpecMode m) { return level_hips_keep_the_arms(m, 0.0); }, true);
+  expect_weakness([](SpecMode m) { return level_hips_keep_the_arms(m, 0.001); }, true);
 }
 
 // Weakness 2b: hips above the root flip the forward vector: a person turned by 90 degrees with
@@ -301,7 +309,7 @@ TEST(SpecWeakness, HeadingHipsLevelWithTheRoot) {
 }
 
 TEST(SpecWeakness, HeadingHipsAboveTheRootFlip) {
-  expect_weakness([](SpecMode m) { return raised_hips_keep_the_arms(m); });
+  expect_weakness([](SpecMode m) { return raised_hips_keep_the_arms(m); }, true);
 }
 
 // Weakness 2c: the heading is relative to frame 0. A clip that starts lying on the back expresses
@@ -323,7 +331,7 @@ TEST(SpecWeakness, HeadingHipsAboveTheRootFlip) {
 }
 
 TEST(SpecWeakness, HeadingRelativeToALyingFirstFrame) {
-  expect_weakness([](SpecMode m) { return standing_frame_ignores_the_start(m); });
+  expect_weakness([](SpecMode m) { return standing_frame_ignores_the_start(m); }, true);
 }
 
 // Weakness 2d: a clip turned about the vertical (any clip that does not start facing +Z) gives a
@@ -348,7 +356,7 @@ TEST(SpecWeakness, HeadingRelativeToALyingFirstFrame) {
 }
 
 TEST(SpecWeakness, HeadingDependsOnTheWorldYaw) {
-  expect_weakness([](SpecMode m) { return invariant_to_world_yaw(m); });
+  expect_weakness([](SpecMode m) { return invariant_to_world_yaw(m); }, true);
 }
 
 // Weakness 3: per-clip limb lengths (max over frames). Appending a segment whose arms are longer
@@ -379,7 +387,7 @@ TEST(SpecWeakness, HeadingDependsOnTheWorldYaw) {
 }
 
 TEST(SpecWeakness, LengthsDependOnTheWholeClip) {
-  expect_weakness([](SpecMode m) { return frames_ignore_other_frames(m); });
+  expect_weakness([](SpecMode m) { return frames_ignore_other_frames(m); }, false);
 }
 
 // Weakness 4: the foot rotation keeps the heading only. A foot pitched 30 degrees below flat
@@ -406,7 +414,136 @@ TEST(SpecWeakness, LengthsDependOnTheWholeClip) {
 }
 
 TEST(SpecWeakness, FootRotationDropsThePitch) {
-  expect_weakness([](SpecMode m) { return foot_keeps_its_pitch(m); });
+  expect_weakness([](SpecMode m) { return foot_keeps_its_pitch(m); }, false);
+}
+
+// --- heading mode (the default)
+// -----------------------------------------------------------------------
+
+// Each frame of a (T,22,3) HumanML3D clip turned about the vertical through its root by yaw(t)
+// and moved by shift(t): a person facing elsewhere, or turning in place while moving.
+template <class Yaw>
+std::vector<double> turn_clip(const std::vector<double>& J, std::size_t T, const Yaw& yaw) {
+  std::vector<double> out(J.size());
+  for (std::size_t t = 0; t < T; ++t) {
+    const double a = yaw(t), c = std::cos(a), s = std::sin(a);
+    const double* r = J.data() + t * 66;
+    for (int j = 0; j < 22; ++j) {
+      const double x = r[3 * j] - r[0], z = r[3 * j + 2] - r[2];
+      double* o = out.data() + t * 66 + 3 * j;
+      o[0] = r[0] + c * x + s * z + 0.3 * std::sin(0.1 * static_cast<double>(t));
+      o[1] = r[3 * j + 1];
+      o[2] = r[2] - s * x + c * z + 0.02 * static_cast<double>(t);
+    }
+  }
+  return out;
+}
+
+TEST(SpecHeading, IsTheDefault) {
+  EXPECT_EQ(SpecOptions{}.mode, SpecMode::kHeading);
+  SpecMode m = SpecMode::kPaper;
+  EXPECT_TRUE(parse_spec_mode("heading", &m));
+  EXPECT_EQ(m, SpecMode::kHeading);
+  EXPECT_STREQ(spec_mode_name(SpecMode::kHeading), "heading");
+}
+
+TEST(SpecHeading, InvariantToTurningInPlaceAndToTheFacing) {
+  H3D_REQUIRE_REFERENCE();
+  for (const char* f : {"humanml3d/new_joints/012314.npy", "humanml3d/new_joints/000000.npy",
+                        "humanml3d/new_joints/007005.npy", "text2motion-nao/001.npy"}) {
+    SCOPED_TRACE(f);
+    std::vector<std::size_t> shape;
+    const auto J = load(ref(f), &shape);
+    const std::size_t T = shape[0];
+    const auto base = limb_spec(J, T, mode(SpecMode::kHeading));
+    // Turned by a constant angle, by 180 degrees, and turning through 180 degrees (and through a
+    // full turn and a half, past the antipode twice) while it moves.
+    const double Td = static_cast<double>(T - 1);
+    const std::vector<std::function<double(std::size_t)>> yaws = {
+        [](std::size_t) { return 1.1; }, [](std::size_t) { return kPi; },
+        [&](std::size_t t) { return kPi * static_cast<double>(t) / Td; },
+        [&](std::size_t t) { return -3 * kPi * static_cast<double>(t) / Td + 0.4; }};
+    for (std::size_t k = 0; k < yaws.size(); ++k) {
+      const auto turned = limb_spec(turn_clip(J, T, yaws[k]), T, mode(SpecMode::kHeading));
+      EXPECT_LT(spec_diff(turned, base), 1e-9) << "turn " << k;
+    }
+    // Paper mode is not invariant to the same turn through 180 degrees.
+    const auto paper = limb_spec(J, T, mode(SpecMode::kPaper));
+    const auto paper_turned = limb_spec(turn_clip(J, T, yaws[2]), T, mode(SpecMode::kPaper));
+    EXPECT_GT(spec_diff(paper_turned, paper), 0.1);
+  }
+}
+
+TEST(SpecHeading, EqualsPaperModeOnAnUprightClipFacingZ) {
+  // Facing +Z throughout, the pelvis upright: paper mode's R_t is the identity and so is heading
+  // mode's; the limb rotations differ only where Procedure 1 snaps to the identity (|(1,0,0) x
+  // d| < 1e-2, avoided here) and by paper mode's quaternion formula (~1e-8).
+  std::vector<Pose> frames;
+  for (int k = 0; k < 6; ++k) {
+    Pose p;
+    const double a = 0.3 * k;
+    p.arm(true, {std::sin(a), -std::cos(a), 0.3}, {0.5, -0.5 + 0.2 * k, 1})
+        .arm(false, {-0.2, -1, 0.4 * k}, {-1, 0.3 * k, 0.5});
+    p.J[10] += Vector3d(0.02 * k, 0, 0.01);  // feet turned out a little
+    p.J[11] += Vector3d(-0.01 * k, 0, 0);
+    frames.push_back(p);
+  }
+  std::string err;
+  const auto paper = spec_of(frames, SpecMode::kPaper, &err);
+  const auto heading = spec_of(frames, SpecMode::kHeading, &err);
+  ASSERT_FALSE(paper.empty()) << err;
+  EXPECT_LT(spec_diff(heading, paper), 1e-7);
+}
+
+TEST(SpecHeading, CloseToPaperModeOnClipsFacingZ) {
+  // Each clip turned so that its frame 0 faces +Z (as HumanML3D's canonical clips do). Where a
+  // clip keeps facing +Z the two modes differ only by the pelvis tilt relative to frame 0 that
+  // paper mode's root forward carries, by Procedure 1's snap to the identity, and by the turns
+  // that paper mode gets wrong. Measured (and stated in docs/spec.md): on 001 (the seed's clip, whose
+  // heading drifts by 10 degrees with the pelvis tilted forward by 10-12 degrees, so that paper
+  // mode's shortest-arc R_t is a tilted rotation) positions within 0.057, rotations within 3.4
+  // degrees.
+  H3D_REQUIRE_REFERENCE();
+  std::vector<std::size_t> shape;
+  auto J = load(ref("text2motion-nao/001.npy"), &shape);
+  const std::size_t T = shape[0];
+  SpecReport rep;
+  limb_spec(J, T, mode(SpecMode::kPaper), &rep);
+  // frame0_heading_deg is |psi_0|; its sign from the hips (robot y = HumanML3D x).
+  const double* r = J.data();
+  const double psi0 = std::atan2(-(r[5] - r[8]), r[3] - r[6]);  // robot axes: y / x of forward
+  ASSERT_NEAR(std::abs(psi0) * 180 / kPi, rep.frame0_heading_deg, 1.0);
+  J = turn_clip(J, T, [&](std::size_t) { return -psi0; });
+  const auto paper = limb_spec(J, T, mode(SpecMode::kPaper));
+  const auto heading = limb_spec(J, T, mode(SpecMode::kHeading));
+  double dp = 0, dq = 0;
+  for (std::size_t t = 0; t < T; ++t)
+    for (int limb = 0; limb < 4; ++limb) {
+      dp = std::max(dp, (pos(paper, t, limb) - pos(heading, t, limb)).norm());
+      dq = std::max(dq, quat(paper, t, limb).angularDistance(quat(heading, t, limb)));
+    }
+  std::cout << "001 facing +Z: heading vs paper mode: positions " << dp << ", rotations "
+            << dq * 180 / kPi << " degrees\n";
+  EXPECT_LT(dp, 0.06);
+  EXPECT_LT(dq, 3.5 * kPi / 180);
+}
+
+TEST(SpecHeading, DegenerateInputNeverFails) {
+  std::vector<double> J(3 * 22 * 3, 0.5);
+  SpecReport rep;
+  const auto s = limb_spec(J, 3, mode(SpecMode::kHeading), &rep);
+  for (double v : s) EXPECT_TRUE(std::isfinite(v));
+  EXPECT_EQ(rep.heading_none, 3u);
+  EXPECT_EQ(rep.rotations_held, 12u);
+  // Hips level with the root (paper mode fails) and a zero-length forearm (held).
+  Pose a, b;
+  a.arm(true, {1, 0, 0}, {0, 1, 0});
+  b.arm(true, {1, 0, 0}, {0, 1, 0});
+  b.J[20] = b.J[18];
+  b.J[0] = {0, 0.87, 0};
+  const auto s2 = limb_spec(clip({a, b}), 2, mode(SpecMode::kHeading), &rep);
+  EXPECT_EQ(rep.rotations_held, 1u);
+  EXPECT_LT(quat(s2, 1, kLArm).angularDistance(quat(s2, 0, kLArm)), 1e-12);
 }
 
 // --- robust mode's own guarantees
@@ -444,7 +581,7 @@ TEST(SpecRobust, MirrorOfTheClipIsTheMirrorOfTheSpec) {
   std::vector<std::size_t> shape;
   auto J = load(ref("humanml3d/new_joints/012314.npy"), &shape);
   const std::size_t T = shape[0];
-  for (SpecMode m : {SpecMode::kPaper, SpecMode::kRobust}) {
+  for (SpecMode m : {SpecMode::kPaper, SpecMode::kRobust, SpecMode::kHeading}) {
     SCOPED_TRACE(spec_mode_name(m));
     const auto s = limb_spec(J, T, mode(m));
     auto M = J;
@@ -641,24 +778,29 @@ TEST(SpecCli, PaperModeFailureNamesFileFrameAndFix) {
   const auto J = clip({p, level});
   npy::save<double>(d + "/level.npy", {2, 22, 3}, J.data());
   std::string log;
-  EXPECT_EQ(test::run(h3d_program() + " spec -q " + d + "/level.npy -o " + d + "/o", &log), 1);
+  EXPECT_EQ(
+      test::run(h3d_program() + " spec -q --mode paper " + d + "/level.npy -o " + d + "/o", &log),
+      1);
   EXPECT_NE(log.find("level.npy: frame 1"), std::string::npos) << log;
-  EXPECT_NE(log.find("--mode robust"), std::string::npos) << log;
+  EXPECT_NE(log.find("--mode heading"), std::string::npos) << log;
   EXPECT_EQ(
       test::run(h3d_program() + " spec -q --mode robust " + d + "/level.npy -o " + d + "/o", &log),
       0)
       << log;
+  EXPECT_EQ(test::run(h3d_program() + " spec -q " + d + "/level.npy -o " + d + "/o2", &log), 0)
+      << "the default (heading) mode handles hips level with the root: " << log;
 }
 
 TEST(SpecPaper, WarnsWhenFrameZeroDoesNotFaceZ) {
-  // Facing +Z: no warning; turned 60 degrees: frame0_heading_deg 60 and a warning naming robust mode.
+  // Facing +Z: no warning; turned 60 degrees: frame0_heading_deg 60 and a warning naming robust
+  // mode.
   for (const double deg : {0.0, 10.0, 60.0, -120.0}) {
     const std::vector<Pose> frames = {Pose().yaw(deg * M_PI / 180), Pose().yaw(deg * M_PI / 180)};
     SpecReport rep;
     limb_spec(clip(frames), frames.size(), mode(SpecMode::kPaper), &rep);
     EXPECT_NEAR(rep.frame0_heading_deg, std::abs(deg), 1e-9) << deg;
     const auto w = rep.warnings();
-    const bool warned = !w.empty() && w.back().find("--mode robust") != std::string::npos;
+    const bool warned = !w.empty() && w.back().find("--mode heading") != std::string::npos;
     EXPECT_EQ(warned, std::abs(deg) > 15) << deg;
   }
 }
