@@ -5,17 +5,20 @@
 /// (gradient-based or derivative-free) or by Ceres (Levenberg-Marquardt). Solver outcomes are data:
 /// every frame returns an IkFrameSummary.
 ///
-/// The problem splits into independent groups of limbs that share no joint (NAO: left arm, right
-/// arm, and both legs, which share HipYawPitch through the model's mimic coupling); each group is
-/// its own small problem, solved from its own best start. Gradients and Jacobians are analytic
+/// The problem splits into groups of limbs that share no joint (NAO: left arm, right arm, and both
+/// legs, which share HipYawPitch through the model's mimic coupling); each group is its own small
+/// problem, solved from its own best start, legs first (they carry the robot), then the arms. A
+/// self-collision pair between two groups (a forearm and a thigh) belongs to the group solved
+/// later, which avoids the other as it was solved. Gradients and Jacobians are analytic
 /// (geometric Jacobians of the model's forward kinematics) or, on request, ceres::Jet through the
 /// templated forward kinematics; both are checked against finite differences by the tests.
 ///
 /// What is minimised, per frame: the sum of squared residuals of npr_residuals() (w_trans L_trans +
-/// w_quat * mean pseudo-Huber(rotation error), see npr.hpp) + smooth_weight * |q - q_prev|^2
-/// (rad^2) when a previous frame is given (Ceres minimises the same sum with the rotation residual
-/// linear in the angle under a SoftLOneLoss, and the limits as a quadratic penalty plus a clamp).
-/// What is reported: the seed's exact NPR numbers of the result.
+/// w_quat * mean pseudo-Huber(rotation error), see npr.hpp) + the self-collision penalty
+/// (collision.hpp) + smooth_weight * |q - q_prev|^2 (rad^2) when a previous frame is given (Ceres
+/// minimises the same sum with the rotation residual linear in the angle under a SoftLOneLoss, and
+/// the limits as a quadratic penalty plus a clamp). What is reported: the seed's exact NPR numbers
+/// of the result.
 
 #include <array>
 #include <cstddef>
@@ -25,6 +28,7 @@
 #include <string>
 #include <vector>
 
+#include "mapper/collision.hpp"
 #include "mapper/npr.hpp"
 #include "mapper/robot_model.hpp"
 
@@ -59,6 +63,13 @@ struct IkOptions {
   double rotation_smoothing_deg = 1;  ///< delta of the pseudo-Huber rotation term (> 0)
   /// Weight of |q - q_prev|^2 (rad^2) against the previous frame's solution (0 = none, the seed).
   double smooth_weight = 0;
+  /// The self-collision term (collision.hpp): weight ((margin - d) / margin)^2 for every capsule
+  /// pair closer than the margin (weight 0 = off, the seed). On by default: a controller that
+  /// plays the angles must not drive a forearm into a thigh.
+  CollisionPenalty collision;
+  /// Pairs of links closer than this (m) at the default or the zero pose are not checked (they
+  /// touch by design), as in the reports.
+  double collision_exclude_m = 0.001;
   bool warm_start = true;  ///< clips: start each frame from the previous frame's solution
   /// Per group and start: Ceres iterations, NLopt objective evaluations.
   int max_iterations = 200;
@@ -99,7 +110,10 @@ struct IkFrameSummary {
   double initial_cost = 0;  ///< the minimised objective at the (first) start
   double cost = 0;          ///< the minimised objective at the result
   NprReport npr;            ///< the seed's NPR numbers of the result (seed weights)
-  std::string message;      ///< termination of the group that did worst
+  /// Self-collision of the result: the smallest signed distance (m) over the checked pairs (+inf
+  /// without the collision term or pairs).
+  double min_distance = std::numeric_limits<double>::infinity();
+  std::string message;  ///< termination of the group that did worst
 };
 
 /// @brief The outcome of a clip.

@@ -23,6 +23,7 @@
 #include <string>
 #include <vector>
 
+#include "mapper/collision.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/limb_spec.hpp"
 #include "mapper/npr.hpp"
@@ -67,52 +68,11 @@ struct MetricsOptions {
   bool IsValid(std::string* why) const;
 };
 
-/// @brief A capsule (segment a-b swept by a sphere of radius r) in its link's frame.
-struct Capsule {
-  int link = -1;
-  Eigen::Vector3d a{0, 0, 0}, b{0, 0, 0};  ///< m, link frame
-  double radius = 0;                       ///< m
-};
-
-/// @brief Signed distance (m) between two capsules in a common frame: < 0 when they overlap
-/// (then minus the penetration depth).
-double capsule_distance(const Eigen::Vector3d& a0, const Eigen::Vector3d& a1, double r0,
-                        const Eigen::Vector3d& b0, const Eigen::Vector3d& b1, double r1);
-
-/// @brief Self-collision of a robot's collision primitives, approximated by capsules: a sphere is
-/// a capsule of zero length; a cylinder (radius r, length L) the capsule of radius r whose
-/// rounded ends stay within its length (segment L - 2r); a box rows of capsules along its
-/// longest side, of radius half its thinnest side, spread over its middle side (the foot's 160 x
-/// 90 x 35 mm: 3 capsules of radius 17.5 mm); meshes are skipped. Checked: every pair of links
-/// with primitives, except links joined by one joint and pairs closer than `exclude_m` at the
-/// default pose or at the zero pose. Immutable; thread-safe.
-class SelfCollision {
- public:
-  /// @brief One pair of links.
-  struct Pair {
-    int link_a = -1, link_b = -1;
-    std::string name;    ///< "LForeArm-torso"
-    std::string reason;  ///< for excluded pairs: "adjacent", "in contact at the default pose", ...
-  };
-
-  /// @brief Builds the capsules and the pairs. @param exclude_m see MetricsOptions.
-  explicit SelfCollision(const mapper::RobotModel& model, double exclude_m = 0.001);
-
-  const std::vector<Capsule>& capsules() const { return capsules_; }
-  /// @brief The pairs that are checked.
-  const std::vector<Pair>& pairs() const { return pairs_; }
-  /// @brief The pairs that are not, with the reason.
-  const std::vector<Pair>& excluded() const { return excluded_; }
-  /// @brief Signed distance (m) of each checked pair (the minimum over their capsules) for
-  /// computed link frames (FkData::X_BL). @param d out: pairs().size() values.
-  void distances(const mapper::FkData<double>& fk, double* d) const;
-
- private:
-  double pair_distance(const mapper::FkData<double>& fk, int a, int b) const;
-  std::vector<Capsule> capsules_;
-  std::vector<std::vector<int>> by_link_;  // capsule indices per link
-  std::vector<Pair> pairs_, excluded_;
-};
+/// The self-collision model is the mapper's (mapper/collision.hpp): what the IK and the network
+/// avoid is what the report measures.
+using mapper::Capsule;
+using mapper::capsule_distance;
+using mapper::SelfCollision;
 
 /// @brief Summary of one limb's errors over a clip.
 struct LimbSummary {

@@ -39,7 +39,10 @@ struct AutoDiffJacobian::Impl {
 
 AutoDiffJacobian::AutoDiffJacobian(IkProblem& problem) : impl_(std::make_unique<Impl>(problem)) {
   const int n = problem.max_group_dofs();
-  impl_->r.resize(6 * kNprLimbs + static_cast<std::size_t>(n));
+  std::size_t rows = 0;
+  for (const IkGroup& g : problem.groups())
+    rows = std::max(rows, static_cast<std::size_t>(g.residuals));
+  impl_->r.resize(rows);
   impl_->J.resize(impl_->r.size() * static_cast<std::size_t>(n));
 }
 AutoDiffJacobian::~AutoDiffJacobian() = default;
@@ -71,6 +74,7 @@ double AutoDiffJacobian::residuals_jacobian(int g, const double* x, double* r, d
     }
   }
   P.smooth_residuals(g, x, r + 6 * grp.limbs.size(), J + 6 * grp.limbs.size() * n);
+  P.collision_residuals(g, x, r, J);  // analytic: the capsules have no templated form
   double c = 0;
   for (int i = 0; i < grp.residuals; ++i) c += r[i] * r[i];
   return c;
@@ -248,6 +252,11 @@ class CeresBackend final : public IkBackend {
       if (p.smoothing()) {
         costs_.push_back(std::make_unique<RowsCost>(c, static_cast<int>(6 * grp.limbs.size()),
                                                     static_cast<int>(n)));
+        pr.AddResidualBlock(costs_.back().get(), nullptr, x);
+      }
+      if (!grp.collision_pairs.empty()) {
+        costs_.push_back(std::make_unique<RowsCost>(c, grp.collision_row,
+                                                    static_cast<int>(grp.collision_pairs.size())));
         pr.AddResidualBlock(costs_.back().get(), nullptr, x);
       }
       std::vector<double> lo, hi;

@@ -7,6 +7,7 @@
 #include <memory>
 #include <vector>
 
+#include "mapper/collision.hpp"
 #include "mapper/ik.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/npr.hpp"
@@ -33,7 +34,10 @@ struct LimbChain {
 struct IkGroup {
   std::vector<int> limbs;
   std::vector<int> dofs;
-  int residuals = 0;  // 6 per limb (+ one per dof with the smoothness term)
+  std::vector<int> collision_pairs;  // capsule pairs (SelfCollision::capsule_pairs()) it owns
+  std::vector<int> moving_capsules;  // capsules whose links its joints move
+  int residuals = 0;      // 6 per limb (+ one per dof with the smoothness term, + one per pair)
+  int collision_row = 0;  // first collision row
 };
 
 class IkProblem {
@@ -80,11 +84,28 @@ class IkProblem {
   // rows themselves.
   void smooth_residuals(int g, const double* x, double* r, double* J) const;
 
+  // Self-collision. The frames of the links that group g does not move are taken from q() at the
+  // first evaluation of g after set_target() or begin_group(); call begin_group() after changing
+  // q() entries of other groups otherwise.
+  const SelfCollision* collision() const { return collision_.get(); }
+  void begin_group(int g);
+  // Collision rows of group g at x (for back ends that compute the limb rows themselves): its own
+  // forward kinematics; r and J (rows x dofs, row-major) at the group's collision rows.
+  void collision_residuals(int g, const double* x, double* r, double* J);
+  // Smallest signed distance (m) over the checked pairs at the full angle vector q (+inf without
+  // the collision term).
+  double min_distance(const double* q);
+
   // Counters of evaluations since reset_counters().
   int evaluations = 0;
 
  private:
   void limb_rows(int g, const double* pred28, const NprResidualWeights& w, double* r) const;
+  // The collision term of group g with fk_ computed at its variables: adds the penalty to *cost,
+  // its gradient to grad (dofs), or writes rows r and their Jacobian J (rows x dofs). Each
+  // pointer may be null.
+  void collision_terms(int g, double* cost, double* grad, double* r, double* J);
+  void prepare_collision(int g);
 
   const RobotModel& model_;
   IkOptions options_;
@@ -104,6 +125,14 @@ class IkProblem {
   Eigen::VectorXd q_;
   FkData<double> fk_;
   double pred_[28] = {};
+
+  std::unique_ptr<SelfCollision> collision_;
+  double collision_sqrt_ = 0;                   // sqrt(weight)
+  int prepared_group_ = -1;                     // the group whose fixed capsules are cached
+  std::vector<Eigen::Vector3d> cap_a_, cap_b_;  // capsule end points, root frame
+  std::vector<double> bound_;                   // bounding sphere radii about the midpoints
+  FkData<double> fk_all_;
+  std::vector<double> pair_d_;
 };
 
 // Jacobians by ceres::Jet through the templated kinematics (defined in ik_ceres.cpp).

@@ -5,6 +5,8 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <limits>
+#include <memory>
 #include <numeric>
 
 #include "formats/error.hpp"
@@ -72,6 +74,9 @@ bool IkOptions::IsValid(std::string* why) const {
     return fail("a cold start needs at least one seed or random start");
   if (random_starts < 0) return fail("random_starts must be >= 0");
   if (!(reseed_cost >= 0)) return fail("reseed_cost must be >= 0");
+  if (!collision.IsValid(&w)) return fail(w);
+  if (!(collision_exclude_m >= 0) || !std::isfinite(collision_exclude_m))
+    return fail("collision_exclude_m must be finite and >= 0");
   return true;
 }
 
@@ -162,17 +167,60 @@ IkProblem::IkProblem(const RobotModel& model, const IkOptions& options)
     for (int d = 0; d < dof; ++d)
       if (used[static_cast<std::size_t>(d)]) g.dofs.push_back(d);
     if (g.dofs.empty()) continue;  // a limb no joint moves: nothing to solve
-    g.residuals =
-        6 * static_cast<int>(g.limbs.size()) + (smooth_rows_ ? static_cast<int>(g.dofs.size()) : 0);
+    max_dofs_ = std::max(max_dofs_, static_cast<int>(g.dofs.size()));
+    groups_.push_back(std::move(g));
+  }
+  // Solved in this order: groups with a leg first (the legs carry the robot; an arm avoids them,
+  // not the other way round), then the others, each in limb order.
+  std::stable_sort(groups_.begin(), groups_.end(), [](const IkGroup& a, const IkGroup& b) {
+    auto has_leg = [](const IkGroup& x) {
+      return std::any_of(x.limbs.begin(), x.limbs.end(), [](int l) { return l >= 2; });
+    };
+    return has_leg(a) && !has_leg(b);
+  });
+  for (const IkGroup& g : groups_) {
     std::vector<int> col(static_cast<std::size_t>(dof), -1);
     for (std::size_t c = 0; c < g.dofs.size(); ++c)
       col[static_cast<std::size_t>(g.dofs[c])] = static_cast<int>(c);
-    max_dofs_ = std::max(max_dofs_, static_cast<int>(g.dofs.size()));
+    col_of_dof_.push_back(std::move(col));
+  }
+  // Self-collision: each capsule pair belongs to the last group (in solving order) that moves
+  // one of its capsules; pairs no group moves are constant and left out.
+  if (options_.collision.weight > 0) {
+    collision_ = std::make_unique<SelfCollision>(model, options_.collision_exclude_m);
+    collision_sqrt_ = std::sqrt(options_.collision.weight);
+    const auto& caps = collision_->capsules();
+    auto moved_by = [&](int capsule, std::size_t g) {
+      for (const auto& c : collision_->chain(caps[static_cast<std::size_t>(capsule)].link))
+        if (col_of_dof_[g][static_cast<std::size_t>(c.dof)] >= 0) return true;
+      return false;
+    };
+    const auto& cps = collision_->capsule_pairs();
+    for (std::size_t i = 0; i < cps.size(); ++i) {
+      int owner = -1;
+      for (std::size_t g = 0; g < groups_.size(); ++g)
+        if (moved_by(cps[i].a, g) || moved_by(cps[i].b, g)) owner = static_cast<int>(g);
+      if (owner >= 0)
+        groups_[static_cast<std::size_t>(owner)].collision_pairs.push_back(static_cast<int>(i));
+    }
+    for (std::size_t g = 0; g < groups_.size(); ++g)
+      for (std::size_t c = 0; c < caps.size(); ++c)
+        if (moved_by(static_cast<int>(c), g))
+          groups_[g].moving_capsules.push_back(static_cast<int>(c));
+    cap_a_.resize(caps.size());
+    cap_b_.resize(caps.size());
+    for (const Capsule& c : caps) bound_.push_back((c.b - c.a).norm() / 2 + c.radius);
+  }
+  for (IkGroup& g : groups_) {
+    g.collision_row =
+        6 * static_cast<int>(g.limbs.size()) + (smooth_rows_ ? static_cast<int>(g.dofs.size()) : 0);
+    g.residuals = g.collision_row + static_cast<int>(g.collision_pairs.size());
+    // The restricted kinematics covers the limbs and the links whose capsules the group moves.
     std::vector<int> links;
     for (int l : g.limbs) links.push_back(chains_[static_cast<std::size_t>(l)].link);
+    for (int c : g.moving_capsules)
+      links.push_back(collision_->capsules()[static_cast<std::size_t>(c)].link);
     group_chain_.push_back(chain_joints(model, links));
-    groups_.push_back(std::move(g));
-    col_of_dof_.push_back(std::move(col));
   }
   q_ = model.default_pose();
   model.clamp(q_.data());
@@ -186,6 +234,7 @@ void IkProblem::set_linear_rotation(bool linear) {
 }
 
 void IkProblem::set_target(const double* spec) {
+  prepared_group_ = -1;
   for (int k = 0; k < kNprLimbs; ++k) {
     const double* t = spec + 7 * k;
     double* o = target_ + 7 * k;
@@ -235,14 +284,114 @@ void IkProblem::smooth_residuals(int g, const double* x, double* r, double* J) c
   }
 }
 
+void IkProblem::begin_group(int g) {
+  prepared_group_ = -1;
+  prepare_collision(g);
+}
+
+void IkProblem::prepare_collision(int g) {
+  if (!collision_ || prepared_group_ == g) return;
+  // Every link's frame at q(); the capsules that g does not move stay where they are now.
+  forward_kinematics(model_, q_.data(), fk_all_);
+  const auto& caps = collision_->capsules();
+  for (std::size_t c = 0; c < caps.size(); ++c) {
+    const Frame<double>& X = fk_all_.X_RL[static_cast<std::size_t>(caps[c].link)];
+    cap_a_[c] = X.R * caps[c].a + X.p;
+    cap_b_[c] = X.R * caps[c].b + X.p;
+  }
+  fk_ = fk_all_;  // the restricted kinematics of g then updates its own chain only
+  prepared_group_ = g;
+}
+
+void IkProblem::collision_terms(int g, double* cost, double* grad, double* r, double* J) {
+  const IkGroup& grp = groups_[static_cast<std::size_t>(g)];
+  if (!collision_ || grp.collision_pairs.empty()) return;
+  const auto& caps = collision_->capsules();
+  for (int c : grp.moving_capsules) {
+    const Capsule& cap = caps[static_cast<std::size_t>(c)];
+    const Frame<double>& X = fk_.X_RL[static_cast<std::size_t>(cap.link)];
+    cap_a_[static_cast<std::size_t>(c)] = X.R * cap.a + X.p;
+    cap_b_[static_cast<std::size_t>(c)] = X.R * cap.b + X.p;
+  }
+  const auto& col = col_of_dof_[static_cast<std::size_t>(g)];
+  const std::size_t n = grp.dofs.size();
+  const CollisionPenalty& pen = options_.collision;
+  const auto& cps = collision_->capsule_pairs();
+  Eigen::Vector3d pa, pb;
+  for (std::size_t i = 0; i < grp.collision_pairs.size(); ++i) {
+    const SelfCollision::CapsulePair& cp = cps[static_cast<std::size_t>(grp.collision_pairs[i])];
+    const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
+    double* Jrow = J ? J + i * n : nullptr;
+    if (Jrow) std::fill(Jrow, Jrow + n, 0.0);
+    if (r) r[i] = 0;
+    // Bounding spheres first: most pairs are far apart.
+    const double reach = bound_[ia] + bound_[ib] + pen.margin_m;
+    if ((cap_a_[ia] + cap_b_[ia] - cap_a_[ib] - cap_b_[ib]).squaredNorm() > 4 * reach * reach)
+      continue;
+    const double d = capsule_closest(cap_a_[ia], cap_b_[ia], caps[ia].radius, cap_a_[ib],
+                                     cap_b_[ib], caps[ib].radius, pa, pb);
+    if (!(d < pen.margin_m)) continue;
+    double slope = 0;
+    const double e = SelfCollision::pair_penalty(d, pen, &slope);
+    if (cost) *cost += e;
+    // Residual form: r = sqrt(w) (m - d) / m, so r^2 is the penalty; dr/dd = -sqrt(w) / m.
+    if (r) r[i] = collision_sqrt_ * (pen.margin_m - d) / pen.margin_m;
+    if (!grad && !Jrow) continue;
+    const Eigen::Vector3d diff = pa - pb;
+    const double len = diff.norm();
+    if (!(len > 1e-12)) continue;  // axes crossing: no direction to push along
+    const Eigen::Vector3d nrm = diff / len;
+    const double dr_dd = -collision_sqrt_ / pen.margin_m;
+    auto add = [&](int link, const Eigen::Vector3d& point, double sign) {
+      for (const auto& c : collision_->chain(link)) {
+        const int k = col[static_cast<std::size_t>(c.dof)];
+        if (k < 0) continue;  // a joint of another group: fixed here
+        const Joint& j = model_.joints()[static_cast<std::size_t>(c.joint)];
+        const Frame<double>& C = fk_.X_RL[static_cast<std::size_t>(j.child)];
+        const Eigen::Vector3d axis = C.R * j.axis;
+        const double v =
+            sign * c.coeff * (c.prismatic ? nrm.dot(axis) : nrm.dot(axis.cross(point - C.p)));
+        if (grad) grad[k] += slope * v;
+        if (Jrow) Jrow[k] += dr_dd * v;
+      }
+    };
+    add(caps[ia].link, pa, 1);
+    add(caps[ib].link, pb, -1);
+  }
+}
+
+void IkProblem::collision_residuals(int g, const double* x, double* r, double* J) {
+  const IkGroup& grp = groups_[static_cast<std::size_t>(g)];
+  if (!collision_ || grp.collision_pairs.empty()) return;
+  prepare_collision(g);
+  set_group(g, x);
+  forward_kinematics(model_, q_.data(), fk_, chain(g));
+  collision_terms(g, nullptr, nullptr, r + grp.collision_row,
+                  J ? J + static_cast<std::size_t>(grp.collision_row) * grp.dofs.size() : nullptr);
+}
+
+double IkProblem::min_distance(const double* q) {
+  if (!collision_) return std::numeric_limits<double>::infinity();
+  forward_kinematics(model_, q, fk_all_);
+  std::vector<double>& d = pair_d_;
+  d.resize(collision_->pairs().size());
+  collision_->distances(fk_all_, d.data());
+  prepared_group_ = -1;
+  double m = std::numeric_limits<double>::infinity();
+  for (double v : d) m = std::min(m, v);
+  return m;
+}
+
 double IkProblem::residuals(int g, const double* x, double* r) {
   ++evaluations;
+  prepare_collision(g);
   set_group(g, x);
   forward_kinematics(model_, q_.data(), fk_, chain(g));
   robot_spec(model_, fk_, pred_);
   const auto& grp = groups_[static_cast<std::size_t>(g)];
   limb_rows(g, pred_, residual_weights_, r);
   smooth_residuals(g, x, r + 6 * grp.limbs.size(), nullptr);
+  collision_terms(g, nullptr, nullptr, r + grp.collision_row, nullptr);
   double c = 0;
   for (int i = 0; i < grp.residuals; ++i) c += r[i] * r[i];
   return c;
@@ -251,6 +400,7 @@ double IkProblem::residuals(int g, const double* x, double* r) {
 double IkProblem::cost(int g, const double* x) {
   double r[6 * kNprLimbs];
   ++evaluations;
+  prepare_collision(g);
   set_group(g, x);
   forward_kinematics(model_, q_.data(), fk_, chain(g));
   robot_spec(model_, fk_, pred_);
@@ -264,6 +414,7 @@ double IkProblem::cost(int g, const double* x) {
       c += options_.smooth_weight * d * d;
     }
   }
+  collision_terms(g, &c, nullptr, nullptr, nullptr);
   return c;
 }
 
@@ -323,6 +474,7 @@ void limb_derivatives(int limb, const double* pred7, const double* target7,
 
 double IkProblem::residuals_jacobian(int g, const double* x, double* r, double* J) {
   ++evaluations;
+  prepare_collision(g);
   set_group(g, x);
   forward_kinematics(model_, q_.data(), fk_, chain(g));
   robot_spec(model_, fk_, pred_);
@@ -362,6 +514,8 @@ double IkProblem::residuals_jacobian(int g, const double* x, double* r, double* 
     }
   }
   smooth_residuals(g, x, r + 6 * grp.limbs.size(), J + 6 * grp.limbs.size() * n);
+  collision_terms(g, nullptr, nullptr, r + grp.collision_row,
+                  J + static_cast<std::size_t>(grp.collision_row) * n);
   double c = 0;
   for (int i = 0; i < grp.residuals; ++i) c += r[i] * r[i];
   return c;
@@ -369,6 +523,7 @@ double IkProblem::residuals_jacobian(int g, const double* x, double* r, double* 
 
 double IkProblem::cost_gradient(int g, const double* x, double* grad) {
   ++evaluations;
+  prepare_collision(g);
   set_group(g, x);
   forward_kinematics(model_, q_.data(), fk_, chain(g));
   robot_spec(model_, fk_, pred_);
@@ -405,6 +560,7 @@ double IkProblem::cost_gradient(int g, const double* x, double* grad) {
       grad[k] += 2 * options_.smooth_weight * d;
     }
   }
+  collision_terms(g, &c, grad, nullptr, nullptr);
   return c;
 }
 
@@ -565,6 +721,7 @@ void IkSolver::solve(const double* target, double* q, bool warm, const double* q
   double pred[28];
   robot_spec(m, q, I.fk, pred);
   s.npr = npr_report(pred, P.target(), I.lengths);
+  s.min_distance = P.min_distance(q);
 }
 
 void IkSolver::solve_clip(const double* targets, std::size_t frames, double* q_out,

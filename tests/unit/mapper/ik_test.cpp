@@ -107,6 +107,7 @@ TEST_P(IkRoundTrip, ColdStartRecoversTheSpec) {
     o.method = mt.method;
     o.algorithm = mt.algorithm;
     o.derivatives = mt.derivatives;
+    o.collision.weight = 0;  // random configurations collide; the round trip is about reaching
     if (seeds_only) o.random_starts = 0;
     IkSolver ik(m, o);
     std::mt19937 rng(11);
@@ -158,6 +159,7 @@ INSTANTIATE_TEST_SUITE_P(
 TEST(Ik, DerivativeFreeRoundTrip) {
   const RobotModel& m = RobotModel::nao();
   IkOptions o;
+  o.collision.weight = 0;  // random configurations collide
   o.algorithm = "LN_BOBYQA";
   o.max_iterations = 3000;
   o.random_starts = 0;
@@ -221,6 +223,7 @@ TEST(Ik, WarmStartReducesIterations) {
       IkOptions o;
       o.method = method;
       o.warm_start = warm;
+      o.collision.weight = 0;  // the random end poses may collide
       IkSolver ik(m, o);
       std::vector<double> q(T * dof);
       IkClipSummary cs;
@@ -425,8 +428,24 @@ TEST(Ik, SeedClipBelowTheSeedNetwork) {
   }
   const NprReport s = seed.mean();
   for (const IkMethod method : {IkMethod::kNlopt, IkMethod::kCeres}) {
+    // With the self-collision term (the default) the result is free of contact and still below
+    // the seed network's NPR, which drives the forearms into the thighs; the comparison limb by
+    // limb is the seed's problem, without it.
+    IkOptions with;
+    with.method = method;
+    IkSolver ik_with(m, with);
+    std::vector<double> qc(T * m.dof());
+    IkClipSummary cc;
+    ik_with.solve_clip(spec.data.data(), T, qc.data(), cc);
+    double closest = 1;
+    for (const auto& f : cc.frames) closest = std::min(closest, f.min_distance);
+    std::printf("[%s] seed clip with the collision term: NPR %.3f, closest pair %.1f mm\n",
+                ik_method_name(method), cc.mean.total, 1e3 * closest);
+    EXPECT_LT(cc.mean.total, s.total);
+    EXPECT_GE(closest, 0);
     IkOptions o;
     o.method = method;
+    o.collision.weight = 0;
     IkSolver ik(m, o);
     std::vector<double> q(T * m.dof());
     IkClipSummary cs;

@@ -144,16 +144,46 @@ INSTANTIATE_TEST_SUITE_P(Cases, JacobianTest,
                                            Case{"linear_form", 0.3, true, false, true}),
                          [](const auto& param_info) { return std::string(param_info.param.name); });
 
-// The groups of the NAO: left arm, right arm, and both legs together (HipYawPitch is shared through
-// the mimic joint), 5 + 5 + 11 joints covering all 21 once.
+// The groups of the NAO, in solving order: both legs together (HipYawPitch is shared through the
+// mimic joint), then the left and the right arm, 11 + 5 + 5 joints covering all 21 once. The
+// self-collision pairs of an arm with a leg belong to the arm, those of the two arms to the right
+// arm (solved last).
 TEST(IkProblem, GroupsFollowSharedJoints) {
   IkProblem p(RobotModel::nao(), IkOptions{});
   ASSERT_EQ(p.groups().size(), 3u);
-  EXPECT_EQ(p.groups()[0].limbs, (std::vector<int>{0}));
-  EXPECT_EQ(p.groups()[1].limbs, (std::vector<int>{1}));
-  EXPECT_EQ(p.groups()[2].limbs, (std::vector<int>{2, 3}));
+  EXPECT_EQ(p.groups()[0].limbs, (std::vector<int>{2, 3}));
+  EXPECT_EQ(p.groups()[1].limbs, (std::vector<int>{0}));
+  EXPECT_EQ(p.groups()[2].limbs, (std::vector<int>{1}));
   EXPECT_EQ(p.groups()[0].dofs.size() + p.groups()[1].dofs.size() + p.groups()[2].dofs.size(), 21u);
-  EXPECT_EQ(p.groups()[2].dofs.size(), 11u);
+  EXPECT_EQ(p.groups()[0].dofs.size(), 11u);
+  ASSERT_NE(p.collision(), nullptr);
+  const auto& caps = p.collision()->capsules();
+  const auto& links = p.model().links();
+  auto owner_of = [&](const std::string& a, const std::string& b) {
+    for (std::size_t g = 0; g < 3; ++g)
+      for (int i : p.groups()[g].collision_pairs) {
+        const auto& cp = p.collision()->capsule_pairs()[static_cast<std::size_t>(i)];
+        const std::string la =
+            links[static_cast<std::size_t>(caps[static_cast<std::size_t>(cp.a)].link)].name;
+        const std::string lb =
+            links[static_cast<std::size_t>(caps[static_cast<std::size_t>(cp.b)].link)].name;
+        if ((la == a && lb == b) || (la == b && lb == a)) return static_cast<int>(g);
+      }
+    return -1;
+  };
+  EXPECT_EQ(owner_of("LTibia", "RTibia"), 0);
+  EXPECT_EQ(owner_of("LForeArm", "LThigh"), 1);
+  EXPECT_EQ(owner_of("LForeArm", "torso"), 1);
+  EXPECT_EQ(owner_of("LForeArm", "RForeArm"), 2);
+  EXPECT_EQ(owner_of("RForeArm", "LThigh"), 2);
+  EXPECT_EQ(IkProblem(RobotModel::nao(),
+                      [] {
+                        IkOptions o;
+                        o.collision.weight = 0;
+                        return o;
+                      }())
+                .collision(),
+            nullptr);
   // The right leg's chain reaches LHipYawPitch (dof 10) through RHipYawPitch's mimic.
   bool right_leg_has_hip_yaw = false;
   for (const auto& cj : p.chains()[3].joints)

@@ -211,8 +211,8 @@ TEST(SpecPaper, FeatureInputGivesTheSpecOfItsDecodedJoints) {
   H3D_REQUIRE_REFERENCE();
   // h3d spec on (T,263) features decodes first; the official joints are the decoding to 2.4e-7.
   const std::string d = test::scratch_dir();
-  const std::string cmd =
-      h3d_program() + " spec -q --mode paper " + ref("humanml3d/new_joint_vecs/012314.npy") + " -o " + d + "/f";
+  const std::string cmd = h3d_program() + " spec -q --mode paper " +
+                          ref("humanml3d/new_joint_vecs/012314.npy") + " -o " + d + "/f";
   std::string log;
   ASSERT_EQ(test::run(cmd, &log), 0) << log;
   std::vector<std::size_t> shape;
@@ -499,10 +499,10 @@ TEST(SpecHeading, CloseToPaperModeOnClipsFacingZ) {
   // Each clip turned so that its frame 0 faces +Z (as HumanML3D's canonical clips do). Where a
   // clip keeps facing +Z the two modes differ only by the pelvis tilt relative to frame 0 that
   // paper mode's root forward carries, by Procedure 1's snap to the identity, and by the turns
-  // that paper mode gets wrong. Measured (and stated in docs/spec.md): on 001 (the seed's clip, whose
-  // heading drifts by 10 degrees with the pelvis tilted forward by 10-12 degrees, so that paper
-  // mode's shortest-arc R_t is a tilted rotation) positions within 0.057, rotations within 3.4
-  // degrees.
+  // that paper mode gets wrong. Measured (and stated in docs/spec.md): on 001 (the seed's clip,
+  // whose heading drifts by 10 degrees with the pelvis tilted forward by 10-12 degrees, so that
+  // paper mode's shortest-arc R_t is a tilted rotation) positions within 0.057, rotations
+  // within 3.4 degrees.
   H3D_REQUIRE_REFERENCE();
   std::vector<std::size_t> shape;
   auto J = load(ref("text2motion-nao/001.npy"), &shape);

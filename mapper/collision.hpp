@@ -1,0 +1,116 @@
+#pragma once
+/// @file
+/// @brief Self-collision of a robot's collision primitives, approximated by capsules: the signed
+/// distances the reports measure (validate/metrics.hpp) and the smooth penalty, with its analytic
+/// gradient, that the IK (ik.hpp) and the angle network's training (train.hpp) minimise, so that
+/// what is avoided is exactly what is measured.
+///
+/// The penalty of one capsule pair at signed distance d (m) is w ((m - d) / m)^2 for d < m and 0
+/// beyond, m the margin: zero with its slope at the margin (so C1), w at contact, and a gradient
+/// at contact (2 w / m per metre) far above the NPR's pull on a limb, so that minimisers settle
+/// inside the margin but outside contact. Each capsule pair of a checked link pair counts.
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <string>
+#include <vector>
+
+#include "mapper/kinematics.hpp"
+#include "mapper/robot_model.hpp"
+
+namespace h3d::mapper {
+
+/// @brief A capsule (segment a-b swept by a sphere of radius r) in its link's frame.
+struct Capsule {
+  int link = -1;
+  Eigen::Vector3d a{0, 0, 0}, b{0, 0, 0};  ///< m, link frame
+  double radius = 0;                       ///< m
+};
+
+/// @brief Signed distance (m) between two capsules in a common frame: < 0 when they overlap
+/// (then minus the penetration depth).
+double capsule_distance(const Eigen::Vector3d& a0, const Eigen::Vector3d& a1, double r0,
+                        const Eigen::Vector3d& b0, const Eigen::Vector3d& b1, double r1);
+
+/// @brief capsule_distance() and the closest points of the two segments (pa on a0-a1, pb on
+/// b0-b1): distance = |pa - pb| - r0 - r1.
+double capsule_closest(const Eigen::Vector3d& a0, const Eigen::Vector3d& a1, double r0,
+                       const Eigen::Vector3d& b0, const Eigen::Vector3d& b1, double r1,
+                       Eigen::Vector3d& pa, Eigen::Vector3d& pb);
+
+/// @brief Weight and margin of the self-collision penalty (see the file comment).
+struct CollisionPenalty {
+  double weight = 10;       ///< penalty at contact, in NPR units (0 = off)
+  double margin_m = 0.005;  ///< m: pairs closer than this are pushed apart
+  /// @brief On false, *why (when given) says what is wrong.
+  bool IsValid(std::string* why) const;
+};
+
+/// @brief Self-collision of a robot's collision primitives, approximated by capsules: a sphere is
+/// a capsule of zero length; a cylinder (radius r, length L) the capsule of radius r whose
+/// rounded ends stay within its length (segment L - 2r); a box rows of capsules along its
+/// longest side, of radius half its thinnest side, spread over its middle side (the foot's 160 x
+/// 90 x 35 mm: 3 capsules of radius 17.5 mm); meshes are skipped. Checked: every pair of links
+/// with primitives, except links joined by one joint and pairs closer than `exclude_m` at the
+/// default pose or at the zero pose. Immutable; thread-safe.
+class SelfCollision {
+ public:
+  /// @brief One pair of links.
+  struct Pair {
+    int link_a = -1, link_b = -1;
+    std::string name;    ///< "LForeArm-torso"
+    std::string reason;  ///< for excluded pairs: "adjacent", "in contact at the default pose", ...
+  };
+  /// @brief Two capsules of a checked pair of links.
+  struct CapsulePair {
+    int a = -1, b = -1;  ///< capsule indices (capsules()), a on pairs()[pair].link_a
+    int pair = -1;       ///< index into pairs()
+  };
+  /// @brief A joint that moves a link relative to the root: d(joint value)/d(q[dof]) = coeff.
+  struct ChainDof {
+    int joint = -1, dof = -1;
+    double coeff = 0;
+    bool prismatic = false;
+  };
+
+  /// @brief Builds the capsules and the pairs. @param exclude_m see MetricsOptions.
+  explicit SelfCollision(const RobotModel& model, double exclude_m = 0.001);
+
+  const RobotModel& model() const { return *model_; }
+  const std::vector<Capsule>& capsules() const { return capsules_; }
+  /// @brief The pairs that are checked.
+  const std::vector<Pair>& pairs() const { return pairs_; }
+  /// @brief The pairs that are not, with the reason.
+  const std::vector<Pair>& excluded() const { return excluded_; }
+  /// @brief Every capsule pair of the checked pairs.
+  const std::vector<CapsulePair>& capsule_pairs() const { return capsule_pairs_; }
+  /// @brief The controlled joints that move a link relative to the root link.
+  const std::vector<ChainDof>& chain(int link) const {
+    return chains_[static_cast<std::size_t>(link)];
+  }
+
+  /// @brief Signed distance (m) of each checked pair (the minimum over their capsules) for
+  /// computed link frames (FkData::X_BL). @param d out: pairs().size() values.
+  void distances(const FkData<double>& fk, double* d) const;
+
+  /// @brief The penalty summed over every capsule pair, for frames computed by the full
+  /// forward_kinematics() (X_RL), and optionally its gradient with respect to the controlled
+  /// angles (grad: model.dof() values, overwritten). Analytic: d(distance)/dq = n . (dp_a/dq -
+  /// dp_b/dq) at the closest points (n the unit vector from p_b to p_a), through each link's
+  /// chain.
+  double penalty(const FkData<double>& fk, const CollisionPenalty& p, double* grad) const;
+
+  /// @brief The penalty of one capsule pair at signed distance d, and d(penalty)/dd.
+  static double pair_penalty(double d, const CollisionPenalty& p, double* slope);
+
+ private:
+  double pair_distance(const FkData<double>& fk, int a, int b) const;
+  const RobotModel* model_;
+  std::vector<Capsule> capsules_;
+  std::vector<std::vector<int>> by_link_;  // capsule indices per link
+  std::vector<Pair> pairs_, excluded_;
+  std::vector<CapsulePair> capsule_pairs_;
+  std::vector<std::vector<ChainDof>> chains_;
+};
+
+}  // namespace h3d::mapper

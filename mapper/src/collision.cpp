@@ -1,0 +1,247 @@
+// Self-collision of the robot's capsules: distances, pairs and the penalty with its gradient
+// (mapper/collision.hpp).
+
+#include "mapper/collision.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+
+namespace h3d::mapper {
+
+namespace {
+
+std::string link_pair_name(const RobotModel& m, int a, int b) {
+  std::string x = m.links()[static_cast<std::size_t>(a)].name;
+  std::string y = m.links()[static_cast<std::size_t>(b)].name;
+  if (y < x) std::swap(x, y);
+  return x + "-" + y;
+}
+
+}  // namespace
+
+double capsule_closest(const Eigen::Vector3d& a0, const Eigen::Vector3d& a1, double r0,
+                       const Eigen::Vector3d& b0, const Eigen::Vector3d& b1, double r1,
+                       Eigen::Vector3d& pa, Eigen::Vector3d& pb) {
+  // Closest points of the segments a0 + s (a1 - a0) and b0 + t (b1 - b0), s, t in [0, 1].
+  const Eigen::Vector3d u = a1 - a0, v = b1 - b0, w = a0 - b0;
+  const double uu = u.squaredNorm(), vv = v.squaredNorm(), uv = u.dot(v), uw = u.dot(w),
+               vw = v.dot(w);
+  constexpr double eps = 1e-18;
+  double s = 0, t = 0;
+  if (uu <= eps && vv <= eps) {
+    s = t = 0;
+  } else if (uu <= eps) {
+    t = std::clamp(vw / vv, 0.0, 1.0);
+  } else if (vv <= eps) {
+    s = std::clamp(-uw / uu, 0.0, 1.0);
+  } else {
+    const double den = uu * vv - uv * uv;  // >= 0; 0 for parallel segments
+    s = den > eps * uu * vv ? std::clamp((uv * vw - vv * uw) / den, 0.0, 1.0) : 0.0;
+    t = (uv * s + vw) / vv;
+    if (t < 0) {
+      t = 0;
+      s = std::clamp(-uw / uu, 0.0, 1.0);
+    } else if (t > 1) {
+      t = 1;
+      s = std::clamp((uv - uw) / uu, 0.0, 1.0);
+    }
+  }
+  pa = a0 + s * u;
+  pb = b0 + t * v;
+  return (pa - pb).norm() - r0 - r1;
+}
+
+double capsule_distance(const Eigen::Vector3d& a0, const Eigen::Vector3d& a1, double r0,
+                        const Eigen::Vector3d& b0, const Eigen::Vector3d& b1, double r1) {
+  Eigen::Vector3d pa, pb;
+  return capsule_closest(a0, a1, r0, b0, b1, r1, pa, pb);
+}
+
+bool CollisionPenalty::IsValid(std::string* why) const {
+  auto fail = [&](const std::string& w) {
+    if (why) *why = w;
+    return false;
+  };
+  if (!(weight >= 0) || !std::isfinite(weight))
+    return fail("the self-collision weight must be finite and >= 0, got " + std::to_string(weight));
+  if (!(margin_m > 0) || !(margin_m < 0.2))
+    return fail("the self-collision margin must be in (0, 0.2) m, got " + std::to_string(margin_m));
+  return true;
+}
+
+SelfCollision::SelfCollision(const RobotModel& model, double exclude_m) : model_(&model) {
+  const std::size_t L = model.links().size();
+  by_link_.assign(L, {});
+  for (std::size_t l = 0; l < L; ++l) {
+    for (const Shape& sh : model.links()[l].collision) {
+      auto add = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b, double r) {
+        Capsule c;
+        c.link = static_cast<int>(l);
+        c.a = sh.pose * a;
+        c.b = sh.pose * b;
+        c.radius = r;
+        by_link_[l].push_back(static_cast<int>(capsules_.size()));
+        capsules_.push_back(c);
+      };
+      switch (sh.kind) {
+        case Shape::Kind::kSphere:
+          add({0, 0, 0}, {0, 0, 0}, sh.size.x());
+          break;
+        case Shape::Kind::kCylinder: {
+          const double r = sh.size.x(), h = std::max(0.0, sh.size.y() / 2 - r);
+          add({0, 0, -h}, {0, 0, h}, r);
+          break;
+        }
+        case Shape::Kind::kBox: {
+          // Axes sorted by extent: longest i, middle j, thinnest k.
+          std::array<int, 3> ax{0, 1, 2};
+          std::sort(ax.begin(), ax.end(), [&](int p, int q) { return sh.size[p] > sh.size[q]; });
+          const double r = sh.size[ax[2]] / 2;
+          const double hi = std::max(0.0, sh.size[ax[0]] / 2 - r);
+          const double hj = std::max(0.0, sh.size[ax[1]] / 2 - r);
+          const int rows = hj > 0 ? static_cast<int>(std::ceil(2 * hj / (2 * r))) + 1 : 1;
+          for (int k = 0; k < rows; ++k) {
+            Eigen::Vector3d a = Eigen::Vector3d::Zero(), b = Eigen::Vector3d::Zero();
+            const double off = rows == 1 ? 0.0 : -hj + 2 * hj * k / (rows - 1);
+            a[ax[0]] = -hi, b[ax[0]] = hi;
+            a[ax[1]] = b[ax[1]] = off;
+            add(a, b, r);
+          }
+          break;
+        }
+        case Shape::Kind::kMesh:
+          break;  // not approximated (NAO's model has primitives only)
+      }
+    }
+  }
+  // The controlled joints above each link (mimic joints through their master's dof).
+  chains_.assign(L, {});
+  for (std::size_t l = 0; l < L; ++l) {
+    int j = model.links()[l].parent_joint;
+    while (j >= 0) {
+      const Joint& jt = model.joints()[static_cast<std::size_t>(j)];
+      if (jt.moves() && jt.value_dof >= 0 && jt.scale != 0)
+        chains_[l].push_back({j, jt.value_dof, jt.scale, jt.type == Joint::Type::kPrismatic});
+      j = model.links()[static_cast<std::size_t>(jt.parent)].parent_joint;
+    }
+  }
+  // Links joined by one joint.
+  std::vector<std::pair<int, int>> adjacent;
+  for (const Joint& j : model.joints())
+    adjacent.emplace_back(std::min(j.parent, j.child), std::max(j.parent, j.child));
+  // Poses at which touching pairs are taken to touch by design.
+  FkData<double> fk_default, fk_zero;
+  std::vector<double> q_default(model.default_pose().data(),
+                                model.default_pose().data() + model.dof());
+  std::vector<double> q_zero(model.dof(), 0.0);
+  model.clamp(q_zero.data());
+  forward_kinematics(model, q_default.data(), fk_default);
+  forward_kinematics(model, q_zero.data(), fk_zero);
+  char buf[64];
+  for (std::size_t a = 0; a < L; ++a) {
+    if (by_link_[a].empty()) continue;
+    for (std::size_t b = a + 1; b < L; ++b) {
+      if (by_link_[b].empty()) continue;
+      Pair p;
+      p.link_a = static_cast<int>(a);
+      p.link_b = static_cast<int>(b);
+      p.name = link_pair_name(model, p.link_a, p.link_b);
+      if (std::find(adjacent.begin(), adjacent.end(), std::make_pair(p.link_a, p.link_b)) !=
+          adjacent.end()) {
+        p.reason = "adjacent (one joint apart)";
+      } else {
+        const double dd = pair_distance(fk_default, p.link_a, p.link_b);
+        const double dz = pair_distance(fk_zero, p.link_a, p.link_b);
+        if (dd < exclude_m) {
+          std::snprintf(buf, sizeof buf, "in contact at the default pose (%.1f mm)", dd * 1e3);
+          p.reason = buf;
+        } else if (dz < exclude_m) {
+          std::snprintf(buf, sizeof buf, "in contact at the zero pose (%.1f mm)", dz * 1e3);
+          p.reason = buf;
+        }
+      }
+      if (p.reason.empty()) {
+        for (int ia : by_link_[a])
+          for (int ib : by_link_[b])
+            capsule_pairs_.push_back({ia, ib, static_cast<int>(pairs_.size())});
+        pairs_.push_back(p);
+      } else {
+        excluded_.push_back(p);
+      }
+    }
+  }
+}
+
+double SelfCollision::pair_distance(const FkData<double>& fk, int a, int b) const {
+  const Frame<double>& Xa = fk.X_BL[static_cast<std::size_t>(a)];
+  const Frame<double>& Xb = fk.X_BL[static_cast<std::size_t>(b)];
+  double best = std::numeric_limits<double>::infinity();
+  for (int ia : by_link_[static_cast<std::size_t>(a)]) {
+    const Capsule& ca = capsules_[static_cast<std::size_t>(ia)];
+    const Eigen::Vector3d a0 = Xa.R * ca.a + Xa.p, a1 = Xa.R * ca.b + Xa.p;
+    for (int ib : by_link_[static_cast<std::size_t>(b)]) {
+      const Capsule& cb = capsules_[static_cast<std::size_t>(ib)];
+      const Eigen::Vector3d b0 = Xb.R * cb.a + Xb.p, b1 = Xb.R * cb.b + Xb.p;
+      best = std::min(best, capsule_distance(a0, a1, ca.radius, b0, b1, cb.radius));
+    }
+  }
+  return best;
+}
+
+void SelfCollision::distances(const FkData<double>& fk, double* d) const {
+  for (std::size_t i = 0; i < pairs_.size(); ++i)
+    d[i] = pair_distance(fk, pairs_[i].link_a, pairs_[i].link_b);
+}
+
+double SelfCollision::pair_penalty(double d, const CollisionPenalty& p, double* slope) {
+  if (!(d < p.margin_m) || p.weight == 0) {
+    if (slope) *slope = 0;
+    return 0;
+  }
+  const double x = (p.margin_m - d) / p.margin_m;
+  if (slope) *slope = -2 * p.weight * x / p.margin_m;
+  return p.weight * x * x;
+}
+
+double SelfCollision::penalty(const FkData<double>& fk, const CollisionPenalty& p,
+                              double* grad) const {
+  const RobotModel& m = *model_;
+  if (grad) std::fill(grad, grad + m.dof(), 0.0);
+  double total = 0;
+  Eigen::Vector3d pa, pb;
+  for (const CapsulePair& cp : capsule_pairs_) {
+    const Capsule& A = capsules_[static_cast<std::size_t>(cp.a)];
+    const Capsule& B = capsules_[static_cast<std::size_t>(cp.b)];
+    const Frame<double>& Xa = fk.X_RL[static_cast<std::size_t>(A.link)];
+    const Frame<double>& Xb = fk.X_RL[static_cast<std::size_t>(B.link)];
+    const double d = capsule_closest(Xa.R * A.a + Xa.p, Xa.R * A.b + Xa.p, A.radius,
+                                     Xb.R * B.a + Xb.p, Xb.R * B.b + Xb.p, B.radius, pa, pb);
+    double slope = 0;
+    const double e = pair_penalty(d, p, grad ? &slope : nullptr);
+    if (e == 0) continue;
+    total += e;
+    if (!grad) continue;
+    const Eigen::Vector3d diff = pa - pb;
+    const double len = diff.norm();
+    if (!(len > 1e-12)) continue;  // axes crossing: no direction to push along
+    const Eigen::Vector3d n = diff / len;
+    // d(distance)/dq = n . (dp_a/dq - dp_b/dq); joints above both links cancel.
+    auto add = [&](int link, const Eigen::Vector3d& point, double sign) {
+      for (const ChainDof& c : chains_[static_cast<std::size_t>(link)]) {
+        const Joint& j = m.joints()[static_cast<std::size_t>(c.joint)];
+        const Frame<double>& C = fk.X_RL[static_cast<std::size_t>(j.child)];
+        const Eigen::Vector3d axis = C.R * j.axis;
+        const double v = c.prismatic ? n.dot(axis) : n.dot(axis.cross(point - C.p));
+        grad[c.dof] += sign * slope * c.coeff * v;
+      }
+    };
+    add(A.link, pa, 1);
+    add(B.link, pb, -1);
+  }
+  return total;
+}
+
+}  // namespace h3d::mapper
