@@ -9,7 +9,6 @@
 #include <string>
 #include <vector>
 
-
 #include "cli/commands.hpp"
 #include "cli/human_clip.hpp"
 #include "cli/robot_arg.hpp"
@@ -44,9 +43,9 @@ struct MapArgs {
   // the objective and the solver
   double w_trans = 1, w_quat = 1, rotation_smoothing = 1, smooth_weight = 0;
   std::vector<double> limb_position, limb_rotation;
-  int max_iterations = 200, random_starts = 4, refine = 0;
-  double reseed_cost = -1;
-  bool no_warm = false, autodiff = false, ceres_box = false;
+  int max_iterations = 200, random_starts = 4, refine = 0, guard = 100;
+  double reseed_cost = -1, collision_weight = 10, collision_margin_mm = 5;
+  bool no_warm = false, autodiff = false, ceres_box = false, per_frame = false;
 };
 
 // The input's kind: (T,4,7) or (T,28) limb specifications, else what converters::classify() knows.
@@ -88,14 +87,14 @@ int run_map(const MapArgs& a) {
   std::string mode = a.mode.empty() ? "heading" : a.mode;
   if (use_net) {
     try {
-      net = std::make_unique<mapper::AngleNet>(mapper::AngleNet::load(
-          mapper::resolve_model_path(a.model_path)));
+      net = std::make_unique<mapper::AngleNet>(
+          mapper::AngleNet::load(mapper::resolve_model_path(a.model_path)));
     } catch (const Error& e) {
       return usage(e.what());
     }
     if (static_cast<std::size_t>(net->outputs()) != model->dof())
-      return usage("the model has " + std::to_string(net->outputs()) +
-                   " outputs, the robot " + std::to_string(model->dof()) + " joints");
+      return usage("the model has " + std::to_string(net->outputs()) + " outputs, the robot " +
+                   std::to_string(model->dof()) + " joints");
     if (a.mode.empty())
       mode = net->info().spec_mode;  // the spec the model was trained on
     else if (a.mode != net->info().spec_mode)
@@ -124,6 +123,8 @@ int run_map(const MapArgs& a) {
   if (a.reseed_cost >= 0) ik.reseed_cost = a.reseed_cost;
   ik.derivatives = a.autodiff ? mapper::IkDerivatives::kAutoDiff : mapper::IkDerivatives::kAnalytic;
   ik.ceres_box_bounds = a.ceres_box;
+  ik.collision.weight = a.collision_weight;
+  ik.collision.margin_m = a.collision_margin_mm / 1000;
   std::string why;
   if (!ik.IsValid(&why)) return usage(why);
   mapper::SpecOptions so;
@@ -150,6 +151,8 @@ int run_map(const MapArgs& a) {
   setup.ik = ik;
   setup.net = net.get();
   setup.refine_iterations = a.refine;
+  setup.guard_iterations = a.guard;
+  setup.per_frame_json = a.per_frame;
   struct Worker {
     std::unique_ptr<mapper::ClipMapper> mapper;
     converters::ClipWorkspace clip;
@@ -264,17 +267,19 @@ void add_map(CLI::App& app, Registry& reg) {
       "specification and the robot's. INPUT: (T,4,7) limb specifications, (T,22,3) HumanML3D "
       "joints\nor (T,263) features (decoded first), files, folders or HumanML3D roots (new_joints/ "
       "->\nOUT/nao_angles/). Output: (T,21) float32 radians in docs/nao.md's order "
-      "(RHipYawPitch =\nLHipYawPitch), and OUT/NAME.npy.ik.json: the per-frame IK summary and the "
-      "clip's mean\nerrors. Frames are warm-started from the previous one. Exit 0 all done, 1 some "
+      "(RHipYawPitch =\nLHipYawPitch), and OUT/NAME.npy.ik.json: the clip's mean errors, "
+      "self-collision and\nunconverged frames (--per-frame: every frame's record). Frames are "
+      "warm-started from the previous one. Exit 0 all done, 1 some "
       "failed,\n2 usage error.");
   c->add_option("inputs", a->inputs, "Input files, folders or HumanML3D roots")->required();
   c->add_option("-o,--output", a->output, "Output folder")->required();
   c->add_option("--method", a->method,
                 "nlopt (default), ceres, or net: the angle signal network (one pass per clip)")
       ->check(CLI::IsMember({"nlopt", "ceres", "net"}));
-  c->add_option("--model", a->model_path,
-                "--method net: the model file, or default (the bundled data/nao/angle_net.npz) or fast (the "
-                "bundled data/nao/angle_net_fast.npz)");
+  c->add_option(
+      "--model", a->model_path,
+      "--method net: the model file, or default (the bundled data/nao/angle_net.npz) or fast (the "
+      "bundled data/nao/angle_net_fast.npz)");
   c->add_option("--refine", a->refine,
                 "--method net: refine each frame by up to N IK evaluations started from the "
                 "network's angles (default 0: the network alone)")
@@ -283,9 +288,10 @@ void add_map(CLI::App& app, Registry& reg) {
                 "nlopt: LD_LBFGS (default), LD_SLSQP, LD_TNEWTON_PRECOND_RESTART, LD_VAR2, or "
                 "derivative-free LN_BOBYQA, LN_COBYLA, LN_NELDERMEAD, LN_SBPLX; ceres: "
                 "LEVENBERG_MARQUARDT (default), DOGLEG");
-  c->add_option("--mode", a->mode,
-                "Human limb specification of joint inputs: heading (default), paper (the seed's) or "
-                "robust; with --method net, default: the mode the model was trained on")
+  c->add_option(
+       "--mode", a->mode,
+       "Human limb specification of joint inputs: heading (default), paper (the seed's) or "
+       "robust; with --method net, default: the mode the model was trained on")
       ->check(CLI::IsMember({"heading", "paper", "robust"}));
   c->add_option("--urdf", a->urdf, "Robot model (default: the bundled data/nao/nao.urdf)");
   c->add_option("--hand-offset", a->hand,
@@ -318,6 +324,21 @@ void add_map(CLI::App& app, Registry& reg) {
                 "Weight of |q - q_previous|^2 (rad^2): steadier angles where the target is noisy "
                 "or ambiguous, at some cost in NPR (default 0, the seed has none)")
       ->check(CLI::NonNegativeNumber);
+  c->add_option("--collision-weight", a->collision_weight,
+                "Self-collision term: the penalty (NPR units) of a pair of the robot's capsules "
+                "at contact, growing from 0 at the margin (default 10; 0 = off, the seed)")
+      ->check(CLI::NonNegativeNumber);
+  c->add_option("--collision-margin", a->collision_margin_mm,
+                "mm: capsule pairs closer than this are pushed apart (default 5)")
+      ->check(CLI::Range(0.01, 199.0));
+  c->add_option("--guard", a->guard,
+                "net: frames whose angles put a pair in contact are re-solved by the IK from the "
+                "network's angles, with at most this many evaluations per limb group (default "
+                "100; 0 = off)")
+      ->check(CLI::NonNegativeNumber);
+  c->add_flag("--per-frame", a->per_frame,
+              "Per-frame records in NAME.npy.ik.json (converged, iterations, NPR, errors, "
+              "closest pair); without it the file holds the clip's figures only");
   c->add_flag("--no-warm-start", a->no_warm, "Solve every frame from the cold starts");
   c->add_option("--max-iterations", a->max_iterations,
                 "Per limb group and start: Ceres iterations or NLopt evaluations (default 200)")

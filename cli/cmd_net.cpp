@@ -40,7 +40,7 @@ struct TrainArgs {
   bool no_bn = false, quiet = false;
   int epochs = 3000, batch = 64, check_every = 10, patience = 10, early_stop = 0, jobs = 0;
   double lr = 1e-3, eps = 1e-5, clip = 1.0, min_lr = 1e-6, max_seconds = 0, w_trans = 1, w_quat = 1,
-         rotation_smoothing = 1;
+         rotation_smoothing = 1, collision_weight = 10, collision_margin_mm = 5;
   std::size_t robot_samples = 0, random_poses = 30000;
   double teacher_weight = 0;
   int teacher_epochs = 0;
@@ -126,6 +126,8 @@ int run_train(const TrainArgs& a) {
   opt.weights.trans = a.w_trans;
   opt.weights.quat = a.w_quat;
   opt.rotation_smoothing_deg = a.rotation_smoothing;
+  opt.collision.weight = a.collision_weight;
+  opt.collision.margin_m = a.collision_margin_mm / 1000;
   opt.spec_mode = data.spec_mode;
   std::string why;
   if (!opt.IsValid(&why)) return usage(why);
@@ -141,9 +143,10 @@ int run_train(const TrainArgs& a) {
           if (checked)
             std::fprintf(
                 stderr,
-                "%sepoch %5d  train %.4f  val NPR %.4f (pos %.4f, rot %.2f deg)  lr %.1e  %.0f s%s",
+                "%sepoch %5d  train %.4f  val NPR %.4f (pos %.4f, rot %.2f deg, contact %.2f%%)  "
+                "lr %.1e  %.0f s%s",
                 tty ? "\r\033[K" : "", e.epoch, e.train_loss, e.val_loss, e.val_position,
-                e.val_rotation_deg, e.lr, e.seconds, tty ? "" : "\n");
+                e.val_rotation_deg, 100 * e.val_contact, e.lr, e.seconds, tty ? "" : "\n");
           else
             std::fprintf(stderr, "%sepoch %5d  train %.4f  lr %.1e  %.0f s%s",
                          tty ? "\r\033[K" : "", e.epoch, e.train_loss, e.lr, e.seconds,
@@ -162,6 +165,8 @@ int run_train(const TrainArgs& a) {
   t["random_poses"] = a.random_poses;
   t["random_pose_scale"] = a.random_pose_scale;
   t["random_pose_tilt_deg"] = a.random_pose_tilt;
+  t["collision_weight"] = a.collision_weight;
+  t["collision_margin_mm"] = a.collision_margin_mm;
   t["teacher_weight"] = a.teacher_weight;
   t["teacher_epochs"] = a.teacher_epochs;
   if (!a.teacher_model.empty()) t["teacher_model"] = a.teacher_model;
@@ -222,7 +227,8 @@ void add_net(CLI::App& app, Registry& reg) {
   c->add_option("inputs", d->inputs,
                 "Input files, folders or HumanML3D roots (may be empty with --random-poses)");
   c->add_option("-o,--output", d->output, "Dataset file (.npz)")->required();
-  c->add_option("--mode", d->mode, "Limb specification: heading (default), paper (the seed's) or robust")
+  c->add_option("--mode", d->mode,
+                "Limb specification: heading (default), paper (the seed's) or robust")
       ->check(CLI::IsMember({"heading", "paper", "robust"}));
   c->add_flag("--no-mirror", d->no_mirror, "Do not add the mirror of each clip");
   c->add_option("--validation", d->validation, "Fraction of clips held out (default 0.2)");
@@ -256,10 +262,11 @@ void add_net(CLI::App& app, Registry& reg) {
       ->check(CLI::PositiveNumber);
   tc->add_option("--clip", t->clip, "Gradient-norm clip (default 1.0)")->check(CLI::PositiveNumber);
   tc->add_option("--hidden", t->hidden, "Hidden layer widths (default 128 128)")->expected(0, 16);
-  tc->add_option("--arch", t->arch,
-                 "full: one MLP 28 -> hidden -> 21 (the seed's); limbs: an arm MLP (7 -> hidden -> 5) "
-                 "and a leg MLP (14 -> hidden -> 6), each shared by both sides through the mirror, "
-                 "HipYawPitch the mean of both legs' outputs (default full)")
+  tc->add_option(
+        "--arch", t->arch,
+        "full: one MLP 28 -> hidden -> 21 (the seed's); limbs: an arm MLP (7 -> hidden -> 5) "
+        "and a leg MLP (14 -> hidden -> 6), each shared by both sides through the mirror, "
+        "HipYawPitch the mean of both legs' outputs (default full)")
       ->check(CLI::IsMember({"full", "limbs"}));
   tc->add_option("--leg-hidden", t->leg_hidden,
                  "limbs: hidden widths of the leg network (default: those of --hidden)")
@@ -269,9 +276,10 @@ void add_net(CLI::App& app, Registry& reg) {
                  "matrix, 12) or rich (position, quaternion, rotation matrix, reach and direction, "
                  "20; default)")
       ->check(CLI::IsMember({"raw", "frame", "rich"}));
-  tc->add_option("--output-layer", t->output_layer,
-                 "Output layer: sigmoid (scaled to the limits, the seed's; default) or clamp (linear "
-                 "over the limits and clamped: reaches a limit exactly)")
+  tc->add_option(
+        "--output-layer", t->output_layer,
+        "Output layer: sigmoid (scaled to the limits, the seed's; default) or clamp (linear "
+        "over the limits and clamped: reaches a limit exactly)")
       ->check(CLI::IsMember({"sigmoid", "clamp"}));
   tc->add_option("--activation", t->activation, "relu (default) or elu")
       ->check(CLI::IsMember({"relu", "elu"}));
@@ -283,18 +291,22 @@ void add_net(CLI::App& app, Registry& reg) {
                  "plateau (the seed's ReduceLROnPlateau, default) or cosine (decay to --min-lr "
                  "over --epochs)")
       ->check(CLI::IsMember({"plateau", "cosine"}));
-  tc->add_option("--random-poses", t->random_poses,
-                 "Add N random human poses of the synthetic body to the training set (default 30000; they "
-                 "teach the network the poses a few clips do not show)");
-  tc->add_option("--random-pose-scale", t->random_pose_scale,
-                 "Scale of the random poses' joint ranges (default 1: the full human range; smaller "
-                 "keeps them nearer everyday poses)")
+  tc->add_option(
+      "--random-poses", t->random_poses,
+      "Add N random human poses of the synthetic body to the training set (default 30000; they "
+      "teach the network the poses a few clips do not show)");
+  tc->add_option(
+        "--random-pose-scale", t->random_pose_scale,
+        "Scale of the random poses' joint ranges (default 1: the full human range; smaller "
+        "keeps them nearer everyday poses)")
       ->check(CLI::Range(0.05, 1.5));
-  tc->add_option("--random-pose-tilt", t->random_pose_tilt,
-                 "Degrees: random pitch and roll of the whole body of the random poses (default 10)")
+  tc->add_option(
+        "--random-pose-tilt", t->random_pose_tilt,
+        "Degrees: random pitch and roll of the whole body of the random poses (default 10)")
       ->check(CLI::Range(0.0, 180.0));
-  tc->add_option("--teacher-weight", t->teacher_weight,
-                 "Weight of |q - q_ik|^2 against the IK's solution of each training sample (default 0: off)")
+  tc->add_option(
+        "--teacher-weight", t->teacher_weight,
+        "Weight of |q - q_ik|^2 against the IK's solution of each training sample (default 0: off)")
       ->check(CLI::NonNegativeNumber);
   tc->add_option("--teacher-model", t->teacher_model,
                  "The teacher is this model's angles instead of the IK's (distillation)")
@@ -316,9 +328,16 @@ void add_net(CLI::App& app, Registry& reg) {
       ->check(CLI::NonNegativeNumber);
   tc->add_option("--w-quat", t->w_quat, "Weight of L_quat in the loss (default 1)")
       ->check(CLI::NonNegativeNumber);
-  tc->add_option("--rotation-smoothing", t->rotation_smoothing,
-                 "Degrees below which the loss's rotation term is quadratic (pseudo-Huber delta, default 1)")
+  tc->add_option(
+        "--rotation-smoothing", t->rotation_smoothing,
+        "Degrees below which the loss's rotation term is quadratic (pseudo-Huber delta, default 1)")
       ->check(CLI::PositiveNumber);
+  tc->add_option("--collision-weight", t->collision_weight,
+                 "Self-collision penalty at contact, as in h3d map (default 10; 0 = off)")
+      ->check(CLI::NonNegativeNumber);
+  tc->add_option("--collision-margin", t->collision_margin_mm,
+                 "mm: capsule pairs closer than this are pushed apart (default 5)")
+      ->check(CLI::Range(0.01, 199.0));
   tc->add_option("--seed", t->seed,
                  "Seed of the initialisation, shuffling and robot samples (default 1)");
   tc->add_option("--log", t->log, "CSV log (default MODEL.csv)");

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "mapper/angle_net.hpp"
+#include "mapper/collision.hpp"
 #include "mapper/ik.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/robot_model.hpp"
@@ -16,13 +17,22 @@ namespace h3d::mapper {
 
 /// @brief How clips are mapped.
 struct MappingSetup {
-  bool use_net = false;             ///< the network instead of the IK
-  IkOptions ik;                     ///< the IK (and its NPR weights, used by the summary)
-  const AngleNet* net = nullptr;    ///< use_net: the model (must outlive the mappers)
+  bool use_net = false;           ///< the network instead of the IK
+  IkOptions ik;                   ///< the IK (and its NPR weights, used by the summary)
+  const AngleNet* net = nullptr;  ///< use_net: the model (must outlive the mappers)
   /// use_net: refine each frame's prediction by this many IK iterations (evaluations) started from
   /// it (0 = the network alone, the default). A few close most of the gap to the full IK at a
   /// fraction of its cost (see the README).
   int refine_iterations = 0;
+  /// use_net: the collision guard. A frame whose angles put a pair of the robot's capsules in
+  /// contact (collision.hpp; the IK's collision term must be on) is re-solved by the IK started
+  /// from the network's angles, with at most this many evaluations per group (0 = off), so that no
+  /// frame is written in contact. The network is trained with the same collision term: the guard
+  /// is a safety net for the few frames it misses, and the summary counts them.
+  int guard_iterations = 100;
+  /// Write the per-frame records in the .ik.json (summary_json()); off, it holds the clip's
+  /// figures only.
+  bool per_frame_json = false;
 };
 
 /// @brief Maps clips for one thread. The model and the network must outlive it.
@@ -32,8 +42,8 @@ class ClipMapper {
   ClipMapper(const RobotModel& model, const MappingSetup& setup);
 
   /// @brief Maps T frames of limb specifications (T x 28, row-major) to joint angles q (T x dof,
-  /// rad, within the limits). Fills `summary` (per frame NPR; the network's frames count as
-  /// converged, with message "network").
+  /// rad, within the limits). Fills `summary` (per frame NPR and the closest pair; the network's
+  /// frames count as converged, with message "network", or "network + collision guard").
   void map(const double* spec, std::size_t T, double* q, IkClipSummary& summary);
 
   /// @brief The clip's `.ik.json` text for a summary map() filled.
@@ -42,9 +52,12 @@ class ClipMapper {
  private:
   const RobotModel& model_;
   MappingSetup setup_;
-  std::unique_ptr<IkSolver> solver_;
+  std::unique_ptr<IkSolver> solver_;  // the IK, or the network's refinement
+  std::unique_ptr<IkSolver> guard_;   // the network's collision guard
+  std::unique_ptr<SelfCollision> collision_;
   std::unique_ptr<AnglePredictor> predictor_;
   std::vector<float> specf_, qf_;
+  std::vector<double> pair_d_;
   FkData<double> fk_;
 };
 

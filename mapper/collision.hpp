@@ -5,10 +5,14 @@
 /// gradient, that the IK (ik.hpp) and the angle network's training (train.hpp) minimise, so that
 /// what is avoided is exactly what is measured.
 ///
-/// The penalty of one capsule pair at signed distance d (m) is w ((m - d) / m)^2 for d < m and 0
-/// beyond, m the margin: zero with its slope at the margin (so C1), w at contact, and a gradient
-/// at contact (2 w / m per metre) far above the NPR's pull on a limb, so that minimisers settle
-/// inside the margin but outside contact. Each capsule pair of a checked link pair counts.
+/// The penalty of one capsule pair at signed distance d (m), m the margin and x = (m - d) / m, is
+/// 0 for d >= m, w x^2 up to contact (x = 1), and w (2 x - 1) in contact: zero with its slope at
+/// the margin, w at contact, C1 everywhere, and a slope of 2 w / m per metre from contact on, far
+/// above the NPR's pull on a limb, so that minimisers settle inside the margin but outside
+/// contact. Linear in contact rather than quadratic, so that a target deep inside the body (a
+/// hand through the torso) pushes the angles out as hard as a graze, and does not swamp the rest
+/// of an objective (the network's loss over a batch). Each capsule pair of a checked link pair
+/// counts.
 
 #include <Eigen/Core>
 #include <cstddef>

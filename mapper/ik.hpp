@@ -123,10 +123,29 @@ struct IkClipSummary {
   std::size_t converged = 0;
   long iterations = 0;
   double seconds = 0;  ///< wall time of solve_clip()
+  /// Self-collision of the result (with the collision term): frames with a pair in contact, the
+  /// smallest signed distance (m, +inf without the term), frames the network mapper's guard
+  /// re-solved (clip_mapper.hpp).
+  std::size_t contact_frames = 0;
+  double min_distance = std::numeric_limits<double>::infinity();
+  std::size_t guarded_frames = 0;
+  /// @brief Recomputes mean, converged, iterations and the self-collision figures from frames.
+  void finish();
   /// @brief JSON: method, options, the clip's mean NPR numbers and per-limb errors (normalised,
-  /// metres, degrees), and per frame: converged, iterations, starts, cost, NPR, per-limb position
-  /// (normalised) and rotation (degrees) errors, message. Deterministic (no timing).
-  std::string to_json(const IkOptions& options) const;
+  /// metres, degrees), the frames that did not converge, the self-collision figures and, with
+  /// JsonOptions::per_frame, per frame: converged, iterations, starts, cost, NPR, per-limb position
+  /// (normalised) and rotation (degrees) errors, the closest pair's distance, message.
+  /// Deterministic (no timing).
+  struct JsonOptions {
+    bool per_frame = true;
+    /// JSON members (comma-separated, without braces) in place of the IK's method, algorithm and
+    /// derivatives (the network mapper's own).
+    std::string method_members;
+    bool iterations = true;  ///< the clip's total iterations
+    std::string spec_mode;   ///< recorded after the method when given
+  };
+  std::string to_json(const IkOptions& options, const JsonOptions& json) const;
+  std::string to_json(const IkOptions& options) const { return to_json(options, JsonOptions{}); }
 };
 
 /// @brief One thread's IK: holds its workspaces (forward kinematics, solver state); use one per

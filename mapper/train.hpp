@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "mapper/angle_net.hpp"
+#include "mapper/collision.hpp"
 #include "mapper/dataset.hpp"
 #include "mapper/ik.hpp"
 #include "mapper/robot_model.hpp"
@@ -25,7 +26,7 @@ struct TrainOptions {
   /// full: one MLP (the seed's); limbs: the arm and leg MLPs of angle_net.hpp, each with net's
   /// hidden widths (LimbLayout::from_model of the robot).
   std::string arch = "full";
-  LimbNetSpec limbs;  ///< widths and inputs of the limbs architecture
+  LimbNetSpec limbs;                       ///< widths and inputs of the limbs architecture
   NetOutput output = NetOutput::kSigmoid;  ///< the output layer (angle_net.hpp)
   int max_epochs = 3000;
   int batch = 64;
@@ -40,9 +41,10 @@ struct TrainOptions {
   double min_lr = 1e-6;       ///< stop when the learning rate falls below it
   int early_stop_checks =
       0;  ///< also stop after this many checks without a better validation loss (0 = off)
-  double max_seconds = 0;             ///< also stop after this long (0 = no limit)
-  std::size_t robot_samples = 0;      ///< robot-reachable specs added to the training set
-  std::size_t random_poses = 0;       ///< random human poses (converters::random_poses) added to training
+  double max_seconds = 0;         ///< also stop after this long (0 = no limit)
+  std::size_t robot_samples = 0;  ///< robot-reachable specs added to the training set
+  std::size_t random_poses =
+      0;  ///< random human poses (converters::random_poses) added to training
   /// Scales the joint ranges of those poses (1 = the full human range; smaller gathers them
   /// nearer the everyday poses that motion corpora are made of).
   double random_pose_scale = 1.0;
@@ -58,6 +60,9 @@ struct TrainOptions {
   /// (distillation: e.g. a wide network teaching a narrow, fast one).
   std::string teacher_model;
   double rotation_smoothing_deg = 1;  ///< the loss's pseudo-Huber delta (see npr.hpp)
+  /// The self-collision penalty of the IK (collision.hpp) in the loss, so that the network's
+  /// angles are free of contact without refinement (weight 0 = off, the seed).
+  CollisionPenalty collision;
   NprWeights weights;
   std::uint64_t seed = 1;
   int threads = 0;                  ///< 0 = all cores
@@ -73,6 +78,7 @@ struct EpochLog {
   double train_loss = 0;  ///< mean minimised objective over the epoch's batches
   double val_loss = -1;   ///< the seed's NPR loss on the validation frames (-1: not checked)
   double val_position = -1, val_rotation_deg = -1;  ///< mean per-limb errors on validation
+  double val_contact = -1;  ///< fraction of validation frames with a pair in contact
   double lr = 0;
   double seconds = 0;  ///< since the start
 };
@@ -83,7 +89,8 @@ struct TrainReport {
   double best_val_loss = -1;
   std::string stop_reason;
   std::size_t train_frames = 0, val_frames = 0;
-  /// @brief CSV text: epoch,train_loss,val_loss,val_position,val_rotation_deg,lr,seconds.
+  /// @brief CSV text: epoch,train_loss,val_loss,val_position,val_rotation_deg,lr,seconds,
+  /// val_contact.
   std::string csv() const;
 };
 
@@ -101,7 +108,8 @@ std::vector<float> robot_reachable_specs(const RobotModel& model, std::size_t n,
 
 /// @brief The seed's NPR loss of a network on specs (frames x 28), mean over frames, and the mean
 /// per-limb errors. Used for validation and by `h3d map --method net` reports.
+/// @param contact_fraction optional: the fraction of frames in self-collision (collision.hpp).
 NprReport evaluate_net(const AngleNet& net, const RobotModel& model, const float* specs,
-                       std::size_t frames, int threads = 0);
+                       std::size_t frames, int threads = 0, double* contact_fraction = nullptr);
 
 }  // namespace h3d::mapper

@@ -23,6 +23,16 @@ ClipMapper::ClipMapper(const RobotModel& model, const MappingSetup& setup)
       ik.smooth_weight = 0;
       solver_ = std::make_unique<IkSolver>(model_, ik);
     }
+    if (setup_.ik.collision.weight > 0) {
+      collision_ = std::make_unique<SelfCollision>(model_, setup_.ik.collision_exclude_m);
+      pair_d_.resize(collision_->pairs().size());
+      if (setup_.guard_iterations > 0 && !solver_) {
+        IkOptions ik = setup_.ik;
+        ik.max_iterations = setup_.guard_iterations;
+        ik.smooth_weight = 0;
+        guard_ = std::make_unique<IkSolver>(model_, ik);
+      }
+    }
   } else {
     solver_ = std::make_unique<IkSolver>(model_, setup_.ik);
   }
@@ -39,48 +49,62 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
   specf_.assign(spec, spec + T * 28);
   qf_.resize(T * dof);
   predictor_->predict(specf_.data(), T, qf_.data());
-  summary = IkClipSummary{};
   summary.frames.resize(T);
+  summary.guarded_frames = 0;
   const std::array<double, 4> lengths = limb_lengths(model_);
-  NprMean mean;
   double pred[28];
   for (std::size_t t = 0; t < T; ++t) {
     for (std::size_t i = 0; i < dof; ++i) {  // float32 sigmoid outputs: a few ulps outside
       const Eigen::Index k = static_cast<Eigen::Index>(i);
-      q[t * dof + i] = std::clamp(static_cast<double>(qf_[t * dof + i]), model_.lower()[k],
-                                  model_.upper()[k]);
+      q[t * dof + i] =
+          std::clamp(static_cast<double>(qf_[t * dof + i]), model_.lower()[k], model_.upper()[k]);
     }
     IkFrameSummary& f = summary.frames[t];
     if (solver_) {
       solver_->solve(spec + t * 28, q + t * dof, true, nullptr, f);
-      f.converged = true;
       f.message = "network + IK refinement";
-      summary.iterations += f.iterations;
     } else {
       robot_spec(model_, q + t * dof, fk_, pred);
-      f.converged = true;
+      f = IkFrameSummary{};
       f.npr = npr_report(pred, spec + t * 28, lengths);
       f.cost = f.npr.total;
       f.message = "network";
+      if (collision_) {
+        collision_->distances(fk_, pair_d_.data());
+        f.min_distance = *std::min_element(pair_d_.begin(), pair_d_.end());
+        if (f.min_distance < 0 && guard_) {
+          guard_->solve(spec + t * 28, q + t * dof, true, nullptr, f);
+          f.message = "network + collision guard";
+          ++summary.guarded_frames;
+        }
+      }
     }
-    mean.add(f.npr);
+    f.converged = true;
   }
-  summary.mean = mean.mean();
+  const std::size_t guarded = summary.guarded_frames;
+  summary.finish();
+  summary.guarded_frames = guarded;
   summary.converged = T;
 }
 
 std::string ClipMapper::summary_json(const IkClipSummary& summary,
                                      const std::string& spec_mode) const {
-  if (!setup_.use_net) return summary.to_json(setup_.ik);
-  auto js = nlohmann::ordered_json::parse(summary.to_json(setup_.ik));
-  js["method"] = "net";
-  js["model"] = setup_.net->info().source;
-  js["spec_mode"] = spec_mode;
-  js["refine_iterations"] = setup_.refine_iterations;
-  js.erase("algorithm");
-  js.erase("derivatives");
-  if (setup_.refine_iterations == 0) js.erase("iterations");
-  return js.dump(1) + "\n";
+  IkClipSummary::JsonOptions jo;
+  jo.per_frame = setup_.per_frame_json;
+  if (setup_.use_net) {
+    nlohmann::ordered_json h;
+    h["method"] = "net";
+    h["model"] = setup_.net->info().source;
+    h["spec_mode"] = spec_mode;
+    h["refine_iterations"] = setup_.refine_iterations;
+    h["guard_iterations"] = collision_ && !solver_ ? setup_.guard_iterations : 0;
+    std::string m = h.dump();  // {"method": ...}: its members without the braces
+    jo.method_members = m.substr(1, m.size() - 2);
+    jo.iterations = setup_.refine_iterations > 0 || summary.guarded_frames > 0;
+  } else {
+    jo.spec_mode = spec_mode;
+  }
+  return summary.to_json(setup_.ik, jo);
 }
 
 float angle_within(double v, double lo, double hi) {

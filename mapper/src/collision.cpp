@@ -202,6 +202,10 @@ double SelfCollision::pair_penalty(double d, const CollisionPenalty& p, double* 
     return 0;
   }
   const double x = (p.margin_m - d) / p.margin_m;
+  if (x > 1) {  // in contact: linear, with the slope it has at contact
+    if (slope) *slope = -2 * p.weight / p.margin_m;
+    return p.weight * (2 * x - 1);
+  }
   if (slope) *slope = -2 * p.weight * x / p.margin_m;
   return p.weight * x * x;
 }

@@ -334,14 +334,15 @@ void IkProblem::collision_terms(int g, double* cost, double* grad, double* r, do
     double slope = 0;
     const double e = SelfCollision::pair_penalty(d, pen, &slope);
     if (cost) *cost += e;
-    // Residual form: r = sqrt(w) (m - d) / m, so r^2 is the penalty; dr/dd = -sqrt(w) / m.
-    if (r) r[i] = collision_sqrt_ * (pen.margin_m - d) / pen.margin_m;
+    // Residual form: r = sqrt(penalty); dr/dd = slope / (2 r).
+    const double ri = std::sqrt(e);
+    if (r) r[i] = ri;
     if (!grad && !Jrow) continue;
     const Eigen::Vector3d diff = pa - pb;
     const double len = diff.norm();
     if (!(len > 1e-12)) continue;  // axes crossing: no direction to push along
     const Eigen::Vector3d nrm = diff / len;
-    const double dr_dd = -collision_sqrt_ / pen.margin_m;
+    const double dr_dd = ri > 0 ? slope / (2 * ri) : -collision_sqrt_ / pen.margin_m;
     auto add = [&](int link, const Eigen::Vector3d& point, double sign) {
       for (const auto& c : collision_->chain(link)) {
         const int k = col[static_cast<std::size_t>(c.dof)];
@@ -729,9 +730,7 @@ void IkSolver::solve_clip(const double* targets, std::size_t frames, double* q_o
   const auto t0 = std::chrono::steady_clock::now();
   const std::size_t n = impl_->model.dof();
   summary.frames.resize(frames);
-  summary.converged = 0;
-  summary.iterations = 0;
-  NprMean mean;
+  summary.guarded_frames = 0;
   const bool smooth = impl_->opt.smooth_weight > 0;
   for (std::size_t t = 0; t < frames; ++t) {
     double* q = q_out + t * n;
@@ -742,13 +741,25 @@ void IkSolver::solve_clip(const double* targets, std::size_t frames, double* q_o
     } catch (const Error& e) {
       throw Error("frame " + std::to_string(t) + ": " + e.what());
     }
-    const IkFrameSummary& f = summary.frames[t];
-    summary.converged += f.converged ? 1 : 0;
-    summary.iterations += f.iterations;
-    mean.add(f.npr);
   }
-  summary.mean = mean.mean();
+  summary.finish();
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+void IkClipSummary::finish() {
+  NprMean m;
+  converged = 0;
+  iterations = 0;
+  contact_frames = 0;
+  min_distance = std::numeric_limits<double>::infinity();
+  for (const IkFrameSummary& f : frames) {
+    converged += f.converged ? 1 : 0;
+    iterations += f.iterations;
+    m.add(f.npr);
+    contact_frames += f.min_distance < 0 ? 1 : 0;
+    min_distance = std::min(min_distance, f.min_distance);
+  }
+  mean = m.mean();
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -798,17 +809,27 @@ void report(std::string& o, const NprReport& r) {
 }
 }  // namespace
 
-std::string IkClipSummary::to_json(const IkOptions& opt) const {
+std::string IkClipSummary::to_json(const IkOptions& opt, const JsonOptions& jo) const {
+  const bool per_frame = jo.per_frame;
+  const std::string& method_members = jo.method_members;
   std::string o;
-  o.reserve(256 + frames.size() * 200);
-  o += "{\n  \"method\": ";
-  str(o, ik_method_name(opt.method));
-  o += ",\n  \"algorithm\": ";
-  str(o, opt.algorithm.empty()
-             ? (opt.method == IkMethod::kCeres ? "LEVENBERG_MARQUARDT" : "LD_LBFGS")
-             : opt.algorithm);
-  o += ",\n  \"derivatives\": ";
-  str(o, opt.derivatives == IkDerivatives::kAutoDiff ? "autodiff" : "analytic");
+  o.reserve(512 + (per_frame ? frames.size() * 200 : 0));
+  if (method_members.empty()) {
+    o += "{\n  \"method\": ";
+    str(o, ik_method_name(opt.method));
+    o += ",\n  \"algorithm\": ";
+    str(o, opt.algorithm.empty()
+               ? (opt.method == IkMethod::kCeres ? "LEVENBERG_MARQUARDT" : "LD_LBFGS")
+               : opt.algorithm);
+    o += ",\n  \"derivatives\": ";
+    str(o, opt.derivatives == IkDerivatives::kAutoDiff ? "autodiff" : "analytic");
+  } else {
+    o += "{\n  " + method_members;
+  }
+  if (!jo.spec_mode.empty()) {
+    o += ",\n  \"spec_mode\": ";
+    str(o, jo.spec_mode);
+  }
   o += ",\n  \"weights\": {\"trans\": ";
   num(o, opt.weights.trans);
   o += ", \"quat\": ";
@@ -821,11 +842,33 @@ std::string IkClipSummary::to_json(const IkOptions& opt) const {
   o += std::to_string(frames.size());
   o += ",\n  \"converged\": ";
   o += std::to_string(converged);
-  o += ",\n  \"iterations\": ";
-  o += std::to_string(iterations);
+  if (jo.iterations) {
+    o += ",\n  \"iterations\": ";
+    o += std::to_string(iterations);
+  }
   o += ",\n  \"mean\": ";
   report(o, mean);
+  o += ",\n  \"not_converged\": [";
+  bool first = true;
+  for (std::size_t t = 0; t < frames.size(); ++t) {
+    if (frames[t].converged) continue;
+    o += first ? "" : ", ";
+    o += std::to_string(t);
+    first = false;
+  }
+  o += "],\n  \"self_collision\": {\"weight\": ";
+  num(o, opt.collision.weight);
+  o += ", \"margin_m\": ";
+  num(o, opt.collision.margin_m);
+  o += ", \"frames_in_contact\": " + std::to_string(contact_frames);
+  o += ", \"min_distance_m\": ";
+  num(o, min_distance);
+  o += ", \"guarded_frames\": " + std::to_string(guarded_frames) + "}";
   o += ",\n  \"limbs\": [\"left_arm\", \"right_arm\", \"left_leg\", \"right_leg\"]";
+  if (!per_frame) {
+    o += "\n}\n";
+    return o;
+  }
   o += ",\n  \"per_frame\": [";
   for (std::size_t t = 0; t < frames.size(); ++t) {
     const IkFrameSummary& f = frames[t];
@@ -848,7 +891,9 @@ std::string IkClipSummary::to_json(const IkOptions& opt) const {
       if (k) o += ", ";
       num(o, f.npr.limbs[k].rotation_deg);
     }
-    o += "], \"message\": ";
+    o += "], \"min_distance_m\": ";
+    num(o, f.min_distance);
+    o += ", \"message\": ";
     str(o, f.message);
     o += "}";
   }

@@ -4,11 +4,12 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <memory>
 #include <numeric>
 
+#include "converters/synth.hpp"
 #include "formats/batch.hpp"
 #include "formats/error.hpp"
-#include "converters/synth.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/limb_spec.hpp"
 #include "mapper/src/ik_problem.hpp"
@@ -37,15 +38,18 @@ bool TrainOptions::IsValid(std::string* why) const {
     return no("random_pose_tilt_deg must be in [0, 180]");
   if (schedule != "plateau" && schedule != "cosine")
     return no("schedule must be plateau or cosine");
+  if (!collision.IsValid(why)) return false;
   return weights.IsValid(why);
 }
 
 std::string TrainReport::csv() const {
-  std::string out = "epoch,train_loss,val_loss,val_position,val_rotation_deg,lr,seconds\n";
+  std::string out =
+      "epoch,train_loss,val_loss,val_position,val_rotation_deg,lr,seconds,val_contact\n";
   char line[256];
   for (const EpochLog& e : log) {
-    std::snprintf(line, sizeof line, "%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.3f\n", e.epoch, e.train_loss,
-                  e.val_loss, e.val_position, e.val_rotation_deg, e.lr, e.seconds);
+    std::snprintf(line, sizeof line, "%d,%.9g,%.9g,%.9g,%.9g,%.9g,%.3f,%.6g\n", e.epoch,
+                  e.train_loss, e.val_loss, e.val_position, e.val_rotation_deg, e.lr, e.seconds,
+                  e.val_contact);
     out += line;
   }
   return out;
@@ -72,10 +76,13 @@ std::vector<float> robot_reachable_specs(const RobotModel& model, std::size_t n,
 }
 
 NprReport evaluate_net(const AngleNet& net, const RobotModel& model, const float* specs,
-                       std::size_t frames, int threads) {
+                       std::size_t frames, int threads, double* contact_fraction) {
   const int nt =
       std::max(1, std::min<int>(batch::thread_count(threads), static_cast<int>(frames / 256 + 1)));
   std::vector<NprMean> means(static_cast<std::size_t>(nt));
+  std::unique_ptr<SelfCollision> sc;
+  if (contact_fraction) sc = std::make_unique<SelfCollision>(model);
+  std::vector<std::size_t> contacts(static_cast<std::size_t>(nt), 0);
   const std::array<double, 4> lengths = limb_lengths(model);
   const std::size_t chunk =
       (frames + static_cast<std::size_t>(nt) - 1) / static_cast<std::size_t>(nt);
@@ -86,15 +93,24 @@ NprReport evaluate_net(const AngleNet& net, const RobotModel& model, const float
     std::vector<float> q((b - a) * model.dof());
     pred.predict(specs + a * 28, b - a, q.data());
     FkData<double> fk;
-    std::vector<double> qd(model.dof());
+    std::vector<double> qd(model.dof()), d(sc ? sc->pairs().size() : 0);
     double p[28], t[28];
     for (std::size_t i = a; i < b; ++i) {
       for (std::size_t j = 0; j < model.dof(); ++j) qd[j] = q[(i - a) * model.dof() + j];
       robot_spec(model, qd.data(), fk, p);
       for (int k = 0; k < 28; ++k) t[k] = specs[i * 28 + static_cast<std::size_t>(k)];
       means[c].add(npr_report(p, t, lengths));
+      if (sc) {
+        sc->distances(fk, d.data());
+        contacts[c] += std::any_of(d.begin(), d.end(), [](double v) { return v < 0; });
+      }
     }
   });
+  if (contact_fraction)
+    *contact_fraction = frames ? static_cast<double>(std::accumulate(
+                                     contacts.begin(), contacts.end(), std::size_t{0})) /
+                                     static_cast<double>(frames)
+                               : 0.0;
   NprMean all;
   NprReport sum{};
   std::size_t n = 0;
@@ -164,10 +180,9 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
       n_val ? val.data() : train.data();  // without held-out clips, check on training
   const std::size_t n_check = n_val ? n_val : std::min<std::size_t>(n_train, 4096);
 
-  AngleNet net = opt.arch == "limbs"
-                     ? AngleNet(opt.net, opt.limbs, LimbLayout::from_model(model), model.lower(),
-                                model.upper())
-                     : AngleNet(opt.net, model.lower(), model.upper());
+  AngleNet net = opt.arch == "limbs" ? AngleNet(opt.net, opt.limbs, LimbLayout::from_model(model),
+                                                model.lower(), model.upper())
+                                     : AngleNet(opt.net, model.lower(), model.upper());
   net.set_output(opt.output);
   net.info().spec_mode = opt.spec_mode;
   net.info().hand_offset = opt.hand_offset;
@@ -180,6 +195,7 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
   IkOptions ik;
   ik.weights = opt.weights;
   ik.rotation_smoothing_deg = opt.rotation_smoothing_deg;
+  ik.collision = opt.collision;
   const int threads = batch::thread_count(opt.threads);
   std::vector<std::unique_ptr<detail::IkProblem>> problems;
   for (int t = 0; t < threads; ++t)
@@ -200,7 +216,8 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
     teacher.resize(n_train * model.dof());
     IkOptions tik = ik;
     tik.warm_start = false;
-    const std::size_t per_t = (n_train + static_cast<std::size_t>(threads) - 1) / static_cast<std::size_t>(threads);
+    const std::size_t per_t =
+        (n_train + static_cast<std::size_t>(threads) - 1) / static_cast<std::size_t>(threads);
     batch::parallel_for(static_cast<std::size_t>(threads), threads, [&](std::size_t c, int) {
       IkSolver solver(model, tik);
       double target[28];
@@ -228,7 +245,8 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
     const double lambda =
         teacher.empty() || epoch > opt.teacher_epochs
             ? 0.0
-            : opt.teacher_weight * (1.0 - static_cast<double>(epoch - 1) / static_cast<double>(opt.teacher_epochs));
+            : opt.teacher_weight *
+                  (1.0 - static_cast<double>(epoch - 1) / static_cast<double>(opt.teacher_epochs));
     for (std::size_t b0 = 0; b0 + 1 < n_train; b0 += B) {
       const std::size_t nb = std::min(B, n_train - b0);
       if (nb < 2) break;  // a last batch of one sample cannot use batch statistics
@@ -287,7 +305,7 @@ AngleNet train_angle_net(const LimbDataset& data, const RobotModel& model, const
     e.lr = lr;
     const bool last = epoch == opt.max_epochs;
     if (epoch % opt.check_every == 0 || last || epoch == 1) {
-      const NprReport r = evaluate_net(net, model, val_specs, n_check, threads);
+      const NprReport r = evaluate_net(net, model, val_specs, n_check, threads, &e.val_contact);
       e.val_loss = r.total;
       e.val_position =
           (r.limbs[0].position + r.limbs[1].position + r.limbs[2].position + r.limbs[3].position) /

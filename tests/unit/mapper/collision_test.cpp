@@ -85,13 +85,24 @@ TEST(Collision, PenaltyIsZeroBeyondTheMarginAndSmoothAtIt) {
   // C1 at the margin: value and slope go to 0.
   EXPECT_LT(SelfCollision::pair_penalty(0.005 - 1e-9, p, &slope), 1e-9);
   EXPECT_LT(std::abs(slope), 1e-3);
-  // Slope against a central difference.
-  const double h = 1e-8, d = -0.003;
-  SelfCollision::pair_penalty(d, p, &slope);
-  const double fd = (SelfCollision::pair_penalty(d + h, p, nullptr) -
-                     SelfCollision::pair_penalty(d - h, p, nullptr)) /
-                    (2 * h);
-  EXPECT_NEAR(slope, fd, 1e-5 * std::abs(fd));
+  // Slope against a central difference, within the margin and in contact, and C1 at contact.
+  const double h = 1e-8;
+  for (const double d : {0.003, -0.003, -0.05}) {
+    SelfCollision::pair_penalty(d, p, &slope);
+    const double fd = (SelfCollision::pair_penalty(d + h, p, nullptr) -
+                       SelfCollision::pair_penalty(d - h, p, nullptr)) /
+                      (2 * h);
+    EXPECT_NEAR(slope, fd, 1e-5 * std::abs(fd)) << d;
+  }
+  double s_in = 0, s_out = 0;
+  SelfCollision::pair_penalty(-1e-9, p, &s_in);
+  SelfCollision::pair_penalty(1e-9, p, &s_out);
+  EXPECT_NEAR(s_in, s_out, 1e-3);
+  // Linear in contact: the same push 5 cm deep as at 1 cm.
+  double s_deep = 0;
+  SelfCollision::pair_penalty(-0.05, p, &s_deep);
+  SelfCollision::pair_penalty(-0.01, p, &slope);
+  EXPECT_EQ(s_deep, slope);
   std::string why;
   EXPECT_TRUE(p.IsValid(&why));
   p.margin_m = 0;

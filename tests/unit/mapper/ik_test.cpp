@@ -514,7 +514,17 @@ TEST(IkMapCommand, SpecsJointsAndBadFiles) {
   std::ifstream js(dir / "out" / "robot.npy.ik.json");
   std::stringstream ss;
   ss << js.rdbuf();
-  EXPECT_NE(ss.str().find("\"per_frame\""), std::string::npos);
+  EXPECT_EQ(ss.str().find("\"per_frame\""), std::string::npos) << "per-frame records on request";
+  EXPECT_NE(ss.str().find("\"self_collision\""), std::string::npos);
+  EXPECT_EQ(test::run(h3d_program() + " map -q --per-frame " + (dir / "in" / "robot.npy").string() +
+                          " -o " + (dir / "pf").string(),
+                      &out),
+            0)
+      << out;
+  std::ifstream js2(dir / "pf" / "robot.npy.ik.json");
+  std::stringstream ss2;
+  ss2 << js2.rdbuf();
+  EXPECT_NE(ss2.str().find("\"per_frame\""), std::string::npos);
   EXPECT_FALSE(fs::exists(dir / "out" / "bad.npy"));
 
   // joints through the human spec, both methods and modes
