@@ -41,6 +41,7 @@ find_package(CLI11 2.1 REQUIRED)
 # The project's own headers are included as "formats/npy.hpp", "converters/features.hpp", ...
 set(H3D_ROOT ${CMAKE_CURRENT_SOURCE_DIR})
 set(H3D_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
+include(cmake/h3d_module.cmake)
 
 add_subdirectory(formats)
 add_subdirectory(converters)

@@ -9,7 +9,10 @@ set(H3D_TEST_ENV
     "H3D_BIN=$<TARGET_FILE:h3d>"
     "H3D_DATA=${H3D_DATA_DIR}"
     "H3D_SOURCE_DIR=${H3D_ROOT}"
-    "H3D_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp")
+    "H3D_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp"
+    "H3D_BUILD_DIR=${CMAKE_BINARY_DIR}"
+    "H3D_MODULE_DIR=${H3D_MODULE_DIR}"
+    "H3D_CMAKE=${CMAKE_COMMAND}")
 find_program(H3D_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 
 add_library(h3d_test_support STATIC support/test_support.cpp)
@@ -54,6 +57,27 @@ add_executable(h3d_npy_tool support/npy_tool.cpp)
 target_link_libraries(h3d_npy_tool PRIVATE h3d::formats h3d_warnings)
 
 h3d_gtest(h3d_formats_tests unit/formats h3d::formats)
+# plugin_test.cpp's modules: tests/support/test_module.cpp built several ways (not installed).
+set(H3D_TEST_MODULE_DIR ${CMAKE_CURRENT_BINARY_DIR}/modules)
+function(h3d_test_module file name stamp)
+  set(t h3d_test_module_${file})
+  add_library(${t} MODULE support/test_module.cpp)
+  set_target_properties(${t} PROPERTIES OUTPUT_NAME h3d_${file} PREFIX lib
+    LIBRARY_OUTPUT_DIRECTORY ${H3D_TEST_MODULE_DIR} CXX_VISIBILITY_PRESET hidden)
+  target_include_directories(${t} PRIVATE ${H3D_ROOT})
+  target_compile_definitions(${t} PRIVATE H3D_TEST_MODULE_NAME="${name}"
+                                          H3D_TEST_MODULE_STAMP="${stamp}" ${ARGN})
+  add_dependencies(h3d_formats_tests ${t})
+endfunction()
+h3d_test_module(test_good test_good test-stamp-1)
+h3d_test_module(test_good2 test_good2 test-stamp-1)
+h3d_test_module(test_stale test_stale old-stamp)
+h3d_test_module(test_renamed test_other test-stamp-1)
+h3d_test_module(test_noentry test_noentry test-stamp-1 H3D_TEST_MODULE_NO_ENTRY)
+find_package(ZLIB REQUIRED)
+target_link_libraries(h3d_formats_tests PRIVATE ZLIB::ZLIB ${CMAKE_DL_LIBS})
+target_compile_definitions(h3d_formats_tests PRIVATE H3D_TEST_MODULE_DIR="${H3D_TEST_MODULE_DIR}"
+                                                     H3D_BUILD_MODULE_DIR="${H3D_MODULE_DIR}")
 h3d_gtest(h3d_converters_tests unit/converters h3d::converters)
 h3d_gtest(h3d_conformance_tests conformance h3d::converters)
 if(TARGET h3d_mapper)

@@ -1,6 +1,7 @@
 // Test tool: `h3d_npy_tool IN OUT TYPE` reads IN with h3d's reader (converting to TYPE) and writes
 // OUT with h3d's writer; `h3d_npy_tool --header IN` prints the parsed header. Exit 1 with the error
-// message on bad input. Used by the numpy interop tests.
+// message on bad input; `h3d_npy_tool --png IN OUT` writes a uint8 (H,W,3) array as a PNG
+// (png::encode_rgb). Used by the numpy and PNG interop tests.
 
 #include <cstdint>
 #include <cstdio>
@@ -10,6 +11,8 @@
 #include "formats/error.hpp"
 #include "formats/npy.hpp"
 #include "formats/npz.hpp"
+#include "formats/png.hpp"
+#include "formats/files.hpp"
 
 namespace {
 template <class T>
@@ -25,6 +28,15 @@ int main(int argc, char** argv) {
       const h3d::npy::Header h = h3d::npy::load_header(argv[2]);
       std::printf("%d.%d %s %s %s\n", h.major, h.minor, h.dtype.str().c_str(),
                   h.fortran_order ? "F" : "C", h3d::npy::shape_str(h.shape).c_str());
+      return 0;
+    }
+    if (argc == 4 && std::strcmp(argv[1], "--png") == 0) {
+      const h3d::npy::Array<std::uint8_t> a = h3d::npy::load<std::uint8_t>(argv[2]);
+      if (a.shape.size() != 3 || a.shape[2] != 3)
+        throw h3d::Error(argv[2], "expected a (H,W,3) array, got " + h3d::npy::shape_str(a.shape));
+      h3d::files::write_atomic(argv[3], h3d::png::encode_rgb(a.data.data(),
+                                                             static_cast<int>(a.shape[1]),
+                                                             static_cast<int>(a.shape[0])));
       return 0;
     }
     if (argc == 4 && std::strcmp(argv[1], "--npz") == 0) {  // every entry as float64 (int64 for ints)
