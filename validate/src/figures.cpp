@@ -3,28 +3,22 @@
 #include <cstdio>
 #include <set>
 
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
-
 #include "converters/skeleton.hpp"
 #include "formats/error.hpp"
 #include "mapper/kinematics.hpp"
 #include "validate/plot.hpp"
 #include "validate/report_figures.hpp"
+#include "validate/src/canvas.hpp"
 
 namespace h3d::validate {
 namespace {
 
-constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
-const cv::Scalar kInk(40, 40, 40);
-const char* const kLimbLabels[4] = {"left arm", "right arm", "left leg", "right leg"};
+using draw::Canvas;
+using draw::Point;
+using draw::Rgb;
 
-std::string png(const cv::Mat& img) {
-  std::vector<uchar> b;
-  if (!cv::imencode(".png", img, b)) throw Error("a figure could not be encoded as PNG");
-  return std::string(b.begin(), b.end());
-}
+const Rgb kInk{40, 40, 40};
+const char* const kLimbLabels[4] = {"left arm", "right arm", "left leg", "right leg"};
 
 std::string fmt(const char* f, double v) {
   char b[48];
@@ -49,7 +43,7 @@ double nice_step(double range, int target) {
 
 // --- Heatmap ---------------------------------------------------------------------------------
 
-void heat_panel(cv::Mat& img, int x0, int y0, int pw, int row_h, const std::string& title,
+void heat_panel(Canvas& img, int x0, int y0, int pw, int row_h, const std::string& title,
                 const std::vector<std::array<double, 4>>& v, const char* unit, std::size_t worst) {
   const std::size_t T = v.size();
   double vmax = 0;
@@ -57,7 +51,7 @@ void heat_panel(cv::Mat& img, int x0, int y0, int pw, int row_h, const std::stri
     for (double e : r)
       if (std::isfinite(e)) vmax = std::max(vmax, e);
   if (!(vmax > 0)) vmax = 1;
-  cv::Mat gray(4 * row_h, pw, CV_8UC1);
+  std::vector<std::uint8_t> grey(static_cast<std::size_t>(4 * row_h * pw));
   for (int x = 0; x < pw; ++x) {
     const std::size_t t =
         std::min(T - 1, static_cast<std::size_t>(x) * T / static_cast<std::size_t>(pw));
@@ -66,45 +60,39 @@ void heat_panel(cv::Mat& img, int x0, int y0, int pw, int row_h, const std::stri
       const int g = std::isfinite(e)
                         ? static_cast<int>(std::lround(255 * std::clamp(e / vmax, 0.0, 1.0)))
                         : 0;
-      for (int y = 0; y < row_h; ++y) gray.at<uchar>(k * row_h + y, x) = static_cast<uchar>(g);
+      for (int y = 0; y < row_h; ++y)
+        grey[static_cast<std::size_t>((k * row_h + y) * pw + x)] = static_cast<std::uint8_t>(g);
     }
   }
-  cv::Mat col;
-  cv::applyColorMap(gray, col, cv::COLORMAP_VIRIDIS);
-  col.copyTo(img(cv::Rect(x0, y0, pw, 4 * row_h)));
-  cv::putText(img, title, cv::Point(x0, y0 - 10), kFont, 0.55, kInk, 1, cv::LINE_AA);
+  img.paste(*draw::viridis(grey.data(), pw, 4 * row_h), Point(x0, y0));
+  img.text(title, Point(x0, y0 - 10), 0.55, kInk, 1, true);
   for (int k = 0; k < 4; ++k)
-    cv::putText(img, kLimbLabels[k], cv::Point(8, y0 + k * row_h + row_h / 2 + 5), kFont, 0.45,
-                kInk, 1, cv::LINE_AA);
-  cv::rectangle(img, cv::Rect(x0, y0, pw, 4 * row_h), kInk, 1);
+    img.text(kLimbLabels[k], Point(8, y0 + k * row_h + row_h / 2 + 5), 0.45, kInk, 1, true);
+  img.rectangle(Point(x0, y0), Point(x0 + pw - 1, y0 + 4 * row_h - 1), kInk, 1);
   // Frame ticks.
   const double step = nice_step(static_cast<double>(T), 10);
   for (double f = 0; f < static_cast<double>(T); f += step) {
     const int x = x0 + static_cast<int>(std::lround(f * pw / static_cast<double>(T)));
-    cv::line(img, cv::Point(x, y0 + 4 * row_h), cv::Point(x, y0 + 4 * row_h + 5), kInk, 1);
-    cv::putText(img, fmt("%.0f", f), cv::Point(x - 8, y0 + 4 * row_h + 18), kFont, 0.38, kInk, 1,
-                cv::LINE_AA);
+    img.line(Point(x, y0 + 4 * row_h), Point(x, y0 + 4 * row_h + 5), kInk, 1, false);
+    img.text(fmt("%.0f", f), Point(x - 8, y0 + 4 * row_h + 18), 0.38, kInk, 1, true);
   }
   // The worst frame.
   const int wx = x0 + static_cast<int>(std::lround((static_cast<double>(worst) + 0.5) * pw /
                                                    static_cast<double>(T)));
-  std::vector<cv::Point> tri{{wx, y0 - 2}, {wx - 5, y0 - 9}, {wx + 5, y0 - 9}};
-  cv::fillConvexPoly(img, tri, cv::Scalar(40, 40, 220), cv::LINE_AA);
+  img.fill_convex({{wx, y0 - 2}, {wx - 5, y0 - 9}, {wx + 5, y0 - 9}}, Rgb{220, 40, 40}, true);
   // Colour bar.
   const int bx = x0 + pw + 20, bw = 16, bh = 4 * row_h;
-  cv::Mat ramp(bh, 1, CV_8UC1);
+  std::vector<std::uint8_t> ramp(static_cast<std::size_t>(bh));
   for (int y = 0; y < bh; ++y)
-    ramp.at<uchar>(y, 0) = static_cast<uchar>(255 - y * 255 / std::max(1, bh - 1));
-  cv::Mat rc;
-  cv::applyColorMap(ramp, rc, cv::COLORMAP_VIRIDIS);
-  cv::resize(rc, rc, cv::Size(bw, bh), 0, 0, cv::INTER_NEAREST);
-  rc.copyTo(img(cv::Rect(bx, y0, bw, bh)));
-  cv::rectangle(img, cv::Rect(bx, y0, bw, bh), kInk, 1);
+    ramp[static_cast<std::size_t>(y)] =
+        static_cast<std::uint8_t>(255 - y * 255 / std::max(1, bh - 1));
+  img.paste(*draw::viridis(ramp.data(), 1, bh)->resized(bw, bh, draw::Interp::kNearest),
+            Point(bx, y0));
+  img.rectangle(Point(bx, y0), Point(bx + bw - 1, y0 + bh - 1), kInk, 1);
   for (int i = 0; i <= 2; ++i) {
     const double val = vmax * (2 - i) / 2.0;
-    cv::putText(img,
-                fmt(vmax < 10 ? "%.3g" : "%.1f", val) + (i == 0 ? std::string(" ") + unit : ""),
-                cv::Point(bx + bw + 5, y0 + i * bh / 2 + 5), kFont, 0.38, kInk, 1, cv::LINE_AA);
+    img.text(fmt(vmax < 10 ? "%.3g" : "%.1f", val) + (i == 0 ? std::string(" ") + unit : ""),
+             Point(bx + bw + 5, y0 + i * bh / 2 + 5), 0.38, kInk, 1, true);
   }
 }
 
@@ -114,18 +102,18 @@ constexpr int kPanelW = 230, kPanelH = 280, kLabelW = 150;
 
 struct View {
   double cx, cy, scale;  // world point (cx, cy) at the panel centre; px per metre
-  cv::Point at(int ox, int oy, double u, double v) const {
+  Point at(int ox, int oy, double u, double v) const {
     return {ox + kPanelW / 2 + static_cast<int>(std::lround((u - cx) * scale)),
             oy + kPanelH / 2 - static_cast<int>(std::lround((v - cy) * scale))};
   }
 };
 
-cv::Scalar side_colour(const std::string& name, bool light) {
+Rgb side_colour(const std::string& name, bool light) {
   const bool left = !name.empty() && (name[0] == 'L' || name[0] == 'l');
   const bool right = !name.empty() && (name[0] == 'R' || name[0] == 'r');
-  if (left) return light ? cv::Scalar(235, 205, 170) : cv::Scalar(180, 100, 30);
-  if (right) return light ? cv::Scalar(175, 180, 240) : cv::Scalar(40, 40, 200);
-  return light ? cv::Scalar(210, 210, 210) : cv::Scalar(60, 60, 60);
+  if (left) return light ? Rgb{170, 205, 235} : Rgb{30, 100, 180};
+  if (right) return light ? Rgb{240, 180, 175} : Rgb{200, 40, 40};
+  return light ? Rgb{210, 210, 210} : Rgb{60, 60, 60};
 }
 
 // The human joints of frame t turned about the vertical to face the viewer, root at the origin
@@ -174,7 +162,7 @@ struct StickContext {
   }
 };
 
-void draw_human(cv::Mat& img, int ox, int oy, const std::vector<Eigen::Vector3d>& J, bool side,
+void draw_human(Canvas& img, int ox, int oy, const std::vector<Eigen::Vector3d>& J, bool side,
                 const View& v) {
   const converters::Skeleton& sk = converters::Skeleton::humanml3d();
   auto P = [&](std::size_t j) {
@@ -184,8 +172,7 @@ void draw_human(cv::Mat& img, int ox, int oy, const std::vector<Eigen::Vector3d>
   double ymin = 1e9;
   for (const auto& p : J) ymin = std::min(ymin, p.y());
   const int fy = v.at(ox, oy, 0, ymin).y + 3;
-  cv::line(img, cv::Point(ox + 10, fy), cv::Point(ox + kPanelW - 10, fy), cv::Scalar(200, 200, 200),
-           1);
+  img.line(Point(ox + 10, fy), Point(ox + kPanelW - 10, fy), Rgb{200, 200, 200}, 1, false);
   // Far side first (side view: the left side is the far one from a viewer on the right).
   std::vector<std::size_t> order;
   for (std::size_t j = 1; j < 22; ++j) order.push_back(j);
@@ -196,16 +183,16 @@ void draw_human(cv::Mat& img, int ox, int oy, const std::vector<Eigen::Vector3d>
   for (std::size_t j : order) {
     const std::size_t p = static_cast<std::size_t>(sk.parents[j]);
     const std::string& n = sk.names[j];
-    const cv::Scalar c = n.rfind("left", 0) == 0    ? cv::Scalar(180, 100, 30)
-                         : n.rfind("right", 0) == 0 ? cv::Scalar(40, 40, 200)
-                                                    : cv::Scalar(60, 60, 60);
-    cv::line(img, P(p), P(j), c, 3, cv::LINE_AA);
+    const Rgb c = n.rfind("left", 0) == 0    ? Rgb{30, 100, 180}
+                  : n.rfind("right", 0) == 0 ? Rgb{200, 40, 40}
+                                             : Rgb{60, 60, 60};
+    img.line(P(p), P(j), c, 3, true);
   }
-  for (std::size_t j = 0; j < 22; ++j) cv::circle(img, P(j), 3, kInk, cv::FILLED, cv::LINE_AA);
-  cv::circle(img, P(15), 9, cv::Scalar(60, 60, 60), 2, cv::LINE_AA);
+  for (std::size_t j = 0; j < 22; ++j) img.circle(P(j), 3, kInk, draw::kFilled, true);
+  img.circle(P(15), 9, Rgb{60, 60, 60}, 2, true);
 }
 
-void draw_robot(cv::Mat& img, int ox, int oy, const StickContext& ctx,
+void draw_robot(Canvas& img, int ox, int oy, const StickContext& ctx,
                 const mapper::FkData<double>& fk, const std::set<int>& hot, bool side) {
   const mapper::RobotModel& model = ctx.model;
   const View& v = ctx.robot;
@@ -213,7 +200,7 @@ void draw_robot(cv::Mat& img, int ox, int oy, const StickContext& ctx,
     return side ? v.at(ox, oy, p.x(), p.z()) : v.at(ox, oy, p.y(), p.z());
   };
   // Capsules, shaded, blended over the panel; far side first.
-  cv::Mat over = img.clone();
+  const std::unique_ptr<Canvas> over = img.clone();
   std::vector<std::size_t> caps(ctx.collision.capsules().size());
   for (std::size_t i = 0; i < caps.size(); ++i) caps[i] = i;
   auto depth = [&](std::size_t i) {
@@ -227,15 +214,15 @@ void draw_robot(cv::Mat& img, int ox, int oy, const StickContext& ctx,
   for (std::size_t i : caps) {
     const Capsule& c = ctx.collision.capsules()[i];
     const auto& X = fk.X_BL[static_cast<std::size_t>(c.link)];
-    const cv::Point a = P(X.R * c.a + X.p), b = P(X.R * c.b + X.p);
+    const Point a = P(X.R * c.a + X.p), b = P(X.R * c.b + X.p);
     const int r = std::max(1, static_cast<int>(std::lround(c.radius * v.scale)));
     const std::string& name = model.links()[static_cast<std::size_t>(c.link)].name;
-    const cv::Scalar col = hot.count(c.link) ? cv::Scalar(90, 90, 255) : side_colour(name, true);
-    cv::line(over, a, b, col, 2 * r, cv::LINE_AA);
-    cv::circle(over, a, r, col, cv::FILLED, cv::LINE_AA);
-    cv::circle(over, b, r, col, cv::FILLED, cv::LINE_AA);
+    const Rgb col = hot.count(c.link) ? Rgb{255, 90, 90} : side_colour(name, true);
+    over->line(a, b, col, 2 * r, true);
+    over->circle(a, r, col, draw::kFilled, true);
+    over->circle(b, r, col, draw::kFilled, true);
   }
-  cv::addWeighted(over, 0.7, img, 0.3, 0, img);
+  img.blend(*over, 0.7, 0.3);
   // Links: joint to joint; the base link's children (shoulders, hips, neck) by way of its
   // vertical axis, so that the torso reads as a spine with a shoulder and a hip bar.
   const int base = model.base_link();
@@ -244,36 +231,35 @@ void draw_robot(cv::Mat& img, int ox, int oy, const StickContext& ctx,
     const Eigen::Vector3d a = fk.X_BL[static_cast<std::size_t>(j.parent)].p;
     const Eigen::Vector3d b = fk.X_BL[static_cast<std::size_t>(j.child)].p;
     if ((a - b).norm() < 1e-6) continue;
-    const cv::Scalar col =
-        side_colour(model.links()[static_cast<std::size_t>(j.child)].name, false);
+    const Rgb col = side_colour(model.links()[static_cast<std::size_t>(j.child)].name, false);
     if (j.parent == base) {
       const Eigen::Vector3d knee(a.x(), a.y(), b.z());
-      cv::line(img, P(a), P(knee), side_colour("", false), 2, cv::LINE_AA);
-      cv::line(img, P(knee), P(b), col, 2, cv::LINE_AA);
+      img.line(P(a), P(knee), side_colour("", false), 2, true);
+      img.line(P(knee), P(b), col, 2, true);
     } else {
-      cv::line(img, P(a), P(b), col, 2, cv::LINE_AA);
+      img.line(P(a), P(b), col, 2, true);
     }
   }
   // End points of the limbs (hand point, sole).
   for (std::size_t k = 0; k < model.limb_links().size(); ++k) {
     const auto& X = fk.X_BL[static_cast<std::size_t>(model.limb_links()[k])];
     const Eigen::Vector3d e = X.R * model.map().limbs[k].offset + X.p;
-    cv::line(img, P(X.p), P(e), kInk, 1, cv::LINE_AA);
-    cv::circle(img, P(e), 4, k < 2 ? cv::Scalar(0, 140, 0) : cv::Scalar(0, 100, 160), cv::FILLED,
-               cv::LINE_AA);
+    img.line(P(X.p), P(e), kInk, 1, true);
+    img.circle(P(e), 4, k < 2 ? Rgb{0, 140, 0} : Rgb{160, 100, 0}, draw::kFilled, true);
   }
 }
 
 // One row: label, human front, human side, robot front, robot side.
-cv::Mat stick_row(const StickContext& ctx, std::size_t t, mapper::FkData<double>& fk) {
-  cv::Mat row(kPanelH, kLabelW + 4 * kPanelW, CV_8UC3, cv::Scalar(255, 255, 255));
+std::unique_ptr<Canvas> stick_row(const StickContext& ctx, std::size_t t,
+                                  mapper::FkData<double>& fk) {
+  std::unique_ptr<Canvas> canvas =
+      draw::make_canvas(kLabelW + 4 * kPanelW, kPanelH, {255, 255, 255});
+  Canvas& row = *canvas;
   const ClipMetrics& m = ctx.m;
-  cv::putText(row, "frame " + std::to_string(t), cv::Point(8, 30), kFont, 0.6, kInk, 1,
-              cv::LINE_AA);
-  cv::putText(row, fmt("t = %.2f s", static_cast<double>(t) / ctx.clip.fps), cv::Point(8, 55),
-              kFont, 0.45, kInk, 1, cv::LINE_AA);
-  cv::putText(row, fmt("NPR %.3g", m.npr[t].total), cv::Point(8, 80), kFont, 0.45, kInk, 1,
-              cv::LINE_AA);
+  row.text("frame " + std::to_string(t), Point(8, 30), 0.6, kInk, 1, true);
+  row.text(fmt("t = %.2f s", static_cast<double>(t) / ctx.clip.fps), Point(8, 55), 0.45, kInk, 1,
+           true);
+  row.text(fmt("NPR %.3g", m.npr[t].total), Point(8, 80), 0.45, kInk, 1, true);
   std::set<int> hot;
   if (t < m.contact_pairs.size())
     for (int i : m.contact_pairs[t]) {
@@ -281,13 +267,13 @@ cv::Mat stick_row(const StickContext& ctx, std::size_t t, mapper::FkData<double>
       hot.insert(p.link_a), hot.insert(p.link_b);
     }
   if (!hot.empty())
-    cv::putText(row, std::to_string(m.contacts[t]) + " contact(s)", cv::Point(8, 105), kFont, 0.45,
-                cv::Scalar(30, 30, 200), 1, cv::LINE_AA);
+    row.text(std::to_string(m.contacts[t]) + " contact(s)", Point(8, 105), 0.45, Rgb{200, 30, 30},
+             1, true);
   const char* titles[4] = {"human, front", "human, side", "robot, front", "robot, side"};
   for (int p = 0; p < 4; ++p) {
     const int ox = kLabelW + p * kPanelW;
-    cv::rectangle(row, cv::Rect(ox + 2, 2, kPanelW - 4, kPanelH - 4), cv::Scalar(225, 225, 225), 1);
-    cv::putText(row, titles[p], cv::Point(ox + 8, 18), kFont, 0.42, kInk, 1, cv::LINE_AA);
+    row.rectangle(Point(ox + 2, 2), Point(ox + kPanelW - 3, kPanelH - 3), Rgb{225, 225, 225}, 1);
+    row.text(titles[p], Point(ox + 8, 18), 0.42, kInk, 1, true);
   }
   if (ctx.human) {
     const auto J = facing_joints(ctx.clip, t);
@@ -295,13 +281,13 @@ cv::Mat stick_row(const StickContext& ctx, std::size_t t, mapper::FkData<double>
     draw_human(row, kLabelW + kPanelW, 0, J, true, ctx.human_side);
   } else {
     for (int p = 0; p < 2; ++p)
-      cv::putText(row, "no human joints", cv::Point(kLabelW + p * kPanelW + 50, kPanelH / 2), kFont,
-                  0.45, cv::Scalar(150, 150, 150), 1, cv::LINE_AA);
+      row.text("no human joints", Point(kLabelW + p * kPanelW + 50, kPanelH / 2), 0.45,
+               Rgb{150, 150, 150}, 1, true);
   }
   mapper::forward_kinematics(ctx.model, m.angles.data() + t * m.dof, fk);
   draw_robot(row, kLabelW + 2 * kPanelW, 0, ctx, fk, hot, false);
   draw_robot(row, kLabelW + 3 * kPanelW, 0, ctx, fk, hot, true);
-  return row;
+  return canvas;
 }
 
 // --- GIF -----------------------------------------------------------------------------------
@@ -389,18 +375,13 @@ void put16(std::string& o, int v) {
   o.push_back(static_cast<char>((v >> 8) & 0xff));
 }
 
-RgbImage to_rgb(const cv::Mat& bgr) {
+RgbImage to_rgb(const Canvas& c) {
   RgbImage im;
-  im.width = bgr.cols, im.height = bgr.rows;
-  im.rgb.resize(static_cast<std::size_t>(im.width) * static_cast<std::size_t>(im.height) * 3);
-  for (int y = 0; y < bgr.rows; ++y)
-    for (int x = 0; x < bgr.cols; ++x) {
-      const cv::Vec3b p = bgr.at<cv::Vec3b>(y, x);
-      const std::size_t o = (static_cast<std::size_t>(y) * static_cast<std::size_t>(im.width) +
-                             static_cast<std::size_t>(x)) *
-                            3;
-      im.rgb[o] = p[2], im.rgb[o + 1] = p[1], im.rgb[o + 2] = p[0];
-    }
+  im.width = c.width(), im.height = c.height();
+  const std::size_t row = 3 * static_cast<std::size_t>(im.width);
+  im.rgb.resize(row * static_cast<std::size_t>(im.height));
+  for (std::size_t y = 0; y < static_cast<std::size_t>(im.height); ++y)
+    std::copy(c.rgb() + y * c.stride(), c.rgb() + y * c.stride() + row, im.rgb.begin() + y * row);
   return im;
 }
 
@@ -412,18 +393,19 @@ std::string npr_heatmap_png(const ClipMetrics& m) {
   const int pw = 820, row_h = 26, left = 110;
   const int panel_h = 4 * row_h;
   const int H = 30 + 40 + panel_h + 40 + 40 + panel_h + 40;
-  cv::Mat img(H, left + pw + 110, CV_8UC3, cv::Scalar(255, 255, 255));
+  std::unique_ptr<Canvas> canvas = draw::make_canvas(left + pw + 110, H, {255, 255, 255});
+  Canvas& img = *canvas;
   std::vector<std::array<double, 4>> pos(T), rot(T);
   for (std::size_t t = 0; t < T; ++t)
     for (std::size_t k = 0; k < 4; ++k)
       pos[t][k] = m.npr[t].limbs[k].position, rot[t][k] = m.npr[t].limbs[k].rotation_deg;
-  cv::putText(img, "Per-limb error over time (frames; marker: worst frame)", cv::Point(10, 22),
-              kFont, 0.6, kInk, 1, cv::LINE_AA);
+  img.text("Per-limb error over time (frames; marker: worst frame)", Point(10, 22), 0.6, kInk, 1,
+           true);
   heat_panel(img, left, 70, pw, row_h, "position error (normalised by the limb length)", pos, "",
              m.summary.worst_frame);
   heat_panel(img, left, 70 + panel_h + 80, pw, row_h, "rotation error (degrees)", rot, "deg",
              m.summary.worst_frame);
-  return png(img);
+  return draw::to_png(img);
 }
 
 std::string trajectories_png(const ClipMetrics& m) {
@@ -592,12 +574,19 @@ std::string stick_figures_png(const ClipInput& clip, const ClipMetrics& m,
                   std::to_string(T) + " frames)");
   StickContext ctx(clip, m, model);
   mapper::FkData<double> fk;
-  std::vector<cv::Mat> rows;
+  std::vector<std::unique_ptr<Canvas>> rows;
   for (std::size_t t : frames) rows.push_back(stick_row(ctx, t, fk));
   if (rows.empty()) return {};
-  cv::Mat out;
-  cv::vconcat(rows, out);
-  return png(out);
+  // The rows one below the other (cv::vconcat).
+  int H = 0;
+  for (const auto& r : rows) H += r->height();
+  std::unique_ptr<Canvas> out = draw::make_canvas(rows[0]->width(), H, {255, 255, 255});
+  int y = 0;
+  for (const auto& r : rows) {
+    out->paste(*r, Point(0, y));
+    y += r->height();
+  }
+  return draw::to_png(*out);
 }
 
 std::string stick_animation_gif(const ClipInput& clip, const ClipMetrics& m,
@@ -612,9 +601,9 @@ std::string stick_animation_gif(const ClipInput& clip, const ClipMetrics& m,
   mapper::FkData<double> fk;
   std::vector<RgbImage> frames;
   for (std::size_t t = 0; t < T; t += step) {
-    cv::Mat row = stick_row(ctx, t, fk), small;
-    cv::resize(row, small, cv::Size(row.cols * 3 / 4, row.rows * 3 / 4), 0, 0, cv::INTER_AREA);
-    frames.push_back(to_rgb(small));
+    const std::unique_ptr<Canvas> row = stick_row(ctx, t, fk);
+    frames.push_back(
+        to_rgb(*row->resized(row->width() * 3 / 4, row->height() * 3 / 4, draw::Interp::kArea)));
   }
   const int delay =
       std::max(2, static_cast<int>(std::lround(100.0 * static_cast<double>(step) / clip.fps)));

@@ -4,15 +4,15 @@
 #include <cmath>
 #include <cstdio>
 
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
-
-#include "formats/error.hpp"
 #include "formats/files.hpp"
+#include "validate/src/canvas.hpp"
 
 namespace h3d::validate {
 namespace {
+
+using draw::Canvas;
+using draw::Point;
+using draw::Rgb;
 
 std::string tick_label(double v) {
   char b[32];
@@ -32,9 +32,16 @@ double nice_step(double range, int target) {
   return 10 * p;
 }
 
-cv::Mat render(const std::vector<Series>& series, const PlotOptions& opt) {
+// a + (b - a) * t with cv::Point's rounding (to nearest, ties to even).
+Point along(Point a, Point b, double t) {
+  return {a.x + static_cast<int>(std::lrint((b.x - a.x) * t)),
+          a.y + static_cast<int>(std::lrint((b.y - a.y) * t))};
+}
+
+std::unique_ptr<Canvas> render(const std::vector<Series>& series, const PlotOptions& opt) {
   const int W = std::max(200, opt.width), H = std::max(150, opt.height);
-  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  std::unique_ptr<Canvas> canvas = draw::make_canvas(W, H, {255, 255, 255});
+  Canvas& img = *canvas;
   const int left = 80, right = opt.legend ? 170 : 20, top = 40, bottom = 55;
   const int pw = W - left - right, ph = H - top - bottom;
   auto fy = [&](double y) { return opt.log_y ? std::log10(y) : y; };
@@ -71,50 +78,48 @@ cv::Mat render(const std::vector<Series>& series, const PlotOptions& opt) {
   for (const auto& b : opt.bands) {
     const int a = std::clamp(py(b.first), top, top + ph),
               c = std::clamp(py(b.second), top, top + ph);
-    cv::rectangle(img, cv::Point(left, std::min(a, c)), cv::Point(left + pw, std::max(a, c)),
-                  cv::Scalar(235, 235, 235), cv::FILLED);
+    img.rectangle({left, std::min(a, c)}, {left + pw, std::max(a, c)}, {235, 235, 235},
+                  draw::kFilled);
   }
-  const cv::Scalar grid(220, 220, 220), ink(40, 40, 40);
-  const int font = cv::FONT_HERSHEY_SIMPLEX;
+  const Rgb grid{220, 220, 220}, ink{40, 40, 40};
   // Axes, grid and ticks.
   const double sx = nice_step(x1 - x0, 8);
   for (double x = std::ceil(x0 / sx) * sx; x <= x1 + 1e-9 * sx; x += sx) {
-    cv::line(img, cv::Point(px(x), top), cv::Point(px(x), top + ph), grid, 1);
-    cv::putText(img, tick_label(std::fabs(x) < 1e-9 * sx ? 0.0 : x),
-                cv::Point(px(x) - 15, top + ph + 18), font, 0.4, ink, 1, cv::LINE_AA);
+    img.line({px(x), top}, {px(x), top + ph}, grid, 1, false);
+    img.text(tick_label(std::fabs(x) < 1e-9 * sx ? 0.0 : x), {px(x) - 15, top + ph + 18}, 0.4, ink,
+             1, true);
   }
   const double sy = nice_step(y1 - y0, 6);
   for (double v = std::ceil(y0 / sy) * sy; v <= y1 + 1e-9 * sy; v += sy) {
-    cv::line(img, cv::Point(left, pyv(v)), cv::Point(left + pw, pyv(v)), grid, 1);
+    img.line({left, pyv(v)}, {left + pw, pyv(v)}, grid, 1, false);
     const double vv = std::fabs(v) < 1e-9 * sy ? 0.0 : v;
-    cv::putText(img, tick_label(opt.log_y ? std::pow(10.0, vv) : vv), cv::Point(8, pyv(v) + 4),
-                font, 0.4, ink, 1, cv::LINE_AA);
+    img.text(tick_label(opt.log_y ? std::pow(10.0, vv) : vv), {8, pyv(v) + 4}, 0.4, ink, 1, true);
   }
-  cv::rectangle(img, cv::Point(left, top), cv::Point(left + pw, top + ph), ink, 1);
+  img.rectangle({left, top}, {left + pw, top + ph}, ink, 1);
   // Reference lines.
-  auto ref_line = [&](cv::Point a, cv::Point b, const RefLine& l) {
-    const cv::Scalar col(l.rgb[2], l.rgb[1], l.rgb[0]);
+  auto ref_line = [&](Point a, Point b, const RefLine& l) {
+    const Rgb col{l.rgb[0], l.rgb[1], l.rgb[2]};
     if (!l.dashed) {
-      cv::line(img, a, b, col, 1, cv::LINE_AA);
+      img.line(a, b, col, 1, true);
       return;
     }
     const double len = std::hypot(b.x - a.x, b.y - a.y);
     for (double d = 0; d < len; d += 10) {
       const double e = std::min(len, d + 6);
-      cv::line(img, a + (b - a) * (d / len), a + (b - a) * (e / len), col, 1, cv::LINE_AA);
+      img.line(along(a, b, d / len), along(a, b, e / len), col, 1, true);
     }
   };
   for (const RefLine& l : opt.hlines)
     if (std::isfinite(l.value) && (!opt.log_y || l.value > 0))
-      ref_line(cv::Point(left, py(l.value)), cv::Point(left + pw, py(l.value)), l);
+      ref_line({left, py(l.value)}, {left + pw, py(l.value)}, l);
   for (const RefLine& l : opt.vlines)
     if (std::isfinite(l.value) && l.value >= x0 && l.value <= x1)
-      ref_line(cv::Point(px(l.value), top), cv::Point(px(l.value), top + ph), l);
+      ref_line({px(l.value), top}, {px(l.value), top + ph}, l);
   // Series.
   int legend_y = top + 10;
   for (const Series& s : series) {
-    const cv::Scalar col(s.rgb[2], s.rgb[1], s.rgb[0]);
-    cv::Point prev;
+    const Rgb col{s.rgb[0], s.rgb[1], s.rgb[2]};
+    Point prev;
     bool have = false;
     for (std::size_t i = 0; i < s.x.size() && i < s.y.size(); ++i) {
       const bool ok = std::isfinite(s.x[i]) && std::isfinite(s.y[i]) && (!opt.log_y || s.y[i] > 0);
@@ -122,43 +127,33 @@ cv::Mat render(const std::vector<Series>& series, const PlotOptions& opt) {
         have = false;
         continue;
       }
-      const cv::Point p(px(s.x[i]), py(s.y[i]));
-      if (have && (!s.dashed || i % 2 == 0)) cv::line(img, prev, p, col, 2, cv::LINE_AA);
-      if (s.x.size() == 1) cv::circle(img, p, 3, col, cv::FILLED);
+      const Point p{px(s.x[i]), py(s.y[i])};
+      if (have && (!s.dashed || i % 2 == 0)) img.line(prev, p, col, 2, true);
+      if (s.x.size() == 1) img.circle(p, 3, col, draw::kFilled, false);
       prev = p;
       have = true;
     }
     if (!opt.legend) continue;
-    cv::line(img, cv::Point(left + pw + 12, legend_y), cv::Point(left + pw + 36, legend_y), col, 2,
-             cv::LINE_AA);
-    cv::putText(img, s.name.substr(0, 22), cv::Point(left + pw + 42, legend_y + 4), font, 0.42, ink,
-                1, cv::LINE_AA);
+    img.line({left + pw + 12, legend_y}, {left + pw + 36, legend_y}, col, 2, true);
+    img.text(s.name.substr(0, 22), {left + pw + 42, legend_y + 4}, 0.42, ink, 1, true);
     legend_y += 18;
   }
-  cv::putText(img, opt.title, cv::Point(left, 25), font, 0.6, ink, 1, cv::LINE_AA);
-  cv::putText(img, opt.x_label, cv::Point(left + pw / 2 - 30, H - 12), font, 0.45, ink, 1,
-              cv::LINE_AA);
-  cv::putText(img, opt.y_label + (opt.log_y ? " (log)" : ""), cv::Point(8, top - 10), font, 0.45,
-              ink, 1, cv::LINE_AA);
-  return img;
-}
-
-std::string encode_png(const cv::Mat& img) {
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", img, png)) throw Error("the plot could not be encoded as PNG");
-  return std::string(png.begin(), png.end());
+  img.text(opt.title, {left, 25}, 0.6, ink, 1, true);
+  img.text(opt.x_label, {left + pw / 2 - 30, H - 12}, 0.45, ink, 1, true);
+  img.text(opt.y_label + (opt.log_y ? " (log)" : ""), {8, top - 10}, 0.45, ink, 1, true);
+  return canvas;
 }
 
 }  // namespace
 
 std::string line_plot_png_bytes(const std::vector<Series>& series, const PlotOptions& opt) {
-  return encode_png(render(series, opt));
+  return draw::to_png(*render(series, opt));
 }
 
 std::string grid_plot_png_bytes(const std::vector<Panel>& panels, int columns,
                                 const std::string& title) {
   const std::size_t cols = static_cast<std::size_t>(std::max(1, columns));
-  std::vector<cv::Mat> imgs;
+  std::vector<std::unique_ptr<Canvas>> imgs;
   for (const Panel& p : panels) imgs.push_back(render(p.series, p.options));
   const int head = title.empty() ? 0 : 36;
   int W = 1, H = head;
@@ -166,26 +161,24 @@ std::string grid_plot_png_bytes(const std::vector<Panel>& panels, int columns,
   for (std::size_t r = 0; r * cols < imgs.size(); ++r) {
     int w = 0, h = 0;
     for (std::size_t c = 0; c < cols && r * cols + c < imgs.size(); ++c)
-      w += imgs[r * cols + c].cols, h = std::max(h, imgs[r * cols + c].rows);
+      w += imgs[r * cols + c]->width(), h = std::max(h, imgs[r * cols + c]->height());
     W = std::max(W, w);
     H += h;
     row_h.push_back(h);
   }
-  cv::Mat out(std::max(H, 1), W, CV_8UC3, cv::Scalar(255, 255, 255));
-  if (head)
-    cv::putText(out, title, cv::Point(10, 25), cv::FONT_HERSHEY_SIMPLEX, 0.7,
-                cv::Scalar(40, 40, 40), 1, cv::LINE_AA);
+  std::unique_ptr<Canvas> out = draw::make_canvas(W, std::max(H, 1), {255, 255, 255});
+  if (head) out->text(title, {10, 25}, 0.7, {40, 40, 40}, 1, true);
   int y = head;
   for (std::size_t r = 0; r < row_h.size(); ++r) {
     int x = 0;
     for (std::size_t c = 0; c < cols && r * cols + c < imgs.size(); ++c) {
-      const cv::Mat& m = imgs[r * cols + c];
-      m.copyTo(out(cv::Rect(x, y, m.cols, m.rows)));
-      x += m.cols;
+      const Canvas& m = *imgs[r * cols + c];
+      out->paste(m, {x, y});
+      x += m.width();
     }
     y += row_h[r];
   }
-  return encode_png(out);
+  return draw::to_png(*out);
 }
 
 void line_plot_png(const std::string& path, const std::vector<Series>& series,
