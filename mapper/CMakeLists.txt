@@ -1,17 +1,25 @@
-# h3d::mapper: robot model (URDF via urdfdom, meshes via assimp), kinematics templated on the scalar,
-# limb specification, NPR objective, IK baselines (NLopt, Ceres), the angle signal network.
-# Every src/*.cpp is part of the library; Ceres and NLopt stay private to it.
+# h3d::mapper: robot model (URDF via urdfdom, meshes through converters' assimp module), kinematics
+# templated on the scalar, limb specification, NPR objective, IK baselines (NLopt, Ceres), the angle
+# signal network. Every src/*.cpp but ik_ceres.cpp is part of the library; ik_ceres.cpp is the module
+# libh3d_ceres.so (Ceres, loaded by --method ceres and --autodiff). NLopt stays private.
 find_package(urdfdom REQUIRED)
-find_package(assimp REQUIRED)
 find_package(Ceres REQUIRED)
 find_package(NLopt REQUIRED)
 file(GLOB H3D_MAPPER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+list(REMOVE_ITEM H3D_MAPPER_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/ik_ceres.cpp)
+# The Ceres module uses the program's mapper types: its stamp covers every header they come from.
+file(GLOB H3D_CERES_STAMP_HEADERS CONFIGURE_DEPENDS ${H3D_ROOT}/formats/*.hpp
+     ${H3D_ROOT}/converters/*.hpp ${CMAKE_CURRENT_SOURCE_DIR}/*.hpp ${CMAKE_CURRENT_SOURCE_DIR}/src/*.hpp)
+h3d_module_stamp(ceres ${H3D_CERES_STAMP_HEADERS})
 add_library(h3d_mapper ${H3D_MAPPER_SOURCES})
 add_library(h3d::mapper ALIAS h3d_mapper)
 target_include_directories(h3d_mapper PUBLIC ${H3D_ROOT})
 target_include_directories(h3d_mapper SYSTEM PRIVATE ${urdfdom_INCLUDE_DIRS})
 target_link_libraries(h3d_mapper
   PUBLIC h3d::converters Eigen3::Eigen
-  PRIVATE h3d_warnings nlohmann_json::nlohmann_json ${urdfdom_LIBRARIES} assimp::assimp Ceres::ceres
-          NLopt::nlopt)
+  PRIVATE h3d_warnings nlohmann_json::nlohmann_json ${urdfdom_LIBRARIES} NLopt::nlopt h3d_stamp_ceres)
 target_compile_definitions(h3d_mapper PRIVATE H3D_SOURCE_DATA_DIR="${H3D_DATA_DIR}")
+# Programs that link the mapper export its symbols for the Ceres module.
+target_link_options(h3d_mapper INTERFACE
+  $<$<STREQUAL:$<TARGET_PROPERTY:TYPE>,EXECUTABLE>:-Wl,--dynamic-list=${H3D_ROOT}/cmake/host_exports.list>)
+h3d_add_module(ceres SOURCES src/ik_ceres.cpp LIBS Ceres::ceres Eigen3::Eigen)

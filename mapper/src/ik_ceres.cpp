@@ -1,6 +1,7 @@
 // The Ceres back end of the IK (Levenberg-Marquardt, the joint limits as a penalty or, optionally,
 // Ceres's bounds), and the Jacobians by ceres::Jet through the templated forward kinematics (the
-// only translation unit that instantiates the kinematics for Jets).
+// only translation unit that instantiates the kinematics for Jets). It is the module
+// libh3d_ceres.so (ceres_api.hpp; the program's side is ceres_plugin.cpp).
 
 #include <ceres/cost_function.h>
 #include <ceres/iteration_callback.h>
@@ -14,6 +15,9 @@
 #include <memory>
 
 #include "formats/error.hpp"
+#include "formats/plugin.hpp"
+#include "h3d/stamp_ceres.hpp"
+#include "mapper/src/ceres_api.hpp"
 #include "mapper/src/ik_problem.hpp"
 #include "mapper/src/kinematics_impl.hpp"
 
@@ -28,8 +32,9 @@ constexpr int kStride = 6;
 using Jet = ceres::Jet<double, kStride>;
 }  // namespace
 
-struct AutoDiffJacobian::Impl {
-  explicit Impl(IkProblem& p) : problem(p), q(p.model().dof()) {}
+namespace {
+struct JetState {
+  explicit JetState(IkProblem& p) : problem(p), q(p.model().dof()) {}
   IkProblem& problem;
   std::vector<Jet> q;
   FkData<Jet> fk;
@@ -37,15 +42,25 @@ struct AutoDiffJacobian::Impl {
   std::vector<double> r, J;
 };
 
-AutoDiffJacobian::AutoDiffJacobian(IkProblem& problem) : impl_(std::make_unique<Impl>(problem)) {
+class JetJacobianImpl final : public JetJacobian {
+ public:
+  explicit JetJacobianImpl(IkProblem& problem);
+  double residuals_jacobian(int g, const double* x, double* r, double* J) override;
+  double cost_gradient(int g, const double* x, double* grad) override;
+
+ private:
+  std::unique_ptr<JetState> impl_;
+};
+}  // namespace
+
+JetJacobianImpl::JetJacobianImpl(IkProblem& problem) : impl_(std::make_unique<JetState>(problem)) {
   const int n = problem.max_group_dofs();
   impl_->r.resize(6 * kNprLimbs + static_cast<std::size_t>(n));
   impl_->J.resize(impl_->r.size() * static_cast<std::size_t>(n));
 }
-AutoDiffJacobian::~AutoDiffJacobian() = default;
 
-double AutoDiffJacobian::residuals_jacobian(int g, const double* x, double* r, double* J) {
-  Impl& I = *impl_;
+double JetJacobianImpl::residuals_jacobian(int g, const double* x, double* r, double* J) {
+  JetState& I = *impl_;
   IkProblem& P = I.problem;
   ++P.evaluations;
   P.set_group(g, x);
@@ -76,8 +91,8 @@ double AutoDiffJacobian::residuals_jacobian(int g, const double* x, double* r, d
   return c;
 }
 
-double AutoDiffJacobian::cost_gradient(int g, const double* x, double* grad) {
-  Impl& I = *impl_;
+double JetJacobianImpl::cost_gradient(int g, const double* x, double* grad) {
+  JetState& I = *impl_;
   const IkGroup& grp = I.problem.groups()[static_cast<std::size_t>(g)];
   const std::size_t n = grp.dofs.size();
   const double c = residuals_jacobian(g, x, I.r.data(), I.J.data());
@@ -101,7 +116,7 @@ namespace {
 
 struct GroupCache {
   IkProblem* problem = nullptr;
-  AutoDiffJacobian* autodiff = nullptr;
+  JetJacobian* autodiff = nullptr;
   int group = 0;
   std::size_t n = 0, rows = 0;
   std::vector<double> x, r, J;
@@ -199,7 +214,7 @@ class CeresBackend final : public IkBackend {
   explicit CeresBackend(IkProblem& p) : problem_(p), stop_(p.options().target_cost) {
     const IkOptions& o = p.options();
     if (o.derivatives == IkDerivatives::kAutoDiff)
-      autodiff_ = std::make_unique<AutoDiffJacobian>(p);
+      autodiff_ = std::make_unique<JetJacobianImpl>(p);
     options_.minimizer_type = ceres::TRUST_REGION;
     options_.trust_region_strategy_type =
         o.algorithm == "DOGLEG" ? ceres::DOGLEG : ceres::LEVENBERG_MARQUARDT;
@@ -303,7 +318,7 @@ class CeresBackend final : public IkBackend {
 
  private:
   IkProblem& problem_;
-  std::unique_ptr<AutoDiffJacobian> autodiff_;
+  std::unique_ptr<JetJacobian> autodiff_;
   StopAtCost stop_;
   ceres::Solver::Options options_;
   ceres::Solver::Summary summary_;
@@ -314,10 +329,17 @@ class CeresBackend final : public IkBackend {
   std::vector<std::unique_ptr<ceres::Problem>> problems_;
 };
 
-}  // namespace
-
-std::unique_ptr<IkBackend> make_ceres_backend(IkProblem& problem) {
+std::unique_ptr<IkBackend> make_backend(IkProblem& problem) {
   return std::make_unique<CeresBackend>(problem);
 }
 
+std::unique_ptr<JetJacobian> make_jet_jacobian(IkProblem& problem) {
+  return std::make_unique<JetJacobianImpl>(problem);
+}
+
+const CeresApi kApi{make_backend, make_jet_jacobian};
+
+}  // namespace
 }  // namespace h3d::mapper::detail
+
+H3D_DEFINE_MODULE("ceres", H3D_STAMP_CERES, &h3d::mapper::detail::kApi)

@@ -7,13 +7,11 @@
 #include <filesystem>
 #include <map>
 
-#include <assimp/postprocess.h>
-#include <assimp/scene.h>
 #include <console_bridge/console.h>
 #include <urdf_parser/urdf_parser.h>
-#include <assimp/Importer.hpp>
 #include <nlohmann/json.hpp>
 
+#include "converters/scene_import.hpp"
 #include "formats/error.hpp"
 #include "formats/files.hpp"
 
@@ -74,41 +72,13 @@ std::string resolve_mesh(const std::string& ref, const std::string& urdf_dir,
 }
 
 bool load_mesh(const std::string& path, const Eigen::Vector3d& scale, Shape& s, std::string& why) {
-  Assimp::Importer imp;
-  const aiScene* scene =
-      imp.ReadFile(path, aiProcess_Triangulate | aiProcess_JoinIdenticalVertices);
-  if (!scene || !scene->mRootNode) {
-    why = imp.GetErrorString();
-    return false;
-  }
-  // Flatten the node hierarchy with its transforms.
-  std::vector<std::pair<const aiNode*, aiMatrix4x4>> stack{
-      {scene->mRootNode, scene->mRootNode->mTransformation}};
-  while (!stack.empty()) {
-    auto [node, X] = stack.back();
-    stack.pop_back();
-    for (unsigned m = 0; m < node->mNumMeshes; ++m) {
-      const aiMesh* mesh = scene->mMeshes[node->mMeshes[m]];
-      const int base = static_cast<int>(s.vertices.size());
-      for (unsigned k = 0; k < mesh->mNumVertices; ++k) {
-        const aiVector3D p = X * mesh->mVertices[k];
-        s.vertices.emplace_back(p.x * scale.x(), p.y * scale.y(), p.z * scale.z());
-      }
-      for (unsigned f = 0; f < mesh->mNumFaces; ++f) {
-        const aiFace& face = mesh->mFaces[f];
-        if (face.mNumIndices == 3)
-          s.triangles.emplace_back(base + static_cast<int>(face.mIndices[0]),
-                                   base + static_cast<int>(face.mIndices[1]),
-                                   base + static_cast<int>(face.mIndices[2]));
-      }
-    }
-    for (unsigned c = 0; c < node->mNumChildren; ++c)
-      stack.emplace_back(node->mChildren[c], X * node->mChildren[c]->mTransformation);
-  }
-  if (s.vertices.empty()) {
-    why = "the mesh has no vertices";
-    return false;
-  }
+  converters::assimp::Mesh mesh;
+  if (!converters::assimp::read_mesh(path, mesh, why)) return false;
+  for (std::size_t k = 0; k + 2 < mesh.xyz.size(); k += 3)
+    s.vertices.emplace_back(mesh.xyz[k] * scale.x(), mesh.xyz[k + 1] * scale.y(),
+                            mesh.xyz[k + 2] * scale.z());
+  for (std::size_t k = 0; k + 2 < mesh.triangles.size(); k += 3)
+    s.triangles.emplace_back(mesh.triangles[k], mesh.triangles[k + 1], mesh.triangles[k + 2]);
   return true;
 }
 
