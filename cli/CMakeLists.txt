@@ -11,3 +11,7 @@ target_link_libraries(h3d PRIVATE ${H3D_CLI_LIBS} CLI11::CLI11 nlohmann_json::nl
 if(TARGET h3d_mapper)
   target_compile_definitions(h3d PRIVATE H3D_WITH_MAPPER=1)
 endif()
+# Only the shared libraries the program calls are recorded as needed: the heavy ones are the
+# modules' (formats/plugin.hpp), loaded on first use.
+target_link_options(h3d PRIVATE -Wl,--as-needed)
+install(TARGETS h3d RUNTIME DESTINATION bin)
