@@ -213,8 +213,7 @@ class CeresBackend final : public IkBackend {
  public:
   explicit CeresBackend(IkProblem& p) : problem_(p), stop_(p.options().target_cost) {
     const IkOptions& o = p.options();
-    if (o.derivatives == IkDerivatives::kAutoDiff)
-      autodiff_ = std::make_unique<JetJacobianImpl>(p);
+    if (o.derivatives == IkDerivatives::kAutoDiff) autodiff_ = std::make_unique<JetJacobianImpl>(p);
     options_.minimizer_type = ceres::TRUST_REGION;
     options_.trust_region_strategy_type =
         o.algorithm == "DOGLEG" ? ceres::DOGLEG : ceres::LEVENBERG_MARQUARDT;

@@ -9,10 +9,10 @@
 #include <string>
 
 #include "formats/error.hpp"
+#include "formats/files.hpp"
 #include "formats/npy.hpp"
 #include "formats/npz.hpp"
 #include "formats/png.hpp"
-#include "formats/files.hpp"
 
 namespace {
 template <class T>
@@ -34,12 +34,13 @@ int main(int argc, char** argv) {
       const h3d::npy::Array<std::uint8_t> a = h3d::npy::load<std::uint8_t>(argv[2]);
       if (a.shape.size() != 3 || a.shape[2] != 3)
         throw h3d::Error(argv[2], "expected a (H,W,3) array, got " + h3d::npy::shape_str(a.shape));
-      h3d::files::write_atomic(argv[3], h3d::png::encode_rgb(a.data.data(),
-                                                             static_cast<int>(a.shape[1]),
-                                                             static_cast<int>(a.shape[0])));
+      h3d::files::write_atomic(argv[3],
+                               h3d::png::encode_rgb(a.data.data(), static_cast<int>(a.shape[1]),
+                                                    static_cast<int>(a.shape[0])));
       return 0;
     }
-    if (argc == 4 && std::strcmp(argv[1], "--npz") == 0) {  // every entry as float64 (int64 for ints)
+    if (argc == 4 &&
+        std::strcmp(argv[1], "--npz") == 0) {  // every entry as float64 (int64 for ints)
       const h3d::npz::Archive a = h3d::npz::Archive::load(argv[2]);
       h3d::npz::Writer w;
       for (const std::string& n : a.names()) {

@@ -97,7 +97,8 @@ TEST(Plugin, SearchOrderIsEnvironmentProgramInstallBuild) {
 TEST(Plugin, AMissingModuleNamesItselfAndEveryFolderSearched) {
   PluginDir d(test::scratch_dir());
   const std::string e = error_of("test_no_such_module", "x");
-  EXPECT_TRUE(has(e, "the module 'test_no_such_module' (libh3d_test_no_such_module.so) was not found"))
+  EXPECT_TRUE(
+      has(e, "the module 'test_no_such_module' (libh3d_test_no_such_module.so) was not found"))
       << e;
   for (const auto& [dir, why] : plugin::search_path()) {
     EXPECT_TRUE(has(e, dir)) << e;
@@ -124,8 +125,9 @@ TEST(Plugin, AModuleUnderAnotherNameIsRefused) {
 TEST(Plugin, ALibraryWithoutTheEntryIsRefused) {
   PluginDir d(H3D_TEST_MODULE_DIR);
   const std::string e = error_of("test_noentry", H3D_TEST_GOOD_STAMP);
-  EXPECT_TRUE(has(e, "libh3d_test_noentry.so: is not an h3d module of this version (no "
-                     "h3d_module_entry_v1)"))
+  EXPECT_TRUE(has(e,
+                  "libh3d_test_noentry.so: is not an h3d module of this version (no "
+                  "h3d_module_entry_v1)"))
       << e;
 }
 
