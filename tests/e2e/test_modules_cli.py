@@ -40,7 +40,8 @@ def needed(path):
 
 
 def has_mapper(h3d):
-    return "report" in run(h3d, "--help").stdout
+    """True when the program has the mapper's subcommands (not the core-only build)."""
+    return re.search(r"^\s+report\s", run(h3d, "--help").stdout, re.M) is not None
 
 
 # --- Structure -----------------------------------------------------------------------------------
