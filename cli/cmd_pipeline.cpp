@@ -5,6 +5,7 @@
 // error handling of `h3d convert`: a damaged or missing input is a failed clip, listed with its
 // error in the report and the summary, while the others go on. A thin layer over the libraries.
 
+#include <algorithm>
 #include <atomic>
 #include <cstdio>
 #include <filesystem>
@@ -43,7 +44,7 @@ constexpr const char* kReportDir = "report";      // OUT/report/ (index.html, me
 
 struct PipelineArgs {
   std::vector<std::string> inputs;
-  std::string output, summary, method = "net", model_path, mode, from = "auto";
+  std::string output, summary, method = "net", model_path, mode, from = "auto", shard;
   std::vector<std::string> denorm, formats{"npy"};
   std::size_t length = 0;
   double smooth = 0, rate_ms = 12, blend_s = 3;
@@ -59,7 +60,8 @@ struct Clip {
 };
 
 bool ends_with(const std::string& s, const std::string& suffix) {
-  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+  return s.size() >= suffix.size() &&
+         s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
 std::string strip_npy(std::string s) {
@@ -115,8 +117,8 @@ std::vector<Clip> plan_clips(const PipelineArgs& a) {
       }
       if (!absent.empty() && 2 * absent.size() <= listed.size()) {
         const bool features = a.from == "features" ||
-                              (a.from == "auto" && files::is_directory(
-                                                       (fs::path(in) / corpus::kFeatureDir).string()));
+                              (a.from == "auto" &&
+                               files::is_directory((fs::path(in) / corpus::kFeatureDir).string()));
         const char* sub = features ? corpus::kFeatureDir : corpus::kJointDir;
         for (const std::string& id : absent)
           add({(fs::path(in) / sub / (id + ".npy")).string(), id, true});
@@ -158,11 +160,11 @@ int run_pipeline(const PipelineArgs& a) {
   setup.use_net = use_net;
   try {
     if (use_net) {
-      net = std::make_unique<mapper::AngleNet>(mapper::AngleNet::load(
-          mapper::resolve_model_path(a.model_path)));
+      net = std::make_unique<mapper::AngleNet>(
+          mapper::AngleNet::load(mapper::resolve_model_path(a.model_path)));
       if (static_cast<std::size_t>(net->outputs()) != dof)
-        return usage("the model has " + std::to_string(net->outputs()) +
-                     " outputs, the robot " + std::to_string(dof) + " joints");
+        return usage("the model has " + std::to_string(net->outputs()) + " outputs, the robot " +
+                     std::to_string(dof) + " joints");
       if (a.mode.empty()) mode = net->info().spec_mode;
       setup.net = net.get();
       setup.refine_iterations = a.refine;
@@ -217,6 +219,18 @@ int run_pipeline(const PipelineArgs& a) {
     slot[rel] = i;
     jobs.push_back({clips[i].input, rel});
   }
+  // One machine's share of a corpus split over several (--shard K/N: the stable hash of the angle
+  // file's path, as h3d convert and h3d map split): its clips and their files only; the corpus
+  // page needs every clip, so a run without --shard writes it (measuring the clips done here
+  // from their files).
+  if (!a.shard.empty()) {
+    try {
+      const auto [k, n] = batch::parse_shard(a.shard);
+      jobs = batch::shard(jobs, k, n);
+    } catch (const Error& e) {
+      return usage(e.what());
+    }
+  }
 
   const int threads = batch::thread_count(a.jobs);
   struct Worker {
@@ -268,72 +282,72 @@ int run_pipeline(const PipelineArgs& a) {
   run.quiet = a.quiet;
   run.skip_existing = !a.restart;
   run.sync = a.sync;
+  run.shard = a.shard;
   run.command = cmd.str();
   run.label = "pipeline";
-  batch::Summary s =
-      batch::run(run, jobs, [&](const batch::Job& job, int wi, batch::Output& out) {
-        Worker& w = workers[static_cast<std::size_t>(wi)];
-        const std::size_t idx = slot.at(job.output_rel);
-        const Clip& c = clips[idx];
-        // convert, spec
-        validate::ClipInput in;
-        read_human(c, w, in);
-        const std::size_t T = in.frames;
-        // map
-        w.q.assign(T * dof, 0.0);
-        w.mapper->map(in.spec.data(), T, w.q.data(), w.summary);
-        out.shape = {T, dof};
-        out.data.resize(T * dof);
-        in.angles.resize(T * dof);
-        for (std::size_t t = 0; t < T; ++t)
-          for (std::size_t i = 0; i < dof; ++i) {
-            const Eigen::Index k = static_cast<Eigen::Index>(i);
-            const float f = mapper::angle_within(w.q[t * dof + i], model.lower()[k], model.upper()[k]);
-            out.data[t * dof + i] = f;
-            in.angles[t * dof + i] = f;  // the report measures the angles as written
-          }
-        out.extras.emplace_back(".ik.json", w.mapper->summary_json(w.summary, mode));
-        // report
-        const validate::ClipMetrics m = validate::compute_clip_metrics(in, mo);
-        validate::ClipReportFiles rf = validate::render_clip_report(in, m, ro, &model);
-        // export
-        const validate::ControllerClip cc = exporter->make(in.angles.data(), T);
-        std::vector<std::pair<std::string, std::string>> files;  // (path, bytes)
-        for (const auto& [rel, bytes] : rf.files)
-          files.emplace_back((fs::path(report_dir) / rel).string(), bytes);
-        const std::string clip_base = (fs::path(a.output) / kClipsDir / c.name).string();
-        for (std::size_t k = 0; k < formats.size(); ++k) {
-          const std::string path = clip_base + validate::export_extension(formats[k]);
-          files.emplace_back(path, validate::clip_bytes(cc, formats[k]));
-          if (formats[k] == validate::ExportFormat::kNpy)
-            files.emplace_back(path + ".json", validate::clip_sidecar_json(cc, eo, c.input));
-        }
-        if (!a.no_joints) {
-          std::string image;
-          npy::encode(w.decoded.shape, w.decoded.data.data(), image);
-          files.emplace_back(
-              (fs::path(a.output) / corpus::kJointDir / (c.name + ".npy")).string(), image);
-        }
-        std::vector<std::string> written;
-        try {
-          for (const auto& [path, bytes] : files) {
-            files::write_atomic(path, bytes, a.sync);
-            written.push_back(path);
-          }
-        } catch (...) {
-          for (const std::string& p : written) std::remove(p.c_str());
-          throw;
-        }
-        out.warnings = m.summary.warnings;
-        for (const std::string& wm : cc.warnings) out.warnings.push_back("export: " + wm);
-        entries[idx] = validate::ok_entry(m, rf.page);
-      });
+  batch::Summary s = batch::run(run, jobs, [&](const batch::Job& job, int wi, batch::Output& out) {
+    Worker& w = workers[static_cast<std::size_t>(wi)];
+    const std::size_t idx = slot.at(job.output_rel);
+    const Clip& c = clips[idx];
+    // convert, spec
+    validate::ClipInput in;
+    read_human(c, w, in);
+    const std::size_t T = in.frames;
+    // map
+    w.q.assign(T * dof, 0.0);
+    w.mapper->map(in.spec.data(), T, w.q.data(), w.summary);
+    out.shape = {T, dof};
+    out.data.resize(T * dof);
+    in.angles.resize(T * dof);
+    for (std::size_t t = 0; t < T; ++t)
+      for (std::size_t i = 0; i < dof; ++i) {
+        const Eigen::Index k = static_cast<Eigen::Index>(i);
+        const float f = mapper::angle_within(w.q[t * dof + i], model.lower()[k], model.upper()[k]);
+        out.data[t * dof + i] = f;
+        in.angles[t * dof + i] = f;  // the report measures the angles as written
+      }
+    out.extras.emplace_back(".ik.json", w.mapper->summary_json(w.summary, mode));
+    // report
+    const validate::ClipMetrics m = validate::compute_clip_metrics(in, mo);
+    validate::ClipReportFiles rf = validate::render_clip_report(in, m, ro, &model);
+    // export
+    const validate::ControllerClip cc = exporter->make(in.angles.data(), T);
+    std::vector<std::pair<std::string, std::string>> files;  // (path, bytes)
+    for (const auto& [rel, bytes] : rf.files)
+      files.emplace_back((fs::path(report_dir) / rel).string(), bytes);
+    const std::string clip_base = (fs::path(a.output) / kClipsDir / c.name).string();
+    for (std::size_t k = 0; k < formats.size(); ++k) {
+      const std::string path = clip_base + validate::export_extension(formats[k]);
+      files.emplace_back(path, validate::clip_bytes(cc, formats[k]));
+      if (formats[k] == validate::ExportFormat::kNpy)
+        files.emplace_back(path + ".json", validate::clip_sidecar_json(cc, eo, c.input));
+    }
+    if (!a.no_joints) {
+      std::string image;
+      npy::encode(w.decoded.shape, w.decoded.data.data(), image);
+      files.emplace_back((fs::path(a.output) / corpus::kJointDir / (c.name + ".npy")).string(),
+                         image);
+    }
+    std::vector<std::string> written;
+    try {
+      for (const auto& [path, bytes] : files) {
+        files::write_atomic(path, bytes, a.sync);
+        written.push_back(path);
+      }
+    } catch (...) {
+      for (const std::string& p : written) std::remove(p.c_str());
+      throw;
+    }
+    out.warnings = m.summary.warnings;
+    for (const std::string& wm : cc.warnings) out.warnings.push_back("export: " + wm);
+    entries[idx] = validate::ok_entry(m, rf.page);
+  });
 
   // Clips done by an earlier run: measured again from their angle files (no figures redrawn).
   std::vector<std::size_t> redo;
   for (std::size_t i = 0; i < s.results.size(); ++i)
     if (s.results[i].status == batch::Result::Status::kSkipped) redo.push_back(i);
-  if (!redo.empty()) {
+  if (!redo.empty() && a.shard.empty()) {
     if (!a.quiet)
       std::fprintf(stderr, "pipeline: %zu clips done by an earlier run: measuring them again\n",
                    redo.size());
@@ -368,20 +382,33 @@ int run_pipeline(const PipelineArgs& a) {
     const std::size_t idx = slot.at(jobs[i].output_rel);
     if (r.status == batch::Result::Status::kOk || r.status == batch::Result::Status::kSkipped)
       continue;
-    entries[idx] = validate::failed_entry(
-        clips[idx].name,
-        r.status == batch::Result::Status::kFailed ? r.error : std::string("not run (interrupted)"));
+    entries[idx] =
+        validate::failed_entry(clips[idx].name, r.status == batch::Result::Status::kFailed
+                                                    ? r.error
+                                                    : std::string("not run (interrupted)"));
   }
   int rc = 0;
   validate::CorpusMetrics totals;
-  try {
-    totals = validate::write_corpus_report(report_dir, entries, ro, a.sync);
-  } catch (const Error& e) {
-    std::fprintf(stderr, "h3d pipeline: error: %s\n", e.what());
-    rc = 1;
+  if (a.shard.empty()) {
+    try {
+      totals = validate::write_corpus_report(report_dir, entries, ro, a.sync);
+    } catch (const Error& e) {
+      std::fprintf(stderr, "h3d pipeline: error: %s\n", e.what());
+      rc = 1;
+    }
+  } else if (!a.quiet) {
+    std::fprintf(stderr,
+                 "pipeline: shard %s: the corpus page is written by a run without --shard, once "
+                 "every shard is done\n",
+                 a.shard.c_str());
   }
+  std::string shard_file = a.shard;
+  std::replace(shard_file.begin(), shard_file.end(), '/', '-');
   const std::string summary_path =
-      a.summary.empty() ? (fs::path(a.output) / "summary.json").string() : a.summary;
+      !a.summary.empty() ? a.summary
+      : a.shard.empty()
+          ? (fs::path(a.output) / "summary.json").string()
+          : (fs::path(a.output) / "summaries" / ("shard-" + shard_file + ".json")).string();
   try {
     files::write_atomic(summary_path, s.to_json(), a.sync);
   } catch (const Error& e) {
@@ -396,7 +423,10 @@ int run_pipeline(const PipelineArgs& a) {
                  "worst clip %s\n",
                  totals.frames, totals.ok, totals.npr.total, totals.npr.trans, totals.npr.quat,
                  totals.worst_clip.c_str());
-  std::printf("report: %s/index.html\n", report_dir.c_str());
+  if (a.shard.empty())
+    std::printf("report: %s/index.html\n", report_dir.c_str());
+  else
+    std::printf("summary: %s\n", summary_path.c_str());
   const bool all_ok =
       s.count(batch::Result::Status::kFailed) == 0 && s.count(batch::Result::Status::kNotRun) == 0;
   return rc != 0 || !all_ok ? 1 : 0;
@@ -412,10 +442,13 @@ void add_pipeline(CLI::App& app, Registry& reg) {
       "spec, map (the angle signal network by default), report and export; then the corpus\n"
       "page. INPUT: (T,263) features or (T,22,3) joints; files, folders or HumanML3D roots\n"
       "(new_joint_vecs/ read, else new_joints/; ids of the split lists without a file are\n"
-      "missing clips). Writes OUT/new_joints/NAME.npy (the decoded joints), OUT/nao_angles/NAME.npy\n"
-      "(+ .ik.json, as h3d map), OUT/clips/NAME.npy (+ .npy.json; controller clips, as h3d export),\n"
+      "missing clips). Writes OUT/new_joints/NAME.npy (the decoded joints), "
+      "OUT/nao_angles/NAME.npy\n"
+      "(+ .ik.json, as h3d map), OUT/clips/NAME.npy (+ .npy.json; controller clips, as h3d "
+      "export),\n"
       "OUT/report/ (index.html, metrics.json, a page per clip, as h3d report) and\n"
-      "OUT/summary.json. Resumable: clips whose angle file exists are not redone (--restart redoes\n"
+      "OUT/summary.json. Resumable: clips whose angle file exists are not redone (--restart "
+      "redoes\n"
       "them). A damaged or missing input is listed with its error in the report and the summary;\n"
       "the others go on. Exit 0 all done, 1 some failed, 2 usage error.");
   c->add_option("inputs", a->inputs, "Input files, folders or HumanML3D roots")->required();
@@ -423,16 +456,18 @@ void add_pipeline(CLI::App& app, Registry& reg) {
   c->add_option("--method", a->method,
                 "net (default: the angle signal network), nlopt or ceres (per-frame IK)")
       ->check(CLI::IsMember({"net", "nlopt", "ceres"}));
-  c->add_option("--model", a->model_path,
-                "--method net: the model file, or default (the bundled data/nao/angle_net.npz) or fast (the "
-                "bundled data/nao/angle_net_fast.npz)");
+  c->add_option(
+      "--model", a->model_path,
+      "--method net: the model file, or default (the bundled data/nao/angle_net.npz) or fast (the "
+      "bundled data/nao/angle_net_fast.npz)");
   c->add_option("--refine", a->refine,
                 "--method net: refine each frame by up to N IK evaluations started from the "
                 "network's angles (default 0: the network alone)")
       ->check(CLI::NonNegativeNumber);
-  c->add_option("--mode", a->mode,
-                "Human limb specification: heading, paper (the seed's) or robust (default: the mode "
-                "the network was trained on; heading for the IK)")
+  c->add_option(
+       "--mode", a->mode,
+       "Human limb specification: heading, paper (the seed's) or robust (default: the mode "
+       "the network was trained on; heading for the IK)")
       ->check(CLI::IsMember({"heading", "paper", "robust"}));
   c->add_option("--from", a->from,
                 "HumanML3D roots: read features (new_joint_vecs/), joints (new_joints/) or auto "
@@ -463,7 +498,13 @@ void add_pipeline(CLI::App& app, Registry& reg) {
   c->add_option("-j,--jobs", a->jobs, "Worker threads (default: all cores)")
       ->check(CLI::NonNegativeNumber);
   c->add_flag("-q,--quiet", a->quiet, "No progress display");
-  c->add_option("--summary", a->summary, "The JSON summary (default OUT/summary.json)");
+  c->add_option("--summary", a->summary,
+                "The JSON summary (default OUT/summary.json; with --shard "
+                "OUT/summaries/shard-K-N.json)");
+  c->add_option("--shard", a->shard,
+                "K/N: this machine's share of the clips (0 <= K < N; the split of h3d convert and "
+                "h3d map). The corpus page is left to a last run without --shard (see "
+                "docs/scale-out.md)");
   c->add_flag("--sync", a->sync, "Flush every file to disk before it is renamed into place");
   reg.push_back({c, [a]() { return run_pipeline(*a); }});
 }
