@@ -57,7 +57,6 @@ class ClipMapper {
   std::unique_ptr<SelfCollision> collision_;
   std::unique_ptr<AnglePredictor> predictor_;
   std::vector<float> specf_, qf_;
-  std::vector<double> pair_d_;
   FkData<double> fk_;
 };
 

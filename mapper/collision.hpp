@@ -97,6 +97,12 @@ class SelfCollision {
   /// computed link frames (FkData::X_BL). @param d out: pairs().size() values.
   void distances(const FkData<double>& fk, double* d) const;
 
+  /// @brief The smallest signed distance (m) over the checked pairs, exactly as the minimum of
+  /// distances(), at a fraction of its cost: capsule pairs are visited closest-at-the-default-pose
+  /// first and skipped when their bounding spheres are farther apart than the smallest distance
+  /// found so far. +inf without pairs.
+  double min_distance(const FkData<double>& fk) const;
+
   /// @brief The penalty summed over every capsule pair, for frames computed by the full
   /// forward_kinematics() (X_RL), and optionally its gradient with respect to the controlled
   /// angles (grad: model.dof() values, overwritten). Analytic: d(distance)/dq = n . (dp_a/dq -
@@ -114,6 +120,8 @@ class SelfCollision {
   std::vector<std::vector<int>> by_link_;  // capsule indices per link
   std::vector<Pair> pairs_, excluded_;
   std::vector<CapsulePair> capsule_pairs_;
+  std::vector<int> search_order_;  // capsule pairs, closest at the default pose first
+  std::vector<double> bound_;      // per capsule: bounding sphere radius about its midpoint
   std::vector<std::vector<ChainDof>> chains_;
 };
 

@@ -25,7 +25,6 @@ ClipMapper::ClipMapper(const RobotModel& model, const MappingSetup& setup)
     }
     if (setup_.ik.collision.weight > 0) {
       collision_ = std::make_unique<SelfCollision>(model_, setup_.ik.collision_exclude_m);
-      pair_d_.resize(collision_->pairs().size());
       if (setup_.guard_iterations > 0 && !solver_) {
         IkOptions ik = setup_.ik;
         ik.max_iterations = setup_.guard_iterations;
@@ -70,8 +69,7 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
       f.cost = f.npr.total;
       f.message = "network";
       if (collision_) {
-        collision_->distances(fk_, pair_d_.data());
-        f.min_distance = *std::min_element(pair_d_.begin(), pair_d_.end());
+        f.min_distance = collision_->min_distance(fk_);
         if (f.min_distance < 0 && guard_) {
           guard_->solve(spec + t * 28, q + t * dof, true, nullptr, f);
           f.message = "network + collision guard";

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <numeric>
 
 namespace h3d::mapper {
 
@@ -19,6 +20,28 @@ std::string link_pair_name(const RobotModel& m, int a, int b) {
   if (y < x) std::swap(x, y);
   return x + "-" + y;
 }
+
+// Capsule end points in the base frame, transformed once per configuration (stack storage for the
+// usual sizes: the class is immutable and shared between threads).
+struct Ends {
+  static constexpr std::size_t kStack = 64;
+  Eigen::Vector3d sa[kStack], sb[kStack];
+  std::vector<Eigen::Vector3d> va, vb;
+  Eigen::Vector3d* a;
+  Eigen::Vector3d* b;
+  Ends(const std::vector<Capsule>& caps, const FkData<double>& fk) {
+    a = sa, b = sb;
+    if (caps.size() > kStack) {
+      va.resize(caps.size()), vb.resize(caps.size());
+      a = va.data(), b = vb.data();
+    }
+    for (std::size_t i = 0; i < caps.size(); ++i) {
+      const Frame<double>& X = fk.X_BL[static_cast<std::size_t>(caps[i].link)];
+      a[i] = X.R * caps[i].a + X.p;
+      b[i] = X.R * caps[i].b + X.p;
+    }
+  }
+};
 
 }  // namespace
 
@@ -173,6 +196,40 @@ SelfCollision::SelfCollision(const RobotModel& model, double exclude_m) : model_
       }
     }
   }
+  for (const Capsule& c : capsules_) bound_.push_back((c.b - c.a).norm() / 2 + c.radius);
+  // min_distance() visits the pairs that are close in most poses first, so that its bound prunes
+  // the rest: ordered by their distance at the default pose.
+  const Ends e(capsules_, fk_default);
+  std::vector<double> at_default;
+  for (const CapsulePair& cp : capsule_pairs_) {
+    const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
+    at_default.push_back(capsule_distance(e.a[ia], e.b[ia], capsules_[ia].radius, e.a[ib], e.b[ib],
+                                          capsules_[ib].radius));
+  }
+  search_order_.resize(capsule_pairs_.size());
+  std::iota(search_order_.begin(), search_order_.end(), 0);
+  std::stable_sort(search_order_.begin(), search_order_.end(), [&](int x, int y) {
+    return at_default[static_cast<std::size_t>(x)] < at_default[static_cast<std::size_t>(y)];
+  });
+}
+
+
+double SelfCollision::min_distance(const FkData<double>& fk) const {
+  const Ends e(capsules_, fk);
+  double best = std::numeric_limits<double>::infinity();
+  for (int k : search_order_) {
+    const CapsulePair& cp = capsule_pairs_[static_cast<std::size_t>(k)];
+    const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
+    // Its distance is at least |midpoint a - midpoint b| - bound a - bound b: skip it when that
+    // cannot beat the best so far (the midpoints' sums are twice the midpoints).
+    const double reach = bound_[ia] + bound_[ib] + best;
+    if (reach < 0 || (std::isfinite(reach) &&
+                      (e.a[ia] + e.b[ia] - e.a[ib] - e.b[ib]).squaredNorm() > 4 * reach * reach))
+      continue;
+    best = std::min(best, capsule_distance(e.a[ia], e.b[ia], capsules_[ia].radius, e.a[ib], e.b[ib],
+                                           capsules_[ib].radius));
+  }
+  return best;
 }
 
 double SelfCollision::pair_distance(const FkData<double>& fk, int a, int b) const {
@@ -192,8 +249,14 @@ double SelfCollision::pair_distance(const FkData<double>& fk, int a, int b) cons
 }
 
 void SelfCollision::distances(const FkData<double>& fk, double* d) const {
-  for (std::size_t i = 0; i < pairs_.size(); ++i)
-    d[i] = pair_distance(fk, pairs_[i].link_a, pairs_[i].link_b);
+  const Ends e(capsules_, fk);
+  std::fill(d, d + pairs_.size(), std::numeric_limits<double>::infinity());
+  for (const CapsulePair& cp : capsule_pairs_) {
+    const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
+    double& v = d[static_cast<std::size_t>(cp.pair)];
+    v = std::min(v, capsule_distance(e.a[ia], e.b[ia], capsules_[ia].radius, e.a[ib], e.b[ib],
+                                     capsules_[ib].radius));
+  }
 }
 
 double SelfCollision::pair_penalty(double d, const CollisionPenalty& p, double* slope) {

@@ -132,7 +132,6 @@ class IkProblem {
   std::vector<Eigen::Vector3d> cap_a_, cap_b_;  // capsule end points, root frame
   std::vector<double> bound_;                   // bounding sphere radii about the midpoints
   FkData<double> fk_all_;
-  std::vector<double> pair_d_;
 };
 
 // Jacobians by ceres::Jet through the templated kinematics (defined in ik_ceres.cpp).

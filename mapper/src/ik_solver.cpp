@@ -374,13 +374,8 @@ void IkProblem::collision_residuals(int g, const double* x, double* r, double* J
 double IkProblem::min_distance(const double* q) {
   if (!collision_) return std::numeric_limits<double>::infinity();
   forward_kinematics(model_, q, fk_all_);
-  std::vector<double>& d = pair_d_;
-  d.resize(collision_->pairs().size());
-  collision_->distances(fk_all_, d.data());
   prepared_group_ = -1;
-  double m = std::numeric_limits<double>::infinity();
-  for (double v : d) m = std::min(m, v);
-  return m;
+  return collision_->min_distance(fk_all_);
 }
 
 double IkProblem::residuals(int g, const double* x, double* r) {

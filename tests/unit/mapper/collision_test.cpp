@@ -250,3 +250,23 @@ TEST(Collision, IkAvoidsContactTheTargetAsksFor) {
     EXPECT_EQ(contacts_with, 0) << ik_method_name(method);
   }
 }
+
+TEST(Collision, MinDistanceIsTheMinimumOfTheDistances) {
+  // The pruned search gives exactly the smallest of distances(), in contact and far from it.
+  const RobotModel& m = RobotModel::nao();
+  const SelfCollision sc(m);
+  std::mt19937 rng(13);
+  FkData<double> fk;
+  std::vector<double> d(sc.pairs().size());
+  int in_contact = 0;
+  for (int k = 0; k < 2000; ++k) {
+    const Eigen::VectorXd q = k == 0 ? m.default_pose() : random_q(m, rng);
+    forward_kinematics(m, q.data(), fk);
+    sc.distances(fk, d.data());
+    const double want = *std::min_element(d.begin(), d.end());
+    EXPECT_EQ(sc.min_distance(fk), want) << k;
+    in_contact += want < 0;
+  }
+  EXPECT_GT(in_contact, 100);
+  EXPECT_LT(in_contact, 1990);
+}
