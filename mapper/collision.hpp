@@ -6,10 +6,11 @@
 /// what is avoided is exactly what is measured.
 ///
 /// The penalty of one capsule pair at signed distance d (m), m the margin and x = (m - d) / m, is
-/// 0 for d >= m, w x^2 up to contact (x = 1), and w (2 x - 1) in contact: zero with its slope at
-/// the margin, w at contact, C1 everywhere, and a slope of 2 w / m per metre from contact on, far
-/// above the NPR's pull on a limb, so that minimisers settle inside the margin but outside
-/// contact. Linear in contact rather than quadratic, so that a target deep inside the body (a
+/// 0 for d >= m, w x^3 up to contact (x = 1), and w (3 x - 2) in contact: zero with its first and
+/// second derivatives at the margin (no kink in the curvature there for L-BFGS to trip over: with
+/// x^2 it needed 4x the unconverged frames), w at contact, C1 everywhere, and a slope of 3 w / m
+/// per metre from contact on, far above the NPR's pull on a limb, so that minimisers settle inside
+/// the margin but outside contact. Linear in contact rather than quadratic, so that a target deep inside the body (a
 /// hand through the torso) pushes the angles out as hard as a graze, and does not swamp the rest
 /// of an objective (the network's loss over a batch). Each capsule pair of a checked link pair
 /// counts.

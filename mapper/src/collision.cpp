@@ -266,11 +266,11 @@ double SelfCollision::pair_penalty(double d, const CollisionPenalty& p, double* 
   }
   const double x = (p.margin_m - d) / p.margin_m;
   if (x > 1) {  // in contact: linear, with the slope it has at contact
-    if (slope) *slope = -2 * p.weight / p.margin_m;
-    return p.weight * (2 * x - 1);
+    if (slope) *slope = -3 * p.weight / p.margin_m;
+    return p.weight * (3 * x - 2);
   }
-  if (slope) *slope = -2 * p.weight * x / p.margin_m;
-  return p.weight * x * x;
+  if (slope) *slope = -3 * p.weight * x * x / p.margin_m;
+  return p.weight * x * x * x;
 }
 
 double SelfCollision::penalty(const FkData<double>& fk, const CollisionPenalty& p,

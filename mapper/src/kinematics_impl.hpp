@@ -24,12 +24,29 @@ Mat3<S> axis_rotation(const Eigen::Vector3d& k, const S& a) {
   return R;
 }
 
-// The child frame of joint j from its parent's (X indexed by link).
+// R <- R Rot(e_i, a) for a coordinate axis i: two columns turn, the third stays.
+template <class S>
+void rotate_about_axis(Mat3<S>& R, int i, const S& a) {
+  using std::cos;
+  using std::sin;
+  const S c = cos(a), s = sin(a);
+  const int u = (i + 1) % 3, v = (i + 2) % 3;  // Rot(e_i) turns e_u towards e_v
+  const Vec3<S> cu = R.col(u), cv = R.col(v);
+  R.col(u) = cu * c + cv * s;
+  R.col(v) = cv * c - cu * s;
+}
+
+// The child frame of joint j from its parent's (X indexed by link). Joint origins without a
+// rotation and axes along a coordinate axis (every joint of NAO but HipYawPitch) take the short
+// paths.
 template <class S>
 void fk_joint(const Joint& j, const S* q, std::vector<Frame<S>>& X) {
   const Frame<S>& P = X[static_cast<std::size_t>(j.parent)];
   Frame<S>& C = X[static_cast<std::size_t>(j.child)];
-  C.R = P.R * j.R_PJ.template cast<S>();
+  if (j.R_PJ == Eigen::Matrix3d::Identity())
+    C.R = P.R;
+  else
+    C.R = P.R * j.R_PJ.template cast<S>();
   C.p = P.p + P.R * j.p_PJ.template cast<S>();
   if (!j.moves()) return;
   const S value = j.value_dof >= 0
@@ -37,9 +54,16 @@ void fk_joint(const Joint& j, const S* q, std::vector<Frame<S>>& X) {
                       : static_cast<S>(j.shift);
   if (j.type == Joint::Type::kPrismatic) {
     C.p += C.R * (j.axis.template cast<S>() * value);
-  } else {
-    C.R = C.R * detail::axis_rotation(j.axis, value);
+    return;
   }
+  for (int i = 0; i < 3; ++i) {
+    const double a = j.axis[i];
+    if ((a == 1 || a == -1) && j.axis[(i + 1) % 3] == 0 && j.axis[(i + 2) % 3] == 0) {
+      rotate_about_axis(C.R, i, a > 0 ? value : S(-value));
+      return;
+    }
+  }
+  C.R = C.R * detail::axis_rotation(j.axis, value);
 }
 
 template <class S>

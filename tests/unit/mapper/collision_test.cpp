@@ -81,7 +81,7 @@ TEST(Collision, PenaltyIsZeroBeyondTheMarginAndSmoothAtIt) {
   EXPECT_EQ(SelfCollision::pair_penalty(0.006, p, &slope), 0);
   EXPECT_EQ(slope, 0);
   EXPECT_NEAR(SelfCollision::pair_penalty(0.0, p, &slope), 10, 1e-12);  // the weight at contact
-  EXPECT_NEAR(slope, -2 * 10 / 0.005, 1e-9);
+  EXPECT_NEAR(slope, -3 * 10 / 0.005, 1e-9);
   // C1 at the margin: value and slope go to 0.
   EXPECT_LT(SelfCollision::pair_penalty(0.005 - 1e-9, p, &slope), 1e-9);
   EXPECT_LT(std::abs(slope), 1e-3);
@@ -97,7 +97,7 @@ TEST(Collision, PenaltyIsZeroBeyondTheMarginAndSmoothAtIt) {
   double s_in = 0, s_out = 0;
   SelfCollision::pair_penalty(-1e-9, p, &s_in);
   SelfCollision::pair_penalty(1e-9, p, &s_out);
-  EXPECT_NEAR(s_in, s_out, 1e-3);
+  EXPECT_NEAR(s_in, s_out, 1e-6 * std::abs(s_in));
   // Linear in contact: the same push 5 cm deep as at 1 cm.
   double s_deep = 0;
   SelfCollision::pair_penalty(-0.05, p, &s_deep);
