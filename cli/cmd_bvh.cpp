@@ -175,7 +175,7 @@ void add_bvh(CLI::App& app, Registry& reg) {
       ->check(CLI::IsMember({"joints", "features"}));
   im->add_option("--map", ia->map,
                  "Joint map: auto (default: the built-in map that fits, reported), a built-in "
-                 "one (bandai, cmu,\nlafan, mixamo, smpl), or a map file (README: joint maps)");
+                 "one (bandai, cmu,\nlafan, mixamo, smpl), or a map file (docs/bvh.md: joint maps)");
   im->add_option("--units", ia->units,
                  "Source units: auto (default: guessed from the leg length), m, cm, mm, in, ft, "
                  "cmu (CMU BVH:\n0.0254/0.45 m), or metres per unit");

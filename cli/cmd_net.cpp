@@ -51,7 +51,7 @@ struct TrainArgs {
 int run_dataset(const DatasetArgs& a) {
   mapper::DatasetOptions opt;
   if (!mapper::parse_spec_mode(a.mode, &opt.spec.mode)) {
-    std::fprintf(stderr, "h3d dataset: error: --mode must be paper or robust\n");
+    std::fprintf(stderr, "h3d dataset: error: --mode must be heading, paper or robust\n");
     return 2;
   }
   opt.mirror = !a.no_mirror;

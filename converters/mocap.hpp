@@ -4,7 +4,7 @@
 /// frame by frame to global node positions, mapped onto the 22 HumanML3D joints with a named joint
 /// map, converted to metres and Y up, and resampled to 20 fps.
 ///
-/// The steps, in order (README, "h3d bvh import"):
+/// The steps, in order (docs/bvh.md, "h3d bvh import"):
 /// 1. BVH text is checked first (inspect_bvh): channel names and counts, one data line of the right
 ///    length per declared frame, finite numbers. assimp does not check these (it reads the values
 ///    as one token stream and ignores position channels unless a joint has all six).
@@ -54,7 +54,7 @@ struct JointMap {
   std::array<std::vector<JointMapTerm>, 22> rules;
 };
 
-/// @brief Parses a joint map file's text (format: README, "Joint maps").
+/// @brief Parses a joint map file's text (format: docs/bvh.md, "Joint maps").
 /// @throws h3d::Error naming `name` and the line: unknown joints or keywords, missing joints, bad
 /// numbers.
 JointMap parse_joint_map(const std::string& text, const std::string& name);

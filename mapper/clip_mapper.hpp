@@ -22,7 +22,7 @@ struct MappingSetup {
   const AngleNet* net = nullptr;  ///< use_net: the model (must outlive the mappers)
   /// use_net: refine each frame's prediction by this many IK iterations (evaluations) started from
   /// it (0 = the network alone, the default). A few close most of the gap to the full IK at a
-  /// fraction of its cost (see the README).
+  /// fraction of its cost (see docs/net.md).
   int refine_iterations = 0;
   /// use_net: the collision guard. A frame whose angles put a pair of the robot's capsules in
   /// contact (collision.hpp; the IK's collision term must be on) is re-solved by the IK started

@@ -14,7 +14,7 @@
 namespace h3d::mapper {
 
 struct DatasetOptions {
-  SpecOptions spec;         ///< how specs are computed (paper or robust mode)
+  SpecOptions spec;         ///< how specs are computed (heading, paper or robust mode)
   bool mirror = true;       ///< add the mirror of every clip that is not itself a mirror ("M" id)
   double validation = 0.2;  ///< fraction of clips held out for validation
   std::uint64_t seed = 1;   ///< for the split and the random poses

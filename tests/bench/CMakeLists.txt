@@ -1,4 +1,4 @@
-# Google Benchmark binaries (not tests): run by scripts/bench.sh, figures in the README.
+# Google Benchmark binaries (not tests): run by scripts/bench.sh, figures in docs/performance.md.
 find_package(benchmark REQUIRED)
 file(GLOB bench_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench_*.cpp)
 foreach(s ${bench_srcs})

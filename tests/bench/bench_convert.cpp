@@ -1,5 +1,5 @@
 // In-memory throughput of the HumanML3D converters (Google Benchmark; run by scripts/bench.sh,
-// figures in the README). The clips are realistic: the bundled sample motions (data/motions) played
+// figures in docs/performance.md). The clips are realistic: the bundled sample motions (data/motions) played
 // through the skeleton by converters::synthesize, looped back and forth to 200 frames from random
 // start frames, turned about Y and moved by random amounts; their features are the encoder's output
 // of the same motions.

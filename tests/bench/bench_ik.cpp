@@ -1,9 +1,9 @@
-// Throughput of the IK mappers, one thread (Google Benchmark; figures in the README), with the
+// Throughput of the IK mappers, one thread (Google Benchmark; figures in docs/performance.md), with the
 // objective each reaches. The clips are real human motion: the reference HumanML3D new_joints
 // (../shared/reference, or $H3D_REFERENCE_DIR: 7 clips, 1081 frames; walking, kicking, sitting
 // down,
 // ...) and the bundled synth motions (converters::synthesize of data/motions), turned into the
-// seed's limb specification (paper mode) and mapped as `h3d map` does: frame 0 cold, then warm
+// default limb specification (heading mode) and mapped as `h3d map` does: frame 0 cold, then warm
 // starts from the previous frame.
 //
 //   BM_Map/CORPUS/VARIANT   every clip of the corpus, one iteration = the corpus (at least 1 s)

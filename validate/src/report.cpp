@@ -102,7 +102,7 @@ std::string figure(const std::string& src, const std::string& alt, const std::st
          "\"><figcaption>" + caption + "</figcaption></figure>\n";
 }
 
-// One line per metric, shown on every clip page (the README has the same list).
+// One line per metric, shown on every clip page (docs/report.md has the same list).
 const char* kDefinitions = R"html(
 <ul class="defs">
 <li><b>NPR</b>: the seed's loss of the robot's limb specification (forward kinematics of the angles) against the human's: L_trans = 219.6 MSE(arm positions) + 248.09 MSE(leg positions), L_quat = mean over limbs of 2 acos(min(|w|, 1 - 1e-6)) in degrees; NPR = L_trans + L_quat.</li>

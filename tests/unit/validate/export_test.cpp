@@ -554,7 +554,7 @@ TEST(ExportReference, SeedStyleReproducesTheSeedsCommands) {
   // The blend: np.linspace(default, frame 0, 250), float32 rounding apart.
   EXPECT_LT(blend, 1e-6);
   // The clip: the seed's 160 Hz curve rounds the corners at the frames where np.interp does not
-  // (see README, `h3d export`): 0.0105 rad at most, 1.1e-4 rad on average.
+  // (see docs/export.md): 0.0105 rad at most, 1.1e-4 rad on average.
   EXPECT_LT(clip, 0.011);
   EXPECT_LT(sum / (221 * 26), 2e-4);
   std::printf("seed style vs 001_joint_commands_12ms_26.npy: blend %.3g rad, clip max %.4g rad, "
