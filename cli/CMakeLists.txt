@@ -15,3 +15,5 @@ endif()
 # modules' (formats/plugin.hpp), loaded on first use.
 target_link_options(h3d PRIVATE -Wl,--as-needed)
 install(TARGETS h3d RUNTIME DESTINATION bin)
+# The bundled data (files::data_dir() finds PREFIX/share/h3dkit beside PREFIX/bin).
+install(DIRECTORY ${H3D_DATA_DIR}/ DESTINATION share/h3dkit)

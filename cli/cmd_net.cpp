@@ -37,7 +37,7 @@ struct TrainArgs {
   std::vector<int> hidden{128, 128}, leg_hidden;
   std::string features = "rich", output_layer = "sigmoid";
   double random_pose_scale = 1.0, random_pose_tilt = 10;
-  bool no_bn = false, quiet = false;
+  bool no_bn = false, quiet = false, arm_sees_legs = false;
   int epochs = 3000, batch = 64, check_every = 10, patience = 10, early_stop = 0, jobs = 0;
   double lr = 1e-3, eps = 1e-5, clip = 1.0, min_lr = 1e-6, max_seconds = 0, w_trans = 1, w_quat = 1,
          rotation_smoothing = 1, collision_weight = 10, collision_margin_mm = 5;
@@ -98,6 +98,7 @@ int run_train(const TrainArgs& a) {
   opt.limbs.leg_hidden = a.leg_hidden.empty() ? a.hidden : a.leg_hidden;
   for (int f = 0; f < 3; ++f)
     if (a.features == mapper::kLimbFeatureNames[f]) opt.limbs.features = f;
+  opt.limbs.arm_sees_legs = a.arm_sees_legs;
   opt.output = a.output_layer == "clamp" ? mapper::NetOutput::kClamp : mapper::NetOutput::kSigmoid;
   opt.net.batch_norm = !a.no_bn;
   opt.net.activation =
@@ -276,6 +277,9 @@ void add_net(CLI::App& app, Registry& reg) {
                  "matrix, 12) or rich (position, quaternion, rotation matrix, reach and direction, "
                  "20; default)")
       ->check(CLI::IsMember({"raw", "frame", "rich"}));
+  tc->add_flag("--arm-sees-legs", t->arm_sees_legs,
+               "limbs: the arm MLP also takes both legs' inputs (where the thighs are decides how "
+               "far a hanging arm must keep out of them)");
   tc->add_option(
         "--output-layer", t->output_layer,
         "Output layer: sigmoid (scaled to the limits, the seed's; default) or clamp (linear "

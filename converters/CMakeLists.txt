@@ -12,5 +12,4 @@ add_library(h3d::converters ALIAS h3d_converters)
 target_include_directories(h3d_converters PUBLIC ${H3D_ROOT})
 target_link_libraries(h3d_converters PUBLIC h3d::formats PRIVATE h3d_warnings nlohmann_json::nlohmann_json
                                                                  h3d_stamp_assimp)
-target_compile_definitions(h3d_converters PRIVATE H3D_SOURCE_DATA_DIR="${H3D_DATA_DIR}")
 h3d_add_module(assimp SOURCES src/assimp_module.cpp LIBS assimp::assimp)

@@ -15,3 +15,4 @@ find_package(ZLIB REQUIRED)
 target_link_libraries(h3d_formats PUBLIC Threads::Threads ${CMAKE_DL_LIBS}
                                   PRIVATE h3d_warnings nlohmann_json::nlohmann_json ZLIB::ZLIB)
 target_compile_definitions(h3d_formats PRIVATE H3D_BUILD_MODULE_DIR="${H3D_MODULE_DIR}")
+target_compile_definitions(h3d_formats PRIVATE H3D_SOURCE_DATA_DIR="${H3D_DATA_DIR}")

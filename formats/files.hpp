@@ -41,4 +41,10 @@ std::string stem(const std::string& path);
 bool is_directory(const std::string& path);
 bool exists(const std::string& path);
 
+/// @brief The folder of h3dkit's bundled data (the NAO model, the bundled networks, motions, joint
+/// maps): $H3D_DATA when set; else share/h3dkit beside the running program's folder (the install
+/// layout, PREFIX/bin/h3d -> PREFIX/share/h3dkit) when it exists; else the source tree's data/
+/// folder the build was configured from.
+std::string data_dir();
+
 }  // namespace h3d::files

@@ -18,7 +18,6 @@ target_include_directories(h3d_mapper SYSTEM PRIVATE ${urdfdom_INCLUDE_DIRS})
 target_link_libraries(h3d_mapper
   PUBLIC h3d::converters Eigen3::Eigen
   PRIVATE h3d_warnings nlohmann_json::nlohmann_json ${urdfdom_LIBRARIES} NLopt::nlopt h3d_stamp_ceres)
-target_compile_definitions(h3d_mapper PRIVATE H3D_SOURCE_DATA_DIR="${H3D_DATA_DIR}")
 # Programs that link the mapper export its symbols for the Ceres module.
 target_link_options(h3d_mapper INTERFACE
   $<$<STREQUAL:$<TARGET_PROPERTY:TYPE>,EXECUTABLE>:-Wl,--dynamic-list=${H3D_ROOT}/cmake/host_exports.list>)

@@ -9,8 +9,8 @@
 /// Two architectures:
 /// - full (the seed's): one MLP 28 -> hidden... -> 21.
 /// - limbs (h3dkit's): the kinematic structure built in. An arm MLP maps one arm's 7 spec values
-///   to that arm's joints, a leg MLP maps one leg's 7 values and the other leg's 7 to that leg's
-///   joints; the right limbs go through the same MLPs in the mirrored world (y -> -y: the right
+///   (and, with LimbNetSpec::arm_sees_legs, both legs') to that arm's joints, a leg MLP maps one
+///   leg's 7 values and the other leg's 7 to that leg's joints; the right limbs go through the same MLPs in the mirrored world (y -> -y: the right
 ///   leg's sample is [mirror(right leg), mirror(left leg)], the left's [left leg, right leg]), and a joint both legs
 ///   share (NAO's HipYawPitch) takes the mean of the two legs' raw outputs. Both sides stay within
 ///   their own limits (the sigmoid output), the coupling holds by construction, and a frame costs a
@@ -76,7 +76,13 @@ struct LimbNetSpec {
   /// frame's axes, on which the angles depend more simply than on q) (12); 2 (rich): p, q, R, |p|
   /// and p / |p| (the limb's reach and direction, which the elbow and knee angles follow) (20).
   int features = 2;
+  /// The arm MLP also sees both legs: [its arm, the leg of its side, the other leg] (mirrored with
+  /// the arm for the right side). Where a thigh is (a leg swung forward or out) decides how far a
+  /// hanging arm must stay out to keep clear of it; an arm MLP that cannot see the legs must keep
+  /// clear of every thigh position the training poses hold.
+  bool arm_sees_legs = false;
   int limb_inputs() const { return limb_feature_count(features); }
+  int arm_inputs() const { return (arm_sees_legs ? 3 : 1) * limb_inputs(); }
 };
 
 /// @brief One limb's network inputs (LimbNetSpec::limb_inputs() values) from its 7 spec values,

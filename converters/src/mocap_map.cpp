@@ -11,9 +11,6 @@
 #include "formats/error.hpp"
 #include "formats/files.hpp"
 
-#ifndef H3D_SOURCE_DATA_DIR
-#define H3D_SOURCE_DATA_DIR "data"
-#endif
 
 namespace fs = std::filesystem;
 
@@ -168,8 +165,7 @@ JointMap load_joint_map(const std::string& path) {
 }
 
 std::string default_joint_map_dir() {
-  if (const char* env = std::getenv("H3D_DATA")) return (fs::path(env) / "joint_maps").string();
-  return (fs::path(H3D_SOURCE_DATA_DIR) / "joint_maps").string();
+  return (fs::path(files::data_dir()) / "joint_maps").string();
 }
 
 std::vector<std::string> builtin_joint_map_names() {

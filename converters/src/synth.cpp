@@ -13,9 +13,6 @@
 #include "formats/files.hpp"
 #include "formats/npy.hpp"
 
-#ifndef H3D_SOURCE_DATA_DIR
-#define H3D_SOURCE_DATA_DIR "data"
-#endif
 
 namespace fs = std::filesystem;
 
@@ -302,8 +299,7 @@ std::vector<double> random_poses(std::size_t n, std::uint64_t seed, const Random
 }
 
 std::string default_motion_dir() {
-  if (const char* env = std::getenv("H3D_DATA")) return (fs::path(env) / "motions").string();
-  return (fs::path(H3D_SOURCE_DATA_DIR) / "motions").string();
+  return (fs::path(files::data_dir()) / "motions").string();
 }
 
 }  // namespace h3d::converters

@@ -6,12 +6,17 @@
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 
 #include "formats/error.hpp"
 
 namespace fs = std::filesystem;
+
+#ifndef H3D_SOURCE_DATA_DIR
+#define H3D_SOURCE_DATA_DIR "data"
+#endif
 
 namespace h3d::files {
 namespace {
@@ -165,6 +170,17 @@ bool is_directory(const std::string& path) {
 bool exists(const std::string& path) {
   std::error_code ec;
   return fs::exists(path, ec);
+}
+
+std::string data_dir() {
+  if (const char* env = std::getenv("H3D_DATA")) return env;
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    const fs::path installed = exe.parent_path().parent_path() / "share" / "h3dkit";
+    if (fs::is_directory(installed, ec)) return installed.string();
+  }
+  return H3D_SOURCE_DATA_DIR;
 }
 
 }  // namespace h3d::files

@@ -9,23 +9,18 @@
 #include <nlohmann/json.hpp>
 
 #include "formats/error.hpp"
+#include "formats/files.hpp"
 #include "formats/npz.hpp"
 #include "mapper/robot_model.hpp"
-
-#ifndef H3D_SOURCE_DATA_DIR
-#define H3D_SOURCE_DATA_DIR "data"
-#endif
 
 namespace h3d::mapper {
 
 std::string default_model_path() {
-  const char* env = std::getenv("H3D_DATA");
-  return std::string(env ? env : H3D_SOURCE_DATA_DIR) + "/nao/angle_net.npz";
+  return files::data_dir() + "/nao/angle_net.npz";
 }
 
 std::string fast_model_path() {
-  const char* env = std::getenv("H3D_DATA");
-  return std::string(env ? env : H3D_SOURCE_DATA_DIR) + "/nao/angle_net_fast.npz";
+  return files::data_dir() + "/nao/angle_net_fast.npz";
 }
 
 std::string resolve_model_path(const std::string& arg) {
@@ -57,7 +52,7 @@ nn::MlpSpec sub_spec(const nn::MlpSpec& spec, int inputs, const std::vector<int>
 AngleNet::AngleNet(const nn::MlpSpec& spec, const LimbNetSpec& limbs, const LimbLayout& layout,
                    Eigen::VectorXd lower, Eigen::VectorXd upper)
     : arch_(NetArch::kLimbs),
-      mlp_(sub_spec(spec, limbs.limb_inputs(), limbs.arm_hidden,
+      mlp_(sub_spec(spec, limbs.arm_inputs(), limbs.arm_hidden,
                     static_cast<int>(layout.arm[0].size()))),
       leg_(sub_spec(spec, 2 * limbs.limb_inputs(), limbs.leg_hidden,
                     static_cast<int>(layout.leg[0].size()))),
@@ -189,12 +184,18 @@ const nn::Mat<double>& AngleNet::forward(const nn::Mat<double>& X, bool train) {
     throw Error("network input has " + std::to_string(X.rows()) + " features, expected 28");
   const Eigen::Index B = X.cols();
   const int n = limbs_.limb_inputs();
-  xa_.resize(n, 2 * B);
+  xa_.resize(limbs_.arm_inputs(), 2 * B);
   xl_.resize(2 * n, 2 * B);
   for (Eigen::Index j = 0; j < B; ++j) {
     const double* x = X.col(j).data();
     limb_inputs(x, false, limbs_.features, xa_.col(j).data());
     limb_inputs(x + 7, true, limbs_.features, xa_.col(B + j).data());
+    if (limbs_.arm_sees_legs) {  // [arm, its side's leg, the other leg], mirrored for the right
+      limb_inputs(x + 14, false, limbs_.features, xa_.col(j).data() + n);
+      limb_inputs(x + 21, false, limbs_.features, xa_.col(j).data() + 2 * n);
+      limb_inputs(x + 21, true, limbs_.features, xa_.col(B + j).data() + n);
+      limb_inputs(x + 14, true, limbs_.features, xa_.col(B + j).data() + 2 * n);
+    }
     // The left leg's sample: [left leg, right leg]; the right's, in the mirrored world:
     // [mirror(right leg), mirror(left leg)].
     limb_inputs(x + 14, false, limbs_.features, xl_.col(j).data());
@@ -354,11 +355,13 @@ AngleNet AngleNet::load(const std::string& path) {
     limbs_spec.leg_hidden = leg.hidden;
     limbs_spec.features = -1;
     for (int f = 0; f < 3; ++f)
-      if (spec.inputs == limb_feature_count(f)) limbs_spec.features = f;
-    if (limbs_spec.features < 0 || leg.inputs != 2 * spec.inputs)
+      if (leg.inputs == 2 * limb_feature_count(f)) limbs_spec.features = f;
+    limbs_spec.arm_sees_legs = limbs_spec.features >= 0 && spec.inputs == 3 * leg.inputs / 2;
+    if (limbs_spec.features < 0 || (spec.inputs != leg.inputs / 2 && !limbs_spec.arm_sees_legs))
       throw Error(path, "arm network takes " + std::to_string(spec.inputs) + " and leg network " +
                             std::to_string(leg.inputs) +
-                            " inputs, expected 7 and 14, 12 and 24 or 20 and 40");
+                            " inputs, expected 7 (or 21) and 14, 12 (or 36) and 24 or 20 (or 60) "
+                            "and 40");
     for (const char* n : {"limb_arm_joints", "limb_leg_joints", "limb_arm_sign", "limb_leg_sign"})
       if (!a.contains(n)) throw Error(path, std::string("has no tensor '") + n + "'");
     const auto aj = a.get<std::int64_t>("limb_arm_joints"), lj = a.get<std::int64_t>("limb_leg_joints");
@@ -451,6 +454,7 @@ void AngleNet::save(const std::string& path) const {
   if (arch_ == NetArch::kLimbs) {
     meta["leg_hidden"] = leg_.spec().hidden;
     meta["limb_features"] = kLimbFeatureNames[limbs_.features];
+    meta["arm_inputs"] = limbs_.arm_sees_legs ? "arm+legs" : "arm";
   }
   meta["outputs"] = lower_.size();
   meta["batch_norm"] = mlp_.spec().batch_norm;

@@ -15,9 +15,6 @@
 #include "formats/error.hpp"
 #include "formats/files.hpp"
 
-#ifndef H3D_SOURCE_DATA_DIR
-#define H3D_SOURCE_DATA_DIR "data"
-#endif
 
 namespace fs = std::filesystem;
 
@@ -25,8 +22,7 @@ namespace h3d::mapper {
 namespace {
 
 std::string data_dir() {
-  if (const char* env = std::getenv("H3D_DATA")) return env;
-  return H3D_SOURCE_DATA_DIR;
+  return files::data_dir();
 }
 
 Eigen::Vector3d vec3(const nlohmann::json& j, const std::string& file, const std::string& what) {

@@ -6,7 +6,8 @@
 - a module that cannot be loaded is a clear error from the program, naming the module, the file
   and dlerror()'s reason (a damaged libh3d_assimp.so, or libh3d_draw_opencv.so, in $H3D_PLUGIN_DIR);
 - `cmake --install` into a temporary prefix gives a working PREFIX/bin/h3d that loads its modules
-  from PREFIX/lib/h3dkit: --help, a BVH import (assimp) and, with the mapper, a report (figures).
+  from PREFIX/lib/h3dkit and its data from PREFIX/share/h3dkit: --help, synth, a BVH import
+  (assimp) and, with the mapper, a report (figures).
 
 Environment: H3D_BIN, H3D_TEST_TMP, H3D_BUILD_DIR, H3D_MODULE_DIR, H3D_CMAKE. Exit 77 (skip) without
 readelf.
@@ -112,6 +113,22 @@ if check(os.access(inst, os.X_OK), f"{inst} not installed"):
     check(r.returncode == 0 and "convert" in r.stdout, f"installed h3d --help: {r.stderr}")
     env = dict(os.environ, H3D_PLUGIN_VERBOSE="1")
     env.pop("H3D_PLUGIN_DIR", None)
+    # The bundled data is installed too, and the installed program reads it from PREFIX/share/h3dkit
+    # (a motion added there is synthesised; the source tree's data/ does not have it).
+    share = os.path.join(prefix, "share", "h3dkit")
+    check(os.path.isfile(os.path.join(share, "nao", "nao.urdf")), f"{share}/nao/nao.urdf installed")
+    src = os.path.join(share, "motions", "squat.json")
+    if check(os.path.isfile(src), f"{src} installed"):
+        with open(src) as f:
+            text = f.read().replace('"h3d_squat"', '"h3d_installed_squat"', 1)
+        with open(os.path.join(share, "motions", "installed_squat.json"), "w") as f:
+            f.write(text)
+        env_data = dict(env)
+        env_data.pop("H3D_DATA", None)
+        r = run(inst, "synth", "-o", os.path.join(TMP, "inst_synth"), env=env_data)
+        check(r.returncode == 0 and os.path.isfile(os.path.join(TMP, "inst_synth", "new_joints",
+                                                                "h3d_installed_squat.npy")),
+              f"installed h3d synth reads PREFIX/share/h3dkit/motions: {r.stderr}")
     if bvh:
         r = run(inst, "bvh", "import", bvh[0], "-o", os.path.join(TMP, "inst_imported"), "-q", env=env)
         check(r.returncode == 0, f"installed bvh import failed: {r.stderr}")
