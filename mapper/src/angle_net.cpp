@@ -1,6 +1,7 @@
 #include "mapper/angle_net.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
@@ -11,6 +12,7 @@
 #include "formats/error.hpp"
 #include "formats/npz.hpp"
 #include "mapper/robot_model.hpp"
+#include "mapper/src/predictor_isa.hpp"
 
 #ifndef H3D_SOURCE_DATA_DIR
 #define H3D_SOURCE_DATA_DIR "data"
@@ -487,135 +489,243 @@ double AngleNet::output_gradient(int joint, double raw, double g) const {
   return d;
 }
 
+// ---- AnglePredictor ---------------------------------------------------------------------------
+// Blocks of kBlock samples go through the layers as (width x kBlock) row-major activations. Every
+// stage is a template on an instruction-set variant (Isa: its vector type and the layers' register
+// blocking), instantiated in block functions compiled for that instruction set (target attributes)
+// and chosen at run time (detail::predictor_isa()). The templates use GCC's generic vectors, which
+// become the instruction set of the function they are inlined into; a * b + c becomes an FMA where
+// the target has one.
+
 namespace {
 
-constexpr int kBlock = 32;  // samples per block
-constexpr int kGroup = 8;   // outputs whose accumulators stay in registers together
+constexpr int kBlock = 32;  // samples per block: 32 frames (full), 16 frames x 2 sides (limbs)
+constexpr int kGroup = 8;   // outputs per weight group: W is (out_padded / 8) groups of (in x 8)
 constexpr int kHalf = kBlock / 2;
 
 #pragma GCC diagnostic ignored "-Wpsabi"
+typedef float v4sf __attribute__((vector_size(16)));
+typedef int v4si __attribute__((vector_size(16)));
+typedef float v8sf __attribute__((vector_size(32)));
+typedef int v8si __attribute__((vector_size(32)));
 typedef float v16sf __attribute__((vector_size(64)));
 typedef int v16si __attribute__((vector_size(64)));
 
-__attribute__((always_inline)) inline v16sf load16(const float* p) {
-  v16sf v;
+// A variant: vectors V (ints VI) of kLanes floats; a layer's accumulators are kRows outputs x
+// kCols vectors of samples, which with the kCols input vectors and a broadcast weight fit the
+// registers (no spills in the inner loop).
+template <class V, class VI, int R, int C>
+struct Isa {
+  using Vec = V;
+  using IVec = VI;
+  static constexpr int kLanes = static_cast<int>(sizeof(V) / sizeof(float));
+  static constexpr int kRows = R, kCols = C;
+  static_assert(kBlock % (C * kLanes) == 0 && kHalf % kLanes == 0, "the blocking must tile a block");
+};
+// 16 xmm (SSE2, or NEON's 32): 8 accumulators, 2 inputs, the weight and a product.
+using IsaDefault = Isa<v4sf, v4si, 4, 2>;
+// 16 ymm: 12 accumulators (two FMA pipes of latency 4 need at least 8 chains), 2 inputs, 1
+// broadcast.
+using IsaAvx2 = Isa<v8sf, v8si, 6, 2>;
+// 32 zmm: 16 accumulators, 2 inputs; the weights are broadcast from memory by the FMAs.
+using IsaAvx512 = Isa<v16sf, v16si, 8, 2>;
+
+#define H3D_VEC_INLINE __attribute__((always_inline)) inline
+
+template <class V>
+H3D_VEC_INLINE V load(const float* p) {
+  V v;
   std::memcpy(&v, p, sizeof v);
   return v;
 }
-__attribute__((always_inline)) inline void store16(float* p, v16sf v) { std::memcpy(p, &v, sizeof v); }
-
-// Y (out_padded x kBlock) = act(W X + b) for X (in x kBlock); accumulators of kGroup outputs x
-// kBlock samples (16 vectors with AVX-512) stay in registers over the whole input loop.
-__attribute__((always_inline)) inline void layer_impl(const AnglePredictor::Layer& l,
-                                                      const float* X, float* Y) {
-  // Locals: the stores below are byte copies, after which members would be read again.
-  const int groups = l.out_padded / kGroup, in = l.in;
-  const bool relu = l.relu, elu = l.elu;
-  const float* const W = l.W.data();
-  const float* const B = l.b.data();
-  const v16sf zero = {};
-  for (int g = 0; g < groups; ++g) {
-    v16sf acc[kGroup][2];
-    const float* bias = B + static_cast<std::size_t>(g) * kGroup;
-#pragma GCC unroll 8
-    for (int r = 0; r < kGroup; ++r) acc[r][0] = acc[r][1] = zero + bias[r];
-    const float* w = W + static_cast<std::size_t>(g) * static_cast<std::size_t>(in) * kGroup;
-    for (int i = 0; i < in; ++i) {
-      const v16sf x0 = load16(X + static_cast<std::size_t>(i) * kBlock);
-      const v16sf x1 = load16(X + static_cast<std::size_t>(i) * kBlock + 16);
-      const float* wi = w + static_cast<std::size_t>(i) * kGroup;
-#pragma GCC unroll 8
-      for (int r = 0; r < kGroup; ++r) {
-        acc[r][0] += wi[r] * x0;
-        acc[r][1] += wi[r] * x1;
-      }
-    }
-    float* y = Y + static_cast<std::size_t>(g) * kGroup * kBlock;
-    if (relu) {
-#pragma GCC unroll 8
-      for (int r = 0; r < kGroup; ++r) {
-        acc[r][0] = acc[r][0] > zero ? acc[r][0] : zero;
-        acc[r][1] = acc[r][1] > zero ? acc[r][1] : zero;
-      }
-    }
-#pragma GCC unroll 8
-    for (int r = 0; r < kGroup; ++r) {
-      store16(y + r * kBlock, acc[r][0]);
-      store16(y + r * kBlock + 16, acc[r][1]);
-    }
-    if (elu)
-      for (int k = 0; k < kGroup * kBlock; ++k) y[k] = y[k] > 0.0f ? y[k] : std::expm1(y[k]);
-  }
+template <class V>
+H3D_VEC_INLINE void store(float* p, V v) {
+  std::memcpy(p, &v, sizeof v);
+}
+// x - 0 is x for every x (0 + x is not, for -0), so this is a plain broadcast.
+template <class V>
+H3D_VEC_INLINE V splat(float x) {
+  return x - V{};
+}
+template <class V>
+H3D_VEC_INLINE V vmin(V a, V b) {
+  return a < b ? a : b;
+}
+template <class V>
+H3D_VEC_INLINE V vmax(V a, V b) {
+  return a > b ? a : b;
 }
 
-// exp for x in [-87, 88] (clamped): 2^n p(r), Cody-Waite reduction and a degree-6 polynomial on
-// [-ln2/2, ln2/2]; relative error ~2 ulp.
-__attribute__((always_inline)) inline v16sf exp16(v16sf x) {
-  const v16sf hi = {} , lo = {};
-  x = x < hi + 88.0f ? x : hi + 88.0f;
-  x = x > lo - 87.0f ? x : lo - 87.0f;
-  const v16sf magic = hi + 12582912.0f;  // 1.5 * 2^23: adding and subtracting it rounds
-  const v16sf n = (x * 1.44269504088896341f + magic) - magic;
-  const v16sf r = (x - n * 0.693359375f) - n * -2.12194440e-4f;
-  v16sf p = hi + 1.9875691500e-4f;
+// exp(x) = scale (1 + q) for x clamped to [-87, 88]: scale = 2^n, n = round(x / ln 2), q = expm1(r)
+// of r = x - n ln 2 in [-ln2/2, ln2/2] (Cody-Waite) by a degree-7 polynomial r + r^2 p(r);
+// relative error ~2 ulp.
+template <class I>
+struct ExpParts {
+  typename I::Vec scale, q;
+};
+template <class I>
+H3D_VEC_INLINE ExpParts<I> exp_parts(typename I::Vec x) {
+  using V = typename I::Vec;
+  x = vmin(vmax(x, splat<V>(-87.0f)), splat<V>(88.0f));
+  const V magic = splat<V>(12582912.0f);  // 1.5 * 2^23: adding and subtracting it rounds
+  const V n = (x * 1.44269504088896341f + magic) - magic;
+  const V r = (x - n * 0.693359375f) - n * -2.12194440e-4f;
+  V p = splat<V>(1.9875691500e-4f);
   p = p * r + 1.3981999507e-3f;
   p = p * r + 8.3334519073e-3f;
   p = p * r + 4.1665795894e-2f;
   p = p * r + 1.6666665459e-1f;
   p = p * r + 5.0000001201e-1f;
-  p = p * (r * r) + r + 1.0f;
-  const v16si e = (__builtin_convertvector(n, v16si) + 127) << 23;
-  v16sf scale;
-  std::memcpy(&scale, &e, sizeof scale);
-  return p * scale;
+  const typename I::IVec e = (__builtin_convertvector(n, typename I::IVec) + 127) << 23;
+  ExpParts<I> out;
+  std::memcpy(&out.scale, &e, sizeof out.scale);
+  out.q = p * (r * r) + r;
+  return out;
+}
+template <class I>
+H3D_VEC_INLINE typename I::Vec vexp(typename I::Vec x) {
+  const ExpParts<I> e = exp_parts<I>(x);
+  return e.scale * e.q + e.scale;
+}
+// expm1 without exp's cancellation near 0: for |x| < ln2/2 (n = 0) it is q itself.
+template <class I>
+H3D_VEC_INLINE typename I::Vec vexpm1(typename I::Vec x) {
+  const ExpParts<I> e = exp_parts<I>(x);
+  return e.scale * e.q + (e.scale - 1.0f);
 }
 
-// out = clamp(sigmoid(z) * range + lo, lo, lo + range), or with `clamp` clamp(lo + range (1 + z) / 2,
-// lo, lo + range), for n (a multiple of 16) values.
-__attribute__((always_inline)) inline void output_impl(const float* z, int n, float lo, float range,
-                                                       float hi, bool clamp, float* out) {
-  const v16sf one = v16sf{} + 1.0f, vlo = v16sf{} + lo, vhi = v16sf{} + hi;
-  for (int k = 0; k < n; k += 16) {
-    const v16sf x = load16(z + k);
-    const v16sf s = clamp ? 0.5f * (one + x) : one / (one + exp16(-x));
-    v16sf q = s * range + vlo;
-    q = q > vlo ? q : vlo;
-    q = q < vhi ? q : vhi;
-    store16(out + k, q);
+// Rows o0 .. o0 + R - 1 of Y (out x kBlock) = act(W X + b) for X (in x kBlock): tiles of R outputs x
+// kCols vectors of samples whose accumulators stay in registers over the whole input loop (per
+// input: kCols loads, R broadcasts, R * kCols FMAs). Row o's weight for input i is
+// W[(o / 8 * in + i) * 8 + o % 8]; a tile may take its rows from two weight groups.
+template <class I, int R>
+H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, bool relu,
+                               const float* X, float* Y) {
+  using V = typename I::Vec;
+  constexpr int L = I::kLanes, C = I::kCols, S = C * L;
+  const float* w[R];
+#pragma GCC unroll 8
+  for (int r = 0; r < R; ++r) {
+    const auto o = static_cast<std::size_t>(o0 + r);
+    w[r] = W + o / kGroup * static_cast<std::size_t>(in) * kGroup + o % kGroup;
+  }
+  for (int s0 = 0; s0 < kBlock; s0 += S) {
+    V acc[R][C];
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r)
+#pragma GCC unroll 4
+      for (int c = 0; c < C; ++c) acc[r][c] = splat<V>(B[o0 + r]);
+    const float* x = X + s0;
+    for (std::size_t i = 0; i < static_cast<std::size_t>(in); ++i, x += kBlock) {
+      V xv[C];
+#pragma GCC unroll 4
+      for (int c = 0; c < C; ++c) xv[c] = load<V>(x + c * L);
+#pragma GCC unroll 8
+      for (int r = 0; r < R; ++r) {
+        const float wr = w[r][i * kGroup];
+#pragma GCC unroll 4
+        for (int c = 0; c < C; ++c) acc[r][c] += wr * xv[c];
+      }
+    }
+    if (relu) {
+#pragma GCC unroll 8
+      for (int r = 0; r < R; ++r)
+#pragma GCC unroll 4
+        for (int c = 0; c < C; ++c) acc[r][c] = vmax(acc[r][c], V{});
+    }
+    float* const y = Y + static_cast<std::size_t>(o0) * kBlock + s0;
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r)
+#pragma GCC unroll 4
+      for (int c = 0; c < C; ++c) store(y + r * kBlock + c * L, acc[r][c]);
+  }
+}
+
+// The last rows of a layer, fewer than a tile: `rows` (< R) of them from o0.
+template <class I, int R>
+H3D_VEC_INLINE void layer_tail(const float* W, const float* B, int in, int o0, int rows, bool relu,
+                               const float* X, float* Y) {
+  if constexpr (R > 1) {
+    if (rows == R - 1)
+      layer_rows<I, R - 1>(W, B, in, o0, relu, X, Y);
+    else
+      layer_tail<I, R - 1>(W, B, in, o0, rows, relu, X, Y);
+  }
+}
+
+// Y (out x kBlock) = act(W X + b) for X (in x kBlock): tiles of kRows outputs, then the rest; only
+// the `out` real rows (the next layer reads no padding).
+template <class I>
+H3D_VEC_INLINE void layer_impl(const AnglePredictor::Layer& l, const float* X, float* Y) {
+  using V = typename I::Vec;
+  constexpr int R = I::kRows;
+  // Locals: the stores are byte copies, after which members would be read again.
+  const int in = l.in, out = l.out;
+  const bool relu = l.relu, elu = l.elu;
+  const float* const W = l.W.data();
+  const float* const B = l.b.data();
+  int o0 = 0;
+  for (; o0 + R <= out; o0 += R) layer_rows<I, R>(W, B, in, o0, relu, X, Y);
+  layer_tail<I, R>(W, B, in, o0, out - o0, relu, X, Y);
+  if (elu) {  // on the rows written, in L1
+    const V zero{};
+#pragma GCC unroll 1
+    for (std::size_t k = 0; k < static_cast<std::size_t>(out) * kBlock; k += I::kLanes) {
+      const V y = load<V>(Y + k);
+      store(Y + k, y > zero ? y : vexpm1<I>(y));
+    }
+  }
+}
+
+// out = clamp(sigmoid(z) * range + lo, lo, hi), or with `clamp` clamp(lo + range (1 + z) / 2, lo,
+// hi), for n (a multiple of kLanes) values.
+template <class I>
+H3D_VEC_INLINE void output_impl(const float* z, int n, float lo, float range, float hi, bool clamp,
+                                float* out) {
+  using V = typename I::Vec;
+  const V one = splat<V>(1.0f), vlo = splat<V>(lo), vhi = splat<V>(hi);
+  for (int k = 0; k < n; k += I::kLanes) {
+    const V x = load<V>(z + k);
+    const V s = clamp ? 0.5f * (one + x) : one / (one + vexp<I>(-x));
+    store(out + k, vmin(vmax(s * range + vlo, vlo), vhi));
   }
 }
 
 // One limb's input rows for 16 frames (lanes) from the transposed spec S (28 x 16), as
 // limb_inputs() computes them (feature set `features`), written as rows of a (features x kBlock)
 // block starting at dst.
-__attribute__((always_inline)) inline void limb_rows(const float* S, int limb, bool mirror,
-                                                     int features, float* dst) {
-  v16sf v[7];
-  for (int k = 0; k < 7; ++k) {
-    v[k] = load16(S + (limb * 7 + k) * kHalf);
-    if (mirror && kSpecMirror[static_cast<std::size_t>(k)] < 0) v[k] = -v[k];
+template <class I>
+H3D_VEC_INLINE void limb_rows(const float* S, int limb, bool mirror, int features, float* dst) {
+  using V = typename I::Vec;
+  constexpr int L = I::kLanes;
+  const V one = splat<V>(1.0f);
+  for (int c = 0; c < kHalf; c += L) {
+    V v[7];
+#pragma GCC unroll 7
+    for (int k = 0; k < 7; ++k) {
+      v[k] = load<V>(S + (limb * 7 + k) * kHalf + c);
+      if (mirror && kSpecMirror[static_cast<std::size_t>(k)] < 0) v[k] = -v[k];
+    }
+    float* const d = dst + c;
+    int n = 0;
+    for (int k = 0; k < 3; ++k) store(d + (n++) * kBlock, v[k]);
+    if (features != 1)
+      for (int k = 3; k < 7; ++k) store(d + (n++) * kBlock, v[k]);
+    if (features == 0) continue;
+    const V w = v[3], x = v[4], y = v[5], z = v[6];
+    const V R[9] = {one - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                    2 * (x * y + w * z),       one - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                    2 * (x * z - w * y),       2 * (y * z + w * x),       one - 2 * (x * x + y * y)};
+    for (int i = 0; i < 9; ++i) store(d + (n++) * kBlock, R[i]);
+    if (features == 1) continue;
+    const V r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    V r;
+#pragma GCC unroll 16
+    for (int k = 0; k < L; ++k) r[k] = std::sqrt(r2[k]);
+    const V inv = r > splat<V>(1e-6f) ? one / r : V{};
+    store(d + 16 * kBlock, r);
+    for (int k = 0; k < 3; ++k) store(d + (17 + k) * kBlock, v[k] * inv);
   }
-  int n = 0;
-  for (int k = 0; k < 3; ++k) store16(dst + (n++) * kBlock, v[k]);
-  if (features != 1)
-    for (int k = 3; k < 7; ++k) store16(dst + (n++) * kBlock, v[k]);
-  if (features == 0) return;
-  const v16sf w = v[3], x = v[4], y = v[5], z = v[6], one = v16sf{} + 1.0f;
-  const v16sf R[9] = {one - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-                      2 * (x * y + w * z), one - 2 * (x * x + z * z), 2 * (y * z - w * x),
-                      2 * (x * z - w * y), 2 * (y * z + w * x), one - 2 * (x * x + y * y)};
-  for (int i = 0; i < 9; ++i) store16(dst + (n++) * kBlock, R[i]);
-  if (features == 1) return;
-  const v16sf r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-  float r2s[16], rs[16], invs[16];
-  store16(r2s, r2);
-  for (int k = 0; k < 16; ++k) {
-    rs[k] = std::sqrt(r2s[k]);
-    invs[k] = rs[k] > 1e-6f ? 1.0f / rs[k] : 0.0f;
-  }
-  const v16sf inv = load16(invs);
-  store16(dst + 16 * kBlock, load16(rs));
-  for (int k = 0; k < 3; ++k) store16(dst + (17 + k) * kBlock, v[k] * inv);
 }
 
 // What a block of frames needs: the folded layers, the output layer and scratch buffers.
@@ -630,70 +740,125 @@ struct Block {
   float *S, *xa, *ya, *xl, *yl, *z;  // scratch
 };
 
-__attribute__((always_inline)) inline const float* run_layers(
-    const std::vector<AnglePredictor::Layer>& layers, float* x, float* y) {
+template <class I>
+H3D_VEC_INLINE const float* run_layers(const std::vector<AnglePredictor::Layer>& layers, float* x,
+                                       float* y) {
   for (const auto& l : layers) {
-    layer_impl(l, x, y);
+    layer_impl<I>(l, x, y);
     std::swap(x, y);
   }
   return x;
 }
 
 // Raw outputs z (out x lanes) -> angles, then n frames out as rows of q.
-__attribute__((always_inline)) inline void finish_block(const Block& b, int lanes, std::size_t n,
-                                                        float* q) {
+template <class I>
+H3D_VEC_INLINE void finish_block(const Block& b, int lanes, std::size_t n, float* q) {
   const auto stride = static_cast<std::size_t>(lanes);
   for (std::size_t j = 0; j < b.out; ++j)
-    output_impl(b.z + j * stride, lanes, b.lower[j], b.range[j], b.upper[j], b.clamp,
-                b.z + j * stride);
+    output_impl<I>(b.z + j * stride, lanes, b.lower[j], b.range[j], b.upper[j], b.clamp,
+                   b.z + j * stride);
   for (std::size_t k = 0; k < n; ++k)
     for (std::size_t j = 0; j < b.out; ++j) q[k * b.out + j] = b.z[j * stride + k];
 }
 
 // Full architecture: angles of n <= 32 frames (rows of 28 spec values) into q.
-__attribute__((target_clones("avx512f", "avx2", "default"))) void full_block(
-    const Block& b, const float* spec, std::size_t n, float* q) {
+template <class I>
+H3D_VEC_INLINE void full_block(const Block& b, const float* spec, std::size_t n, float* q) {
   for (std::size_t i = 0; i < 28; ++i)
     for (std::size_t k = 0; k < kBlock; ++k) b.xa[i * kBlock + k] = k < n ? spec[k * 28 + i] : 0.0f;
-  const float* y = run_layers(*b.arm, b.xa, b.ya);
+  const float* y = run_layers<I>(*b.arm, b.xa, b.ya);
   std::memcpy(b.z, y, b.out * kBlock * sizeof(float));
-  finish_block(b, kBlock, n, q);
+  finish_block<I>(b, kBlock, n, q);
 }
 
 // Limbs architecture: angles of n <= 16 frames into q.
-__attribute__((target_clones("avx512f", "avx2", "default"))) void limbs_block(
-    const Block& b, const float* spec, std::size_t n, float* q) {
+template <class I>
+H3D_VEC_INLINE void limbs_block(const Block& b, const float* spec, std::size_t n, float* q) {
+  using V = typename I::Vec;
+  constexpr int L = I::kLanes;
   for (std::size_t k = 0; k < kHalf; ++k) {
     const float* f = spec + std::min(k, n - 1) * 28;  // pad with the last frame
     for (std::size_t i = 0; i < 28; ++i) b.S[i * kHalf + k] = f[i];
   }
   const int ni = limb_feature_count(b.features);
-  limb_rows(b.S, 0, false, b.features, b.xa);
-  limb_rows(b.S, 1, true, b.features, b.xa + kHalf);
+  limb_rows<I>(b.S, 0, false, b.features, b.xa);
+  limb_rows<I>(b.S, 1, true, b.features, b.xa + kHalf);
   // Legs: [left, right] for the left leg, [mirror(right), mirror(left)] for the right leg.
-  limb_rows(b.S, 2, false, b.features, b.xl);
-  limb_rows(b.S, 3, false, b.features, b.xl + ni * kBlock);
-  limb_rows(b.S, 3, true, b.features, b.xl + kHalf);
-  limb_rows(b.S, 2, true, b.features, b.xl + ni * kBlock + kHalf);
-  const float* ya = run_layers(*b.arm, b.xa, b.ya);
-  const float* yl = run_layers(*b.leg, b.xl, b.yl);
-  const LimbLayout& L = *b.layout;
-  for (std::size_t j = 0; j < b.out; ++j) store16(b.z + j * kHalf, v16sf{});
+  limb_rows<I>(b.S, 2, false, b.features, b.xl);
+  limb_rows<I>(b.S, 3, false, b.features, b.xl + ni * kBlock);
+  limb_rows<I>(b.S, 3, true, b.features, b.xl + kHalf);
+  limb_rows<I>(b.S, 2, true, b.features, b.xl + ni * kBlock + kHalf);
+  const float* ya = run_layers<I>(*b.arm, b.xa, b.ya);
+  const float* yl = run_layers<I>(*b.leg, b.xl, b.yl);
+  const LimbLayout& Lay = *b.layout;
+  for (std::size_t j = 0; j < b.out; ++j)
+    for (int c = 0; c < kHalf; c += L) store(b.z + j * kHalf + c, V{});
   auto add = [&](int joint, const float* src, float w) {
     float* zj = b.z + static_cast<std::size_t>(joint) * kHalf;
-    store16(zj, load16(zj) + w * load16(src));
+    for (int c = 0; c < kHalf; c += L) store(zj + c, load<V>(zj + c) + w * load<V>(src + c));
   };
-  for (std::size_t r = 0; r < L.arm[0].size(); ++r) {
-    add(L.arm[0][r], ya + r * kBlock, 1.0f);
-    add(L.arm[1][r], ya + r * kBlock + kHalf, static_cast<float>(L.arm_sign[r]));
+  for (std::size_t r = 0; r < Lay.arm[0].size(); ++r) {
+    add(Lay.arm[0][r], ya + r * kBlock, 1.0f);
+    add(Lay.arm[1][r], ya + r * kBlock + kHalf, static_cast<float>(Lay.arm_sign[r]));
   }
-  for (std::size_t r = 0; r < L.leg[0].size(); ++r) {
-    const float w = static_cast<float>(L.leg_share(r));
-    add(L.leg[0][r], yl + r * kBlock, w);
-    add(L.leg[1][r], yl + r * kBlock + kHalf, w * static_cast<float>(L.leg_sign[r]));
+  for (std::size_t r = 0; r < Lay.leg[0].size(); ++r) {
+    const float w = static_cast<float>(Lay.leg_share(r));
+    add(Lay.leg[0][r], yl + r * kBlock, w);
+    add(Lay.leg[1][r], yl + r * kBlock + kHalf, w * static_cast<float>(Lay.leg_sign[r]));
   }
-  finish_block(b, kHalf, n, q);
+  finish_block<I>(b, kHalf, n, q);
 }
+
+// The block functions of each variant, compiled for its instruction set.
+using BlockFn = void (*)(const Block&, const float*, std::size_t, float*);
+struct BlockFns {
+  BlockFn full, limbs;
+};
+
+void full_block_default(const Block& b, const float* spec, std::size_t n, float* q) {
+  full_block<IsaDefault>(b, spec, n, q);
+}
+void limbs_block_default(const Block& b, const float* spec, std::size_t n, float* q) {
+  limbs_block<IsaDefault>(b, spec, n, q);
+}
+
+#if defined(__x86_64__) || defined(__i386__)
+#define H3D_X86_VARIANTS 1
+__attribute__((target("avx2,fma"))) void full_block_avx2(const Block& b, const float* spec,
+                                                         std::size_t n, float* q) {
+  full_block<IsaAvx2>(b, spec, n, q);
+}
+__attribute__((target("avx2,fma"))) void limbs_block_avx2(const Block& b, const float* spec,
+                                                          std::size_t n, float* q) {
+  limbs_block<IsaAvx2>(b, spec, n, q);
+}
+__attribute__((target("avx512f,avx2,fma"))) void full_block_avx512(const Block& b,
+                                                                   const float* spec,
+                                                                   std::size_t n, float* q) {
+  full_block<IsaAvx512>(b, spec, n, q);
+}
+__attribute__((target("avx512f,avx2,fma"))) void limbs_block_avx512(const Block& b,
+                                                                    const float* spec,
+                                                                    std::size_t n, float* q) {
+  limbs_block<IsaAvx512>(b, spec, n, q);
+}
+#else
+#define H3D_X86_VARIANTS 0
+#endif
+
+#undef H3D_VEC_INLINE
+
+BlockFns block_fns(detail::PredictorIsa isa) {
+#if H3D_X86_VARIANTS
+  if (isa == detail::PredictorIsa::kAvx512) return {full_block_avx512, limbs_block_avx512};
+  if (isa == detail::PredictorIsa::kAvx2) return {full_block_avx2, limbs_block_avx2};
+#endif
+  (void)isa;
+  return {full_block_default, limbs_block_default};
+}
+
+// -1 until the first predictor_isa() or set_predictor_isa().
+std::atomic<int> g_isa{-1};
 
 AnglePredictor::Layer fold(const nn::Mlp<double>& mlp, const nn::Mlp<double>::Layer& L) {
   const double eps = mlp.spec().bn_eps;
@@ -729,9 +894,62 @@ std::size_t max_width(const std::vector<AnglePredictor::Layer>& layers) {
 
 }  // namespace
 
+namespace detail {
+
+const char* isa_name(PredictorIsa isa) {
+  switch (isa) {
+    case PredictorIsa::kAvx2: return "avx2";
+    case PredictorIsa::kAvx512: return "avx512";
+    default: return "default";
+  }
+}
+
+bool isa_compiled(PredictorIsa isa) { return isa == PredictorIsa::kDefault || H3D_X86_VARIANTS; }
+
+bool isa_supported(PredictorIsa isa) {
+  if (isa == PredictorIsa::kDefault) return true;
+#if H3D_X86_VARIANTS
+  __builtin_cpu_init();
+  const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  return isa == PredictorIsa::kAvx2 ? avx2 : avx2 && __builtin_cpu_supports("avx512f");
+#else
+  return false;
+#endif
+}
+
+PredictorIsa predictor_isa() {
+  const int v = g_isa.load(std::memory_order_relaxed);
+  if (v >= 0) return static_cast<PredictorIsa>(v);
+  PredictorIsa isa = PredictorIsa::kDefault;
+  if (const char* env = std::getenv("H3D_ISA"); env != nullptr && *env != '\0') {
+    const std::string name = env;
+    bool known = false;
+    for (PredictorIsa i : kPredictorIsas)
+      if (name == isa_name(i)) isa = i, known = true;
+    if (!known) throw Error("H3D_ISA=" + name + ": expected default, avx2 or avx512");
+    if (!isa_supported(isa))
+      throw Error("H3D_ISA=" + name + ": this CPU or build cannot run that variant");
+  } else {
+    for (PredictorIsa i : kPredictorIsas)
+      if (isa_supported(i)) isa = i;  // the list is in ascending order
+  }
+  g_isa.store(static_cast<int>(isa), std::memory_order_relaxed);
+  return isa;
+}
+
+void set_predictor_isa(PredictorIsa isa) {
+  if (!isa_supported(isa))
+    throw Error(std::string("the predictor variant ") + isa_name(isa) +
+                " does not run on this CPU or is not built in");
+  g_isa.store(static_cast<int>(isa), std::memory_order_relaxed);
+}
+
+}  // namespace detail
+
 AnglePredictor::AnglePredictor(const AngleNet& net)
     : arch_(net.arch()), layout_(net.layout()), features_(net.limb_spec().features),
       clamp_(net.output() == NetOutput::kClamp) {
+  detail::predictor_isa();  // a bad $H3D_ISA is an error here rather than in predict()
   for (const auto& L : net.mlp().layers) layers_.push_back(fold(net.mlp(), L));
   if (arch_ == NetArch::kLimbs)
     for (const auto& L : net.leg_mlp().layers) leg_layers_.push_back(fold(net.leg_mlp(), L));
@@ -752,17 +970,17 @@ AnglePredictor::AnglePredictor(const AngleNet& net)
 }
 
 void AnglePredictor::predict(const float* spec, std::size_t frames, float* q) {
+  if (frames == 0) return;
   const std::size_t out = lower_.size();
   const Block b{&layers_,       &leg_layers_,  &layout_,      features_, clamp_,
                 lower_.data(),  range_.data(), upper_.data(), out,       S_.data(),
                 a_.data(),      b_.data(),     c_.data(),     d_.data(), z_.data()};
   // Frames per block: 32 (full), 16 (limbs: each frame gives two arm and two leg samples).
   const bool full = arch_ == NetArch::kFull;
+  const BlockFns fns = block_fns(detail::predictor_isa());
+  const BlockFn fn = full ? fns.full : fns.limbs;
   const std::size_t per = full ? kBlock : kHalf;
-  for (std::size_t t0 = 0; t0 < frames; t0 += per) {
-    const std::size_t n = std::min(per, frames - t0);
-    (full ? full_block : limbs_block)(b, spec + t0 * 28, n, q + t0 * out);
-  }
+  for (std::size_t t0 = 0; t0 < frames; t0 += per) fn(b, spec + t0 * 28, std::min(per, frames - t0), q + t0 * out);
 }
 
 }  // namespace h3d::mapper
