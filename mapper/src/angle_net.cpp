@@ -597,12 +597,15 @@ H3D_VEC_INLINE typename I::Vec vexpm1(typename I::Vec x) {
 // Rows o0 .. o0 + R - 1 of Y (out x kBlock) = act(W X + b) for X (in x kBlock): tiles of R outputs x
 // kCols vectors of samples whose accumulators stay in registers over the whole input loop (per
 // input: kCols loads, R broadcasts, R * kCols FMAs). Row o's weight for input i is
-// W[(o / 8 * in + i) * 8 + o % 8]; a tile may take its rows from two weight groups.
+// W[(o / 8 * in + i) * 8 + o % 8]. Where kRows divides 8 a tile's rows are in one weight group,
+// at constant offsets from one pointer (the AVX-512 FMAs then broadcast them from memory); else
+// (AVX2's 6) a tile may take its rows from two groups, and each row has its own pointer.
 template <class I, int R>
 H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, bool relu,
                                const float* X, float* Y) {
   using V = typename I::Vec;
   constexpr int L = I::kLanes, C = I::kCols, S = C * L;
+  constexpr bool one_group = kGroup % I::kRows == 0;  // o0 is a multiple of kRows
   const float* w[R];
 #pragma GCC unroll 8
   for (int r = 0; r < R; ++r) {
@@ -622,7 +625,7 @@ H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, b
       for (int c = 0; c < C; ++c) xv[c] = load<V>(x + c * L);
 #pragma GCC unroll 8
       for (int r = 0; r < R; ++r) {
-        const float wr = w[r][i * kGroup];
+        const float wr = one_group ? w[0][i * kGroup + r] : w[r][i * kGroup];
 #pragma GCC unroll 4
         for (int c = 0; c < C; ++c) acc[r][c] += wr * xv[c];
       }
