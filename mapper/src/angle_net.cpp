@@ -520,7 +520,11 @@ struct Isa {
   using IVec = VI;
   static constexpr int kLanes = static_cast<int>(sizeof(V) / sizeof(float));
   static constexpr int kRows = R, kCols = C;
-  static_assert(kBlock % (C * kLanes) == 0 && kHalf % kLanes == 0, "the blocking must tile a block");
+  static constexpr int kTile = C * kLanes;  // samples of a layer's tile: blocks are multiples
+  // Frames of a limbs half-block are multiples of this: whole vectors, two halves whole tiles.
+  static constexpr int kHalfStep = kLanes > kTile / 2 ? kLanes : kTile / 2;
+  static_assert(kBlock % kTile == 0 && kHalf % kHalfStep == 0 && 2 * kHalfStep % kTile == 0,
+                "the blocking must tile a block");
 };
 // 16 xmm (SSE2, or NEON's 32): 8 accumulators, 2 inputs, the weight and a product.
 using IsaDefault = Isa<v4sf, v4si, 4, 2>;
@@ -594,7 +598,8 @@ H3D_VEC_INLINE typename I::Vec vexpm1(typename I::Vec x) {
   return e.scale * e.q + (e.scale - 1.0f);
 }
 
-// Rows o0 .. o0 + R - 1 of Y (out x kBlock) = act(W X + b) for X (in x kBlock): tiles of R outputs x
+// Rows o0 .. o0 + R - 1 of Y (out x kBlock) = act(W X + b) for X (in x kBlock), samples [0, width)
+// (a multiple of kTile): tiles of R outputs x
 // kCols vectors of samples whose accumulators stay in registers over the whole input loop (per
 // input: kCols loads, R broadcasts, R * kCols FMAs). Row o's weight for input i is
 // W[(o / 8 * in + i) * 8 + o % 8]. Where kRows divides 8 a tile's rows are in one weight group,
@@ -602,7 +607,7 @@ H3D_VEC_INLINE typename I::Vec vexpm1(typename I::Vec x) {
 // (AVX2's 6) a tile may take its rows from two groups, and each row has its own pointer.
 template <class I, int R>
 H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, bool relu,
-                               const float* X, float* Y) {
+                               const float* X, float* Y, int width) {
   using V = typename I::Vec;
   constexpr int L = I::kLanes, C = I::kCols, S = C * L;
   constexpr bool one_group = kGroup % I::kRows == 0;  // o0 is a multiple of kRows
@@ -612,7 +617,7 @@ H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, b
     const auto o = static_cast<std::size_t>(o0 + r);
     w[r] = W + o / kGroup * static_cast<std::size_t>(in) * kGroup + o % kGroup;
   }
-  for (int s0 = 0; s0 < kBlock; s0 += S) {
+  for (int s0 = 0; s0 < width; s0 += S) {
     V acc[R][C];
 #pragma GCC unroll 8
     for (int r = 0; r < R; ++r)
@@ -647,19 +652,20 @@ H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, b
 // The last rows of a layer, fewer than a tile: `rows` (< R) of them from o0.
 template <class I, int R>
 H3D_VEC_INLINE void layer_tail(const float* W, const float* B, int in, int o0, int rows, bool relu,
-                               const float* X, float* Y) {
+                               const float* X, float* Y, int width) {
   if constexpr (R > 1) {
     if (rows == R - 1)
-      layer_rows<I, R - 1>(W, B, in, o0, relu, X, Y);
+      layer_rows<I, R - 1>(W, B, in, o0, relu, X, Y, width);
     else
-      layer_tail<I, R - 1>(W, B, in, o0, rows, relu, X, Y);
+      layer_tail<I, R - 1>(W, B, in, o0, rows, relu, X, Y, width);
   }
 }
 
-// Y (out x kBlock) = act(W X + b) for X (in x kBlock): tiles of kRows outputs, then the rest; only
-// the `out` real rows (the next layer reads no padding).
+// Y (out x kBlock) = act(W X + b) for X (in x kBlock), samples [0, width): tiles of kRows outputs,
+// then the rest; only the `out` real rows (the next layer reads no padding).
 template <class I>
-H3D_VEC_INLINE void layer_impl(const AnglePredictor::Layer& l, const float* X, float* Y) {
+H3D_VEC_INLINE void layer_impl(const AnglePredictor::Layer& l, const float* X, float* Y,
+                               int width) {
   using V = typename I::Vec;
   constexpr int R = I::kRows;
   // Locals: the stores are byte copies, after which members would be read again.
@@ -668,15 +674,17 @@ H3D_VEC_INLINE void layer_impl(const AnglePredictor::Layer& l, const float* X, f
   const float* const W = l.W.data();
   const float* const B = l.b.data();
   int o0 = 0;
-  for (; o0 + R <= out; o0 += R) layer_rows<I, R>(W, B, in, o0, relu, X, Y);
-  layer_tail<I, R>(W, B, in, o0, out - o0, relu, X, Y);
-  if (elu) {  // on the rows written, in L1
+  for (; o0 + R <= out; o0 += R) layer_rows<I, R>(W, B, in, o0, relu, X, Y, width);
+  layer_tail<I, R>(W, B, in, o0, out - o0, relu, X, Y, width);
+  if (elu) {  // on the values written, in L1
     const V zero{};
+    for (std::size_t o = 0; o < static_cast<std::size_t>(out); ++o)
 #pragma GCC unroll 1
-    for (std::size_t k = 0; k < static_cast<std::size_t>(out) * kBlock; k += I::kLanes) {
-      const V y = load<V>(Y + k);
-      store(Y + k, y > zero ? y : vexpm1<I>(y));
-    }
+      for (int k = 0; k < width; k += I::kLanes) {
+        float* const y = Y + o * kBlock + k;
+        const V v = load<V>(y);
+        store(y, v > zero ? v : vexpm1<I>(v));
+      }
   }
 }
 
@@ -694,15 +702,16 @@ H3D_VEC_INLINE void output_impl(const float* z, int n, float lo, float range, fl
   }
 }
 
-// One limb's input rows for 16 frames (lanes) from the transposed spec S (28 x 16), as
-// limb_inputs() computes them (feature set `features`), written as rows of a (features x kBlock)
-// block starting at dst.
+// One limb's input rows for h frames (lanes; a multiple of kHalfStep) from the transposed spec S
+// (28 x 16), as limb_inputs() computes them (feature set `features`), written as rows of a
+// (features x kBlock) block starting at dst.
 template <class I>
-H3D_VEC_INLINE void limb_rows(const float* S, int limb, bool mirror, int features, float* dst) {
+H3D_VEC_INLINE void limb_rows(const float* S, int limb, bool mirror, int features, float* dst,
+                              int h) {
   using V = typename I::Vec;
   constexpr int L = I::kLanes;
   const V one = splat<V>(1.0f);
-  for (int c = 0; c < kHalf; c += L) {
+  for (int c = 0; c < h; c += L) {
     V v[7];
 #pragma GCC unroll 7
     for (int k = 0; k < 7; ++k) {
@@ -744,72 +753,79 @@ struct Block {
 };
 
 template <class I>
-H3D_VEC_INLINE const float* run_layers(const std::vector<AnglePredictor::Layer>& layers, float* x,
-                                       float* y) {
+H3D_VEC_INLINE float* run_layers(const std::vector<AnglePredictor::Layer>& layers, float* x,
+                                 float* y, int width) {
   for (const auto& l : layers) {
-    layer_impl<I>(l, x, y);
+    layer_impl<I>(l, x, y, width);
     std::swap(x, y);
   }
   return x;
 }
 
-// Raw outputs z (out x lanes) -> angles, then n frames out as rows of q.
+// Raw outputs z (out rows of `stride`, `lanes` of them used) -> angles in place, then the first n
+// frames out as rows of q.
 template <class I>
-H3D_VEC_INLINE void finish_block(const Block& b, int lanes, std::size_t n, float* q) {
-  const auto stride = static_cast<std::size_t>(lanes);
+H3D_VEC_INLINE void finish_block(const Block& b, float* z, std::size_t stride, int lanes,
+                                 std::size_t n, float* q) {
   for (std::size_t j = 0; j < b.out; ++j)
-    output_impl<I>(b.z + j * stride, lanes, b.lower[j], b.range[j], b.upper[j], b.clamp,
-                   b.z + j * stride);
+    output_impl<I>(z + j * stride, lanes, b.lower[j], b.range[j], b.upper[j], b.clamp,
+                   z + j * stride);
   for (std::size_t k = 0; k < n; ++k)
-    for (std::size_t j = 0; j < b.out; ++j) q[k * b.out + j] = b.z[j * stride + k];
+    for (std::size_t j = 0; j < b.out; ++j) q[k * b.out + j] = z[j * stride + k];
 }
 
-// Full architecture: angles of n <= 32 frames (rows of 28 spec values) into q.
+// Full architecture: angles of n <= 32 frames (rows of 28 spec values) into q; the block is n
+// rounded up to whole tiles.
 template <class I>
 H3D_VEC_INLINE void full_block(const Block& b, const float* spec, std::size_t n, float* q) {
+  constexpr auto S = static_cast<std::size_t>(I::kTile);
+  const std::size_t width = (n + S - 1) / S * S;
   for (std::size_t i = 0; i < 28; ++i)
-    for (std::size_t k = 0; k < kBlock; ++k) b.xa[i * kBlock + k] = k < n ? spec[k * 28 + i] : 0.0f;
-  const float* y = run_layers<I>(*b.arm, b.xa, b.ya);
-  std::memcpy(b.z, y, b.out * kBlock * sizeof(float));
-  finish_block<I>(b, kBlock, n, q);
+    for (std::size_t k = 0; k < width; ++k) b.xa[i * kBlock + k] = k < n ? spec[k * 28 + i] : 0.0f;
+  float* y = run_layers<I>(*b.arm, b.xa, b.ya, static_cast<int>(width));
+  finish_block<I>(b, y, kBlock, static_cast<int>(width), n, q);
 }
 
-// Limbs architecture: angles of n <= 16 frames into q.
+// Limbs architecture: angles of n <= 16 frames into q. The block is [left side | right side] of
+// h frames each, n rounded up to a multiple of kHalfStep.
 template <class I>
 H3D_VEC_INLINE void limbs_block(const Block& b, const float* spec, std::size_t n, float* q) {
   using V = typename I::Vec;
   constexpr int L = I::kLanes;
-  for (std::size_t k = 0; k < kHalf; ++k) {
+  constexpr auto step = static_cast<std::size_t>(I::kHalfStep);
+  const std::size_t hs = (n + step - 1) / step * step;
+  const int h = static_cast<int>(hs);
+  for (std::size_t k = 0; k < hs; ++k) {
     const float* f = spec + std::min(k, n - 1) * 28;  // pad with the last frame
     for (std::size_t i = 0; i < 28; ++i) b.S[i * kHalf + k] = f[i];
   }
-  const int ni = limb_feature_count(b.features);
-  limb_rows<I>(b.S, 0, false, b.features, b.xa);
-  limb_rows<I>(b.S, 1, true, b.features, b.xa + kHalf);
+  const std::size_t ni = static_cast<std::size_t>(limb_feature_count(b.features));
+  limb_rows<I>(b.S, 0, false, b.features, b.xa, h);
+  limb_rows<I>(b.S, 1, true, b.features, b.xa + hs, h);
   // Legs: [left, right] for the left leg, [mirror(right), mirror(left)] for the right leg.
-  limb_rows<I>(b.S, 2, false, b.features, b.xl);
-  limb_rows<I>(b.S, 3, false, b.features, b.xl + ni * kBlock);
-  limb_rows<I>(b.S, 3, true, b.features, b.xl + kHalf);
-  limb_rows<I>(b.S, 2, true, b.features, b.xl + ni * kBlock + kHalf);
-  const float* ya = run_layers<I>(*b.arm, b.xa, b.ya);
-  const float* yl = run_layers<I>(*b.leg, b.xl, b.yl);
+  limb_rows<I>(b.S, 2, false, b.features, b.xl, h);
+  limb_rows<I>(b.S, 3, false, b.features, b.xl + ni * kBlock, h);
+  limb_rows<I>(b.S, 3, true, b.features, b.xl + hs, h);
+  limb_rows<I>(b.S, 2, true, b.features, b.xl + ni * kBlock + hs, h);
+  const float* ya = run_layers<I>(*b.arm, b.xa, b.ya, 2 * h);
+  const float* yl = run_layers<I>(*b.leg, b.xl, b.yl, 2 * h);
   const LimbLayout& Lay = *b.layout;
   for (std::size_t j = 0; j < b.out; ++j)
-    for (int c = 0; c < kHalf; c += L) store(b.z + j * kHalf + c, V{});
+    for (int c = 0; c < h; c += L) store(b.z + j * kHalf + c, V{});
   auto add = [&](int joint, const float* src, float w) {
     float* zj = b.z + static_cast<std::size_t>(joint) * kHalf;
-    for (int c = 0; c < kHalf; c += L) store(zj + c, load<V>(zj + c) + w * load<V>(src + c));
+    for (int c = 0; c < h; c += L) store(zj + c, load<V>(zj + c) + w * load<V>(src + c));
   };
   for (std::size_t r = 0; r < Lay.arm[0].size(); ++r) {
     add(Lay.arm[0][r], ya + r * kBlock, 1.0f);
-    add(Lay.arm[1][r], ya + r * kBlock + kHalf, static_cast<float>(Lay.arm_sign[r]));
+    add(Lay.arm[1][r], ya + r * kBlock + hs, static_cast<float>(Lay.arm_sign[r]));
   }
   for (std::size_t r = 0; r < Lay.leg[0].size(); ++r) {
     const float w = static_cast<float>(Lay.leg_share(r));
     add(Lay.leg[0][r], yl + r * kBlock, w);
-    add(Lay.leg[1][r], yl + r * kBlock + kHalf, w * static_cast<float>(Lay.leg_sign[r]));
+    add(Lay.leg[1][r], yl + r * kBlock + hs, w * static_cast<float>(Lay.leg_sign[r]));
   }
-  finish_block<I>(b, kHalf, n, q);
+  finish_block<I>(b, b.z, kHalf, h, n, q);
 }
 
 // The block functions of each variant, compiled for its instruction set.
