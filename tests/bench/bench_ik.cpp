@@ -20,6 +20,11 @@
 //     models: H3D_BENCH_MODELS=NAME=PATH[,NAME=PATH...] adds BM_Net/CORPUS/NAME
 //   BM_NetRefine/CORPUS/N   the default model's angles refined by N IK evaluations per frame
 //     (mapper::ClipMapper, what `h3d map --method net --refine N` runs)
+//   BM_NetClip/MODEL/T   the network on clips of T frames (the reference corpus cut into pieces of
+//     T, one predict() per piece), to show the cost per call next to the cost per frame; MODEL =
+//     default, fast, seed
+//   BM_NetMap/CORPUS   what `h3d map --method net` runs per clip (mapper::ClipMapper: the network
+//     and each frame's NPR by forward kinematics for the summary)
 //
 // Variants: nlopt (LD_LBFGS, analytic gradients: the default), nlopt_slsqp, nlopt_jets (gradients
 // by ceres::Jet), nlopt_bobyqa (derivative-free), ceres (Levenberg-Marquardt, analytic Jacobians,
@@ -255,6 +260,63 @@ void BM_Net(benchmark::State& state, const Corpus& (*get)(), std::string path) {
   set_counters(state, static_cast<double>(corpus->frames), mean.mean());
 }
 
+void BM_NetClip(benchmark::State& state, std::string path, std::size_t T) {
+  const Corpus* corpus = &reference_corpus();
+  std::error_code ec;
+  if (corpus->specs.empty() || !fs::exists(path, ec)) {
+    state.SkipWithError("corpus or model absent (set H3D_REFERENCE_DIR)");
+    return;
+  }
+  const AngleNet net = AngleNet::load(path);
+  AnglePredictor predictor(net);
+  std::vector<std::vector<float>> pieces;
+  for (const auto& spec : corpus->specs)
+    for (std::size_t t0 = 0; t0 + T <= spec.size() / 28; t0 += T)
+      pieces.emplace_back(spec.begin() + static_cast<std::ptrdiff_t>(t0 * 28),
+                          spec.begin() + static_cast<std::ptrdiff_t>((t0 + T) * 28));
+  std::vector<float> q(T * static_cast<std::size_t>(net.outputs()));
+  for (auto _ : state)
+    for (const auto& p : pieces) {
+      predictor.predict(p.data(), T, q.data());
+      benchmark::DoNotOptimize(q.data());
+    }
+  const double frames = static_cast<double>(pieces.size() * T);
+  state.counters["frames/s"] =
+      benchmark::Counter(frames * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+  state.counters["calls/s"] = benchmark::Counter(
+      static_cast<double>(pieces.size()) * static_cast<double>(state.iterations()),
+      benchmark::Counter::kIsRate);
+}
+
+void BM_NetMap(benchmark::State& state, const Corpus& (*get)()) {
+  const Corpus* corpus = &get();
+  std::error_code ec;
+  if (corpus->specs.empty() || !fs::exists(default_model_path(), ec)) {
+    state.SkipWithError("corpus or model absent (set H3D_REFERENCE_DIR)");
+    return;
+  }
+  const AngleNet net = AngleNet::load(default_model_path());
+  const RobotModel& m = RobotModel::nao();
+  MappingSetup setup;
+  setup.use_net = true;
+  setup.net = &net;
+  ClipMapper mapper(m, setup);
+  std::vector<double> q;
+  IkClipSummary cs;
+  NprMean mean;
+  for (auto _ : state) {
+    mean = NprMean{};
+    for (const auto& spec : corpus->specs) {
+      const std::size_t T = spec.size() / 28;
+      q.resize(T * m.dof());
+      mapper.map(spec.data(), T, q.data(), cs);
+      for (const auto& f : cs.frames) mean.add(f.npr);
+      benchmark::DoNotOptimize(q.data());
+    }
+  }
+  set_counters(state, static_cast<double>(corpus->frames), mean.mean());
+}
+
 void BM_NetRefine(benchmark::State& state, const Corpus& (*get)(), int refine) {
   const Corpus* corpus = &get();
   std::error_code ec;
@@ -331,6 +393,21 @@ const bool registered = [] {
                                    path)
           ->Unit(benchmark::kMillisecond)
           ->MinTime(1.0);
+  for (const auto& [name, path] :
+       std::vector<std::pair<std::string, std::string>>{{"default", default_model_path()},
+                                                        {"fast", fast_model_path()},
+                                                        {"seed", seed_model_path()}})
+    for (const std::size_t T : {1, 8, 16, 40, 100, 199})
+      benchmark::RegisterBenchmark(("BM_NetClip/" + name + "/" + std::to_string(T)).c_str(),
+                                   BM_NetClip, path, T)
+          ->Unit(benchmark::kMicrosecond)
+          ->MinTime(0.5);
+  for (const char* corpus : {"reference", "synth"})
+    benchmark::RegisterBenchmark(("BM_NetMap/" + std::string(corpus)).c_str(), BM_NetMap,
+                                 std::string(corpus) == "reference" ? &reference_corpus
+                                                                    : &synth_corpus)
+        ->Unit(benchmark::kMillisecond)
+        ->MinTime(1.0);
   for (const char* corpus : {"reference", "synth"})
     for (const int refine : {5, 10})
       benchmark::RegisterBenchmark(
