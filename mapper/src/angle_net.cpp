@@ -546,10 +546,11 @@ template <class V>
 H3D_VEC_INLINE void store(float* p, V v) {
   std::memcpy(p, &v, sizeof v);
 }
-// x - 0 is x for every x (0 + x is not, for -0), so this is a plain broadcast.
+// A broadcast. (0 + x costs an addition, for -0, but the alternatives are worse: x - 0 or a
+// {x, x, ...} initialiser in these default-target templates GCC 12 builds with chains of inserts.)
 template <class V>
 H3D_VEC_INLINE V splat(float x) {
-  return x - V{};
+  return V{} + x;
 }
 template <class V>
 H3D_VEC_INLINE V vmin(V a, V b) {
