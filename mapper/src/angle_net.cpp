@@ -14,6 +14,13 @@
 #include "mapper/robot_model.hpp"
 #include "mapper/src/predictor_isa.hpp"
 
+#if defined(__x86_64__) || defined(__i386__)
+#define H3D_X86_VARIANTS 1
+#include <immintrin.h>
+#else
+#define H3D_X86_VARIANTS 0
+#endif
+
 #ifndef H3D_SOURCE_DATA_DIR
 #define H3D_SOURCE_DATA_DIR "data"
 #endif
@@ -536,6 +543,133 @@ using IsaAvx512 = Isa<v16sf, v16si, 8, 2>;
 
 #define H3D_VEC_INLINE __attribute__((always_inline)) inline
 
+// The transposes between frames (rows of 28 spec values, of 21 angles) and blocks (a row per
+// value, a lane per frame) of the AVX2 and AVX-512 variants (AVX-512 CPUs have AVX2): 8 x 8
+// in registers, by intrinsics in functions of their own (a call per 8 frames). The default variant
+// copies value by value.
+#if H3D_X86_VARIANTS
+template <class I>
+inline constexpr bool kAvx2Transposes = I::kLanes >= 8;
+
+// r[i][k] <- r[k][i].
+__attribute__((target("avx2,fma"), always_inline)) inline void transpose8(__m256 r[8]) {
+  __m256 t[8], u[8];
+  for (int k = 0; k < 8; k += 2) {
+    t[k] = _mm256_unpacklo_ps(r[k], r[k + 1]);
+    t[k + 1] = _mm256_unpackhi_ps(r[k], r[k + 1]);
+  }
+  for (int k = 0; k < 8; k += 4) {
+    u[k] = _mm256_shuffle_ps(t[k], t[k + 2], 0x44);
+    u[k + 1] = _mm256_shuffle_ps(t[k], t[k + 2], 0xEE);
+    u[k + 2] = _mm256_shuffle_ps(t[k + 1], t[k + 3], 0x44);
+    u[k + 3] = _mm256_shuffle_ps(t[k + 1], t[k + 3], 0xEE);
+  }
+  for (int k = 0; k < 4; ++k) {
+    r[k] = _mm256_permute2f128_ps(u[k], u[k + 4], 0x20);
+    r[k + 4] = _mm256_permute2f128_ps(u[k], u[k + 4], 0x31);
+  }
+}
+
+// dst[i * stride + k] = f[k][i] for the 28 spec values i of eight frames f[k].
+__attribute__((target("avx2,fma"))) void spec_to_lanes8(const float* const f[8], float* dst,
+                                                        std::size_t stride) {
+  for (std::size_t c0 = 0; c0 < 24; c0 += 8) {
+    __m256 r[8];
+    for (int k = 0; k < 8; ++k) r[k] = _mm256_loadu_ps(f[k] + c0);
+    transpose8(r);
+    for (std::size_t i = 0; i < 8; ++i) _mm256_storeu_ps(dst + (c0 + i) * stride, r[i]);
+  }
+  __m128 lo0 = _mm_loadu_ps(f[0] + 24), lo1 = _mm_loadu_ps(f[1] + 24), lo2 = _mm_loadu_ps(f[2] + 24),
+         lo3 = _mm_loadu_ps(f[3] + 24), hi0 = _mm_loadu_ps(f[4] + 24), hi1 = _mm_loadu_ps(f[5] + 24),
+         hi2 = _mm_loadu_ps(f[6] + 24), hi3 = _mm_loadu_ps(f[7] + 24);
+  _MM_TRANSPOSE4_PS(lo0, lo1, lo2, lo3);
+  _MM_TRANSPOSE4_PS(hi0, hi1, hi2, hi3);
+  const __m128 lo[4] = {lo0, lo1, lo2, lo3}, hi[4] = {hi0, hi1, hi2, hi3};
+  for (std::size_t i = 0; i < 4; ++i) {
+    _mm_storeu_ps(dst + (24 + i) * stride, lo[i]);
+    _mm_storeu_ps(dst + (24 + i) * stride + 4, hi[i]);
+  }
+}
+
+// q[k * out + j] = z[j * stride + k] for frames k < n (<= 8) and values j < out; q's rows are
+// written only within [0, out) (the last values by 4-, 2- and 1-float stores: AMD's masked
+// stores are slow).
+__attribute__((target("avx2,fma"))) void lanes_to_frames8(const float* z, std::size_t stride,
+                                                          std::size_t out, std::size_t n,
+                                                          float* q) {
+  for (std::size_t j0 = 0; j0 < out; j0 += 8) {
+    const std::size_t rows = std::min<std::size_t>(8, out - j0);
+    __m256 r[8];
+    for (std::size_t i = 0; i < 8; ++i)
+      r[i] = i < rows ? _mm256_loadu_ps(z + (j0 + i) * stride) : _mm256_setzero_ps();
+    transpose8(r);
+    if (rows == 8) {
+      for (std::size_t k = 0; k < n; ++k) _mm256_storeu_ps(q + k * out + j0, r[k]);
+    } else {
+      for (std::size_t k = 0; k < n; ++k) {
+        float* d = q + k * out + j0;
+        __m128 v = _mm256_castps256_ps128(r[k]);
+        std::size_t m = rows;
+        if (m >= 4) {
+          _mm_storeu_ps(d, v);
+          v = _mm256_extractf128_ps(r[k], 1);
+          d += 4, m -= 4;
+        }
+        if (m >= 2) {
+          _mm_storel_pi(reinterpret_cast<__m64*>(d), v);
+          v = _mm_movehl_ps(v, v);
+          d += 2, m -= 2;
+        }
+        if (m) _mm_store_ss(d, v);
+      }
+    }
+  }
+}
+#else
+template <class I>
+inline constexpr bool kAvx2Transposes = false;
+#endif
+
+// dst[i * stride + k] = frame k's spec value i, for k < count (a multiple of 8 for the AVX
+// variants); frames from n on repeat the last one (pad_last) or are zeros.
+template <class I>
+H3D_VEC_INLINE void spec_to_lanes(const float* spec, std::size_t n, std::size_t count,
+                                  bool pad_last, float* dst, std::size_t stride) {
+  static const float zero[28] = {};
+  const auto frame = [&](std::size_t k) {
+    return k < n ? spec + k * 28 : pad_last ? spec + (n - 1) * 28 : zero;
+  };
+#if H3D_X86_VARIANTS
+  if constexpr (kAvx2Transposes<I>) {
+    for (std::size_t k0 = 0; k0 < count; k0 += 8) {
+      const float* f[8];
+      for (std::size_t k = 0; k < 8; ++k) f[k] = frame(k0 + k);
+      spec_to_lanes8(f, dst + k0, stride);
+    }
+    return;
+  }
+#endif
+  for (std::size_t k = 0; k < count; ++k) {
+    const float* f = frame(k);
+    for (std::size_t i = 0; i < 28; ++i) dst[i * stride + k] = f[i];
+  }
+}
+
+// q[k * out + j] = z[j * stride + k] for frames k < n and values j < out.
+template <class I>
+H3D_VEC_INLINE void lanes_to_frames(const float* z, std::size_t stride, std::size_t out,
+                                    std::size_t n, float* q) {
+#if H3D_X86_VARIANTS
+  if constexpr (kAvx2Transposes<I>) {
+    for (std::size_t k0 = 0; k0 < n; k0 += 8)
+      lanes_to_frames8(z + k0, stride, out, std::min<std::size_t>(8, n - k0), q + k0 * out);
+    return;
+  }
+#endif
+  for (std::size_t k = 0; k < n; ++k)
+    for (std::size_t j = 0; j < out; ++j) q[k * out + j] = z[j * stride + k];
+}
+
 template <class V>
 H3D_VEC_INLINE V load(const float* p) {
   V v;
@@ -771,8 +905,7 @@ H3D_VEC_INLINE void finish_block(const Block& b, float* z, std::size_t stride, i
   for (std::size_t j = 0; j < b.out; ++j)
     output_impl<I>(z + j * stride, lanes, b.lower[j], b.range[j], b.upper[j], b.clamp,
                    z + j * stride);
-  for (std::size_t k = 0; k < n; ++k)
-    for (std::size_t j = 0; j < b.out; ++j) q[k * b.out + j] = z[j * stride + k];
+  lanes_to_frames<I>(z, stride, b.out, n, q);
 }
 
 // Full architecture: angles of n <= 32 frames (rows of 28 spec values) into q; the block is n
@@ -781,8 +914,7 @@ template <class I>
 H3D_VEC_INLINE void full_block(const Block& b, const float* spec, std::size_t n, float* q) {
   constexpr auto S = static_cast<std::size_t>(I::kTile);
   const std::size_t width = (n + S - 1) / S * S;
-  for (std::size_t i = 0; i < 28; ++i)
-    for (std::size_t k = 0; k < width; ++k) b.xa[i * kBlock + k] = k < n ? spec[k * 28 + i] : 0.0f;
+  spec_to_lanes<I>(spec, n, width, false, b.xa, kBlock);
   float* y = run_layers<I>(*b.arm, b.xa, b.ya, static_cast<int>(width));
   finish_block<I>(b, y, kBlock, static_cast<int>(width), n, q);
 }
@@ -796,10 +928,7 @@ H3D_VEC_INLINE void limbs_block(const Block& b, const float* spec, std::size_t n
   constexpr auto step = static_cast<std::size_t>(I::kHalfStep);
   const std::size_t hs = (n + step - 1) / step * step;
   const int h = static_cast<int>(hs);
-  for (std::size_t k = 0; k < hs; ++k) {
-    const float* f = spec + std::min(k, n - 1) * 28;  // pad with the last frame
-    for (std::size_t i = 0; i < 28; ++i) b.S[i * kHalf + k] = f[i];
-  }
+  spec_to_lanes<I>(spec, n, hs, true, b.S, kHalf);
   const std::size_t ni = static_cast<std::size_t>(limb_feature_count(b.features));
   limb_rows<I>(b.S, 0, false, b.features, b.xa, h);
   limb_rows<I>(b.S, 1, true, b.features, b.xa + hs, h);
@@ -842,8 +971,7 @@ void limbs_block_default(const Block& b, const float* spec, std::size_t n, float
   limbs_block<IsaDefault>(b, spec, n, q);
 }
 
-#if defined(__x86_64__) || defined(__i386__)
-#define H3D_X86_VARIANTS 1
+#if H3D_X86_VARIANTS
 __attribute__((target("avx2,fma"))) void full_block_avx2(const Block& b, const float* spec,
                                                          std::size_t n, float* q) {
   full_block<IsaAvx2>(b, spec, n, q);
@@ -862,8 +990,6 @@ __attribute__((target("avx512f,avx2,fma"))) void limbs_block_avx512(const Block&
                                                                     std::size_t n, float* q) {
   limbs_block<IsaAvx512>(b, spec, n, q);
 }
-#else
-#define H3D_X86_VARIANTS 0
 #endif
 
 #undef H3D_VEC_INLINE

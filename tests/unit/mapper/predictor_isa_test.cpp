@@ -61,6 +61,7 @@ struct Config {
   bool batch_norm;
   std::vector<int> hidden, leg_hidden;  // leg_hidden: limbs only
   int features;                         // limbs only
+  int outputs = 21;                     // full only: other counts with made-up limits
 };
 
 AngleNet make_net(const Config& c, std::uint64_t seed) {
@@ -71,7 +72,13 @@ AngleNet make_net(const Config& c, std::uint64_t seed) {
   spec.hidden = c.hidden;
   AngleNet net;
   if (c.arch == NetArch::kFull) {
-    net = AngleNet(spec, m.lower(), m.upper());
+    spec.outputs = c.outputs;
+    Eigen::VectorXd lower = m.lower(), upper = m.upper();
+    if (c.outputs != 21) {
+      lower.resize(c.outputs), upper.resize(c.outputs);
+      for (int j = 0; j < c.outputs; ++j) lower[j] = -1 - 0.1 * j, upper[j] = 1.5 + 0.05 * j;
+    }
+    net = AngleNet(spec, lower, upper);
   } else {
     LimbNetSpec limbs;
     limbs.arm_hidden = c.hidden;
@@ -96,6 +103,10 @@ const std::vector<Config>& configs() {
       {"full relu clamp", NetArch::kFull, NetOutput::kClamp, A::kReLU, false, {13}, {}, 0},
       {"full elu sigmoid", NetArch::kFull, NetOutput::kSigmoid, A::kELU, true, {13, 24}, {}, 0},
       {"full elu clamp", NetArch::kFull, NetOutput::kClamp, A::kELU, true, {24, 13, 7}, {}, 0},
+      // Outputs in whole tiles, or the last 7 (4 + 2 + 1 values per frame at the end), or 2.
+      {"full relu sigmoid 24 outputs", NetArch::kFull, NetOutput::kSigmoid, A::kReLU, true, {13}, {}, 0, 24},
+      {"full elu clamp 23 outputs", NetArch::kFull, NetOutput::kClamp, A::kELU, false, {13}, {}, 0, 23},
+      {"full relu clamp 10 outputs", NetArch::kFull, NetOutput::kClamp, A::kReLU, true, {24}, {}, 0, 10},
       {"limbs relu sigmoid", NetArch::kLimbs, NetOutput::kSigmoid, A::kReLU, true, {24, 13}, {13}, 0},
       {"limbs relu clamp", NetArch::kLimbs, NetOutput::kClamp, A::kReLU, true, {13, 24}, {24, 13}, 1},
       {"limbs elu sigmoid", NetArch::kLimbs, NetOutput::kSigmoid, A::kELU, false, {24}, {13, 7}, 2},
@@ -128,7 +139,6 @@ TEST(AngleNetIsa, EveryVariantAgreesWithTheForwardPassAndTheOthers) {
   std::string names;
   for (PredictorIsa isa : isas) names += std::string(" ") + detail::isa_name(isa);
   std::printf("predictor variants run on this CPU:%s\n", names.c_str());
-  const RobotModel& m = RobotModel::nao();
   const int T = 45;  // 32 + 13 (full) and 2 x 16 + 13 (limbs) frames: partial blocks
   const nn::Mat<double> X = random_specs(T, 41);
   std::vector<float> spec(static_cast<std::size_t>(T) * 28);
@@ -141,25 +151,32 @@ TEST(AngleNetIsa, EveryVariantAgreesWithTheForwardPassAndTheOthers) {
     if (c.batch_norm) net.forward(random_specs(64, seed), true);  // running statistics move
     nn::Mat<double> Q = net.forward(X, false);
     net.scale_outputs(Q);
+    const int J = net.outputs();
     std::vector<std::vector<float>> by_isa;
     for (PredictorIsa isa : isas) {
       SCOPED_TRACE(detail::isa_name(isa));
       detail::set_predictor_isa(isa);
       AnglePredictor pred(net);
-      std::vector<float> q(static_cast<std::size_t>(T) * 21), one(21);
+      // One value past the frames: written by no variant.
+      const float canary = -1234.5f;
+      std::vector<float> q(static_cast<std::size_t>(T * J) + 1, canary),
+          one(static_cast<std::size_t>(J) + 1, canary);
       pred.predict(spec.data(), static_cast<std::size_t>(T), q.data());
+      EXPECT_EQ(q.back(), canary);
       double worst = 0, worst_single = 0;
       int clamped = 0;
       for (int t = 0; t < T; ++t) {
         pred.predict(spec.data() + t * 28, 1, one.data());
-        for (int j = 0; j < 21; ++j) {
-          const float v = q[static_cast<std::size_t>(t * 21 + j)];
+        EXPECT_EQ(one.back(), canary);
+        for (int j = 0; j < J; ++j) {
+          const float v = q[static_cast<std::size_t>(t * J + j)];
+          const auto lo = static_cast<float>(net.lower()[j]), hi = static_cast<float>(net.upper()[j]);
           worst = std::max(worst, std::fabs(v - Q(j, t)));
           worst_single = std::max(
               worst_single, static_cast<double>(std::fabs(v - one[static_cast<std::size_t>(j)])));
-          EXPECT_GE(v, static_cast<float>(m.lower()[j]));
-          EXPECT_LE(v, static_cast<float>(m.upper()[j]));
-          clamped += v == static_cast<float>(m.lower()[j]) || v == static_cast<float>(m.upper()[j]);
+          EXPECT_GE(v, lo);
+          EXPECT_LE(v, hi);
+          clamped += v == lo || v == hi;
         }
       }
       EXPECT_LT(worst, 2e-5);
