@@ -538,10 +538,35 @@ using IsaDefault = Isa<v4sf, v4si, 4, 2>;
 // 16 ymm: 12 accumulators (two FMA pipes of latency 4 need at least 8 chains), 2 inputs, 1
 // broadcast.
 using IsaAvx2 = Isa<v8sf, v8si, 6, 2>;
-// 32 zmm: 16 accumulators, 2 inputs; the weights are broadcast from memory by the FMAs.
+// 32 zmm: 16 accumulators, 2 inputs, 1 broadcast.
 using IsaAvx512 = Isa<v16sf, v16si, 8, 2>;
 
 #define H3D_VEC_INLINE __attribute__((always_inline)) inline
+
+template <class V>
+H3D_VEC_INLINE V load(const float* p) {
+  V v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+template <class V>
+H3D_VEC_INLINE void store(float* p, V v) {
+  std::memcpy(p, &v, sizeof v);
+}
+// A broadcast. (0 + x costs an addition, for -0, but the alternatives are worse: x - 0 or a
+// {x, x, ...} initialiser in these default-target templates GCC 12 builds with chains of inserts.)
+template <class V>
+H3D_VEC_INLINE V splat(float x) {
+  return V{} + x;
+}
+template <class V>
+H3D_VEC_INLINE V vmin(V a, V b) {
+  return a < b ? a : b;
+}
+template <class V>
+H3D_VEC_INLINE V vmax(V a, V b) {
+  return a > b ? a : b;
+}
 
 // The transposes between frames (rows of 28 spec values, of 21 angles) and blocks (a row per
 // value, a lane per frame) of the AVX2 and AVX-512 variants (AVX-512 CPUs have AVX2): 8 x 8
@@ -670,31 +695,6 @@ H3D_VEC_INLINE void lanes_to_frames(const float* z, std::size_t stride, std::siz
     for (std::size_t j = 0; j < out; ++j) q[k * out + j] = z[j * stride + k];
 }
 
-template <class V>
-H3D_VEC_INLINE V load(const float* p) {
-  V v;
-  std::memcpy(&v, p, sizeof v);
-  return v;
-}
-template <class V>
-H3D_VEC_INLINE void store(float* p, V v) {
-  std::memcpy(p, &v, sizeof v);
-}
-// A broadcast. (0 + x costs an addition, for -0, but the alternatives are worse: x - 0 or a
-// {x, x, ...} initialiser in these default-target templates GCC 12 builds with chains of inserts.)
-template <class V>
-H3D_VEC_INLINE V splat(float x) {
-  return V{} + x;
-}
-template <class V>
-H3D_VEC_INLINE V vmin(V a, V b) {
-  return a < b ? a : b;
-}
-template <class V>
-H3D_VEC_INLINE V vmax(V a, V b) {
-  return a > b ? a : b;
-}
-
 // exp(x) = scale (1 + q) for x clamped to [-87, 88]: scale = 2^n, n = round(x / ln 2), q = expm1(r)
 // of r = x - n ln 2 in [-ln2/2, ln2/2] (Cody-Waite) by a degree-7 polynomial r + r^2 p(r);
 // relative error ~2 ulp.
@@ -734,12 +734,12 @@ H3D_VEC_INLINE typename I::Vec vexpm1(typename I::Vec x) {
 }
 
 // Rows o0 .. o0 + R - 1 of Y (out x kBlock) = act(W X + b) for X (in x kBlock), samples [0, width)
-// (a multiple of kTile): tiles of R outputs x
-// kCols vectors of samples whose accumulators stay in registers over the whole input loop (per
-// input: kCols loads, R broadcasts, R * kCols FMAs). Row o's weight for input i is
-// W[(o / 8 * in + i) * 8 + o % 8]. Where kRows divides 8 a tile's rows are in one weight group,
-// at constant offsets from one pointer (the AVX-512 FMAs then broadcast them from memory); else
-// (AVX2's 6) a tile may take its rows from two groups, and each row has its own pointer.
+// (a multiple of kTile): tiles of R outputs x kCols vectors of samples whose accumulators stay in
+// registers over the whole input loop (per input: kCols loads, R broadcasts, R * kCols FMAs). Row
+// o's weight for input i is W[(o / 8 * in + i) * 8 + o % 8]. Where kRows divides 8 a tile's rows
+// are in one weight group, at constant offsets from one pointer (AVX-512's 8 pointers would not
+// leave the loop enough general registers); else (AVX2's 6) a tile may take its rows from two
+// groups, and each row has its own pointer.
 template <class I, int R>
 H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, bool relu,
                                const float* X, float* Y, int width) {
