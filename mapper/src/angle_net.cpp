@@ -736,16 +736,14 @@ H3D_VEC_INLINE typename I::Vec vexpm1(typename I::Vec x) {
 // Rows o0 .. o0 + R - 1 of Y (out x kBlock) = act(W X + b) for X (in x kBlock), samples [0, width)
 // (a multiple of kTile): tiles of R outputs x kCols vectors of samples whose accumulators stay in
 // registers over the whole input loop (per input: kCols loads, R broadcasts, R * kCols FMAs). Row
-// o's weight for input i is W[(o / 8 * in + i) * 8 + o % 8]. Where kRows divides 8 a tile's rows
-// are in one weight group, at constant offsets from one pointer (AVX-512's 8 pointers would not
-// leave the loop enough general registers); else (AVX2's 6) a tile may take its rows from two
-// groups, and each row has its own pointer.
-template <class I, int R>
+// o's weight for input i is W[(o / 8 * in + i) * 8 + o % 8]. With OneGroup (the caller knows the
+// rows are in one weight group) they are read at constant offsets from one pointer (AVX-512's 8
+// pointers would not leave the loop enough general registers); else each row has its own pointer.
+template <class I, int R, bool OneGroup>
 H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, bool relu,
                                const float* X, float* Y, int width) {
   using V = typename I::Vec;
   constexpr int L = I::kLanes, C = I::kCols, S = C * L;
-  constexpr bool one_group = kGroup % I::kRows == 0;  // o0 is a multiple of kRows
   const float* w[R];
 #pragma GCC unroll 8
   for (int r = 0; r < R; ++r) {
@@ -765,7 +763,7 @@ H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, b
       for (int c = 0; c < C; ++c) xv[c] = load<V>(x + c * L);
 #pragma GCC unroll 8
       for (int r = 0; r < R; ++r) {
-        const float wr = one_group ? w[0][i * kGroup + r] : w[r][i * kGroup];
+        const float wr = OneGroup ? w[0][i * kGroup + r] : w[r][i * kGroup];
 #pragma GCC unroll 4
         for (int c = 0; c < C; ++c) acc[r][c] += wr * xv[c];
       }
@@ -784,20 +782,22 @@ H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, b
   }
 }
 
-// The last rows of a layer, fewer than a tile: `rows` (< R) of them from o0.
-template <class I, int R>
+// Rows of a layer fewer than a tile: `rows` (< R) of them from o0.
+template <class I, int R, bool OneGroup>
 H3D_VEC_INLINE void layer_tail(const float* W, const float* B, int in, int o0, int rows, bool relu,
                                const float* X, float* Y, int width) {
   if constexpr (R > 1) {
     if (rows == R - 1)
-      layer_rows<I, R - 1>(W, B, in, o0, relu, X, Y, width);
+      layer_rows<I, R - 1, OneGroup>(W, B, in, o0, relu, X, Y, width);
     else
-      layer_tail<I, R - 1>(W, B, in, o0, rows, relu, X, Y, width);
+      layer_tail<I, R - 1, OneGroup>(W, B, in, o0, rows, relu, X, Y, width);
   }
 }
 
 // Y (out x kBlock) = act(W X + b) for X (in x kBlock), samples [0, width): tiles of kRows outputs,
-// then the rest; only the `out` real rows (the next layer reads no padding).
+// then the rest; only the `out` real rows (the next layer reads no padding). A rest of less than
+// half a tile goes with the last whole tile into two tiles of about equal rows: a tile of few rows
+// has too few accumulators to keep the FMA pipes busy.
 template <class I>
 H3D_VEC_INLINE void layer_impl(const AnglePredictor::Layer& l, const float* X, float* Y,
                                int width) {
@@ -808,9 +808,20 @@ H3D_VEC_INLINE void layer_impl(const AnglePredictor::Layer& l, const float* X, f
   const bool relu = l.relu, elu = l.elu;
   const float* const W = l.W.data();
   const float* const B = l.b.data();
+  // Tiles from multiples of R are in one weight group where R divides the group.
+  constexpr bool aligned = kGroup % R == 0;
+  int tiles = out / R;
+  if (const int rest = out % R; rest > 0 && 2 * rest < R && tiles > 0) --tiles;
   int o0 = 0;
-  for (; o0 + R <= out; o0 += R) layer_rows<I, R>(W, B, in, o0, relu, X, Y, width);
-  layer_tail<I, R>(W, B, in, o0, out - o0, relu, X, Y, width);
+  for (int t = 0; t < tiles; ++t, o0 += R) layer_rows<I, R, aligned>(W, B, in, o0, relu, X, Y, width);
+  if (out - o0 > R) {  // the last whole tile and a small rest
+    const int a = (out - o0 + 1) / 2;
+    layer_tail<I, R, aligned>(W, B, in, o0, a, relu, X, Y, width);
+    o0 += a;
+    layer_tail<I, R, false>(W, B, in, o0, out - o0, relu, X, Y, width);
+  } else {
+    layer_tail<I, R, aligned>(W, B, in, o0, out - o0, relu, X, Y, width);
+  }
   if (elu) {  // on the values written, in L1
     const V zero{};
     for (std::size_t o = 0; o < static_cast<std::size_t>(out); ++o)
