@@ -1,7 +1,7 @@
 #pragma once
 // Internal: which instruction-set variant of AnglePredictor's block functions runs. Each variant
 // register-blocks the layers for its registers (AVX-512: 8 outputs x 32 samples, 16 zmm
-// accumulators; AVX2 + FMA: 4 outputs x 16 samples, 8 ymm accumulators; default: 4 outputs x 8
+// accumulators; AVX2 + FMA: 6 outputs x 16 samples, 12 ymm accumulators; default: 4 outputs x 8
 // samples of 4-wide vectors, any CPU). The best one this CPU runs is chosen once, or the one
 // $H3D_ISA names (default, avx2, avx512); tests and benchmarks switch between them here.
 
