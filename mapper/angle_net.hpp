@@ -196,9 +196,10 @@ std::string resolve_model_path(const std::string& arg);
 
 /// @brief Fast inference (float, eval mode) for one thread; make one per worker.
 /// BatchNorm is folded into the linear layers (eval mode); blocks of 32 samples (frames, or limbs
-/// for the limbs architecture: 16 frames x 2 sides) go through register-blocked loops (8 outputs x
-/// 32 samples of accumulators) that the compiler vectorises, with clones for AVX-512, AVX2 and
-/// plain x86-64 chosen at run time; the output sigmoid is a vectorised polynomial exp.
+/// for the limbs architecture: 16 frames x 2 sides) go through register-blocked loops whose tile
+/// fits the instruction set's registers (AVX-512: 8 outputs x 32 samples; AVX2 + FMA: 6 x 16;
+/// otherwise 4 x 8 of 4-wide vectors), one variant chosen at run time (detail::predictor_isa(),
+/// $H3D_ISA); the output sigmoid is a vectorised polynomial exp.
 class AnglePredictor {
  public:
   explicit AnglePredictor(const AngleNet& net);
@@ -219,6 +220,7 @@ class AnglePredictor {
   std::vector<Layer> layers_, leg_layers_;
   LimbLayout layout_;
   int features_ = 0;
+  bool arm_sees_legs_ = false;
   bool clamp_ = false;
   std::vector<float> lower_, range_, upper_;
   std::vector<float> a_, b_, c_, d_, z_, S_;  // block activations, (width x block) each

@@ -98,7 +98,8 @@ bool LimbLayout::IsValid(std::size_t dof, std::string* why) const {
     }
   for (std::size_t j = 0; j < dof; ++j)
     if (seen[j] != 1)
-      return no("controlled joint " + std::to_string(j) + (seen[j] ? " is on two limbs" : " is on no limb"));
+      return no("controlled joint " + std::to_string(j) +
+                (seen[j] ? " is on two limbs" : " is on no limb"));
   return true;
 }
 
@@ -141,8 +142,8 @@ LimbLayout LimbLayout::from_model(const RobotModel& model) {
   for (int pair = 0; pair < 2; ++pair) {
     const auto left = chain(2 * pair), right = chain(2 * pair + 1);
     if (left.size() != right.size())
-      throw Error(model.source(), "limbs " + limbs[static_cast<std::size_t>(2 * pair)].name + " and " +
-                                      limbs[static_cast<std::size_t>(2 * pair + 1)].name +
+      throw Error(model.source(), "limbs " + limbs[static_cast<std::size_t>(2 * pair)].name +
+                                      " and " + limbs[static_cast<std::size_t>(2 * pair + 1)].name +
                                       " have different numbers of joints");
     auto& side = pair == 0 ? L.arm : L.leg;
     auto& sign = pair == 0 ? L.arm_sign : L.leg_sign;
@@ -170,7 +171,9 @@ LimbLayout LimbLayout::from_model(const RobotModel& model) {
   return L;
 }
 
-const std::vector<int>& AngleNet::hidden() const { return mlp_.spec().hidden; }
+const std::vector<int>& AngleNet::hidden() const {
+  return mlp_.spec().hidden;
+}
 
 std::size_t AngleNet::macs_per_frame() const {
   auto macs = [](const nn::Mlp<double>& m) {
@@ -373,7 +376,8 @@ AngleNet AngleNet::load(const std::string& path) {
                             "and 40");
     for (const char* n : {"limb_arm_joints", "limb_leg_joints", "limb_arm_sign", "limb_leg_sign"})
       if (!a.contains(n)) throw Error(path, std::string("has no tensor '") + n + "'");
-    const auto aj = a.get<std::int64_t>("limb_arm_joints"), lj = a.get<std::int64_t>("limb_leg_joints");
+    const auto aj = a.get<std::int64_t>("limb_arm_joints"),
+               lj = a.get<std::int64_t>("limb_leg_joints");
     const auto as = a.get<double>("limb_arm_sign"), ls = a.get<double>("limb_leg_sign");
     if (aj.rank() != 2 || aj.dim(0) != 2 || lj.rank() != 2 || lj.dim(0) != 2 ||
         as.data.size() != aj.dim(1) || ls.data.size() != lj.dim(1) ||
@@ -608,8 +612,9 @@ __attribute__((target("avx2,fma"))) void spec_to_lanes8(const float* const f[8],
     transpose8(r);
     for (std::size_t i = 0; i < 8; ++i) _mm256_storeu_ps(dst + (c0 + i) * stride, r[i]);
   }
-  __m128 lo0 = _mm_loadu_ps(f[0] + 24), lo1 = _mm_loadu_ps(f[1] + 24), lo2 = _mm_loadu_ps(f[2] + 24),
-         lo3 = _mm_loadu_ps(f[3] + 24), hi0 = _mm_loadu_ps(f[4] + 24), hi1 = _mm_loadu_ps(f[5] + 24),
+  __m128 lo0 = _mm_loadu_ps(f[0] + 24), lo1 = _mm_loadu_ps(f[1] + 24),
+         lo2 = _mm_loadu_ps(f[2] + 24), lo3 = _mm_loadu_ps(f[3] + 24),
+         hi0 = _mm_loadu_ps(f[4] + 24), hi1 = _mm_loadu_ps(f[5] + 24),
          hi2 = _mm_loadu_ps(f[6] + 24), hi3 = _mm_loadu_ps(f[7] + 24);
   _MM_TRANSPOSE4_PS(lo0, lo1, lo2, lo3);
   _MM_TRANSPOSE4_PS(hi0, hi1, hi2, hi3);
@@ -817,7 +822,8 @@ H3D_VEC_INLINE void layer_impl(const AnglePredictor::Layer& l, const float* X, f
   int tiles = out / R;
   if (const int rest = out % R; rest > 0 && 2 * rest < R && tiles > 0) --tiles;
   int o0 = 0;
-  for (int t = 0; t < tiles; ++t, o0 += R) layer_rows<I, R, aligned>(W, B, in, o0, relu, X, Y, width);
+  for (int t = 0; t < tiles; ++t, o0 += R)
+    layer_rows<I, R, aligned>(W, B, in, o0, relu, X, Y, width);
   if (out - o0 > R) {  // the last whole tile and a small rest
     const int a = (out - o0 + 1) / 2;
     layer_tail<I, R, aligned>(W, B, in, o0, a, relu, X, Y, width);
@@ -875,9 +881,10 @@ H3D_VEC_INLINE void limb_rows(const float* S, int limb, bool mirror, int feature
       for (int k = 3; k < 7; ++k) store(d + (n++) * kBlock, v[k]);
     if (features == 0) continue;
     const V w = v[3], x = v[4], y = v[5], z = v[6];
-    const V R[9] = {one - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-                    2 * (x * y + w * z),       one - 2 * (x * x + z * z), 2 * (y * z - w * x),
-                    2 * (x * z - w * y),       2 * (y * z + w * x),       one - 2 * (x * x + y * y)};
+    const V R[9] = {
+        one - 2 * (y * y + z * z), 2 * (x * y - w * z),       2 * (x * z + w * y),
+        2 * (x * y + w * z),       one - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y),       2 * (y * z + w * x),       one - 2 * (x * x + y * y)};
     for (int i = 0; i < 9; ++i) store(d + (n++) * kBlock, R[i]);
     if (features == 1) continue;
     const V r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
@@ -896,6 +903,7 @@ struct Block {
   const std::vector<AnglePredictor::Layer>* leg;  // limbs only
   const LimbLayout* layout;
   int features;
+  bool arm_sees_legs;
   bool clamp;
   const float *lower, *range, *upper;
   std::size_t out;
@@ -947,6 +955,12 @@ H3D_VEC_INLINE void limbs_block(const Block& b, const float* spec, std::size_t n
   const std::size_t ni = static_cast<std::size_t>(limb_feature_count(b.features));
   limb_rows<I>(b.S, 0, false, b.features, b.xa, h);
   limb_rows<I>(b.S, 1, true, b.features, b.xa + hs, h);
+  if (b.arm_sees_legs) {  // [arm, its side's leg, the other leg], mirrored for the right arm
+    limb_rows<I>(b.S, 2, false, b.features, b.xa + ni * kBlock, h);
+    limb_rows<I>(b.S, 3, false, b.features, b.xa + 2 * ni * kBlock, h);
+    limb_rows<I>(b.S, 3, true, b.features, b.xa + ni * kBlock + hs, h);
+    limb_rows<I>(b.S, 2, true, b.features, b.xa + 2 * ni * kBlock + hs, h);
+  }
   // Legs: [left, right] for the left leg, [mirror(right), mirror(left)] for the right leg.
   limb_rows<I>(b.S, 2, false, b.features, b.xl, h);
   limb_rows<I>(b.S, 3, false, b.features, b.xl + ni * kBlock, h);
@@ -996,8 +1010,8 @@ __attribute__((target("avx2,fma"))) void limbs_block_avx2(const Block& b, const 
   limbs_block<IsaAvx2>(b, spec, n, q);
 }
 __attribute__((target("avx512f,avx2,fma"))) void full_block_avx512(const Block& b,
-                                                                   const float* spec,
-                                                                   std::size_t n, float* q) {
+                                                                   const float* spec, std::size_t n,
+                                                                   float* q) {
   full_block<IsaAvx512>(b, spec, n, q);
 }
 __attribute__((target("avx512f,avx2,fma"))) void limbs_block_avx512(const Block& b,
@@ -1059,13 +1073,18 @@ namespace detail {
 
 const char* isa_name(PredictorIsa isa) {
   switch (isa) {
-    case PredictorIsa::kAvx2: return "avx2";
-    case PredictorIsa::kAvx512: return "avx512";
-    default: return "default";
+    case PredictorIsa::kAvx2:
+      return "avx2";
+    case PredictorIsa::kAvx512:
+      return "avx512";
+    default:
+      return "default";
   }
 }
 
-bool isa_compiled(PredictorIsa isa) { return isa == PredictorIsa::kDefault || H3D_X86_VARIANTS; }
+bool isa_compiled(PredictorIsa isa) {
+  return isa == PredictorIsa::kDefault || H3D_X86_VARIANTS;
+}
 
 bool isa_supported(PredictorIsa isa) {
   if (isa == PredictorIsa::kDefault) return true;
@@ -1108,7 +1127,10 @@ void set_predictor_isa(PredictorIsa isa) {
 }  // namespace detail
 
 AnglePredictor::AnglePredictor(const AngleNet& net)
-    : arch_(net.arch()), layout_(net.layout()), features_(net.limb_spec().features),
+    : arch_(net.arch()),
+      layout_(net.layout()),
+      features_(net.limb_spec().features),
+      arm_sees_legs_(net.limb_spec().arm_sees_legs),
       clamp_(net.output() == NetOutput::kClamp) {
   detail::predictor_isa();  // a bad $H3D_ISA is an error here rather than in predict()
   for (const auto& L : net.mlp().layers) layers_.push_back(fold(net.mlp(), L));
@@ -1133,15 +1155,16 @@ AnglePredictor::AnglePredictor(const AngleNet& net)
 void AnglePredictor::predict(const float* spec, std::size_t frames, float* q) {
   if (frames == 0) return;
   const std::size_t out = lower_.size();
-  const Block b{&layers_,       &leg_layers_,  &layout_,      features_, clamp_,
-                lower_.data(),  range_.data(), upper_.data(), out,       S_.data(),
-                a_.data(),      b_.data(),     c_.data(),     d_.data(), z_.data()};
+  const Block b{&layers_,      &leg_layers_,  &layout_,      features_, arm_sees_legs_, clamp_,
+                lower_.data(), range_.data(), upper_.data(), out,       S_.data(),      a_.data(),
+                b_.data(),     c_.data(),     d_.data(),     z_.data()};
   // Frames per block: 32 (full), 16 (limbs: each frame gives two arm and two leg samples).
   const bool full = arch_ == NetArch::kFull;
   const BlockFns fns = block_fns(detail::predictor_isa());
   const BlockFn fn = full ? fns.full : fns.limbs;
   const std::size_t per = full ? kBlock : kHalf;
-  for (std::size_t t0 = 0; t0 < frames; t0 += per) fn(b, spec + t0 * 28, std::min(per, frames - t0), q + t0 * out);
+  for (std::size_t t0 = 0; t0 < frames; t0 += per)
+    fn(b, spec + t0 * 28, std::min(per, frames - t0), q + t0 * out);
 }
 
 }  // namespace h3d::mapper

@@ -19,7 +19,7 @@ using namespace h3d::mapper;
 namespace {
 
 AngleNet fresh_limbs(const std::vector<int>& hidden, std::uint64_t seed, bool batch_norm = true,
-                     int features = 2) {
+                     int features = 2, bool arm_sees_legs = false) {
   const RobotModel& m = RobotModel::nao();
   nn::MlpSpec spec;
   spec.batch_norm = batch_norm;
@@ -27,6 +27,7 @@ AngleNet fresh_limbs(const std::vector<int>& hidden, std::uint64_t seed, bool ba
   limbs.arm_hidden = hidden;
   limbs.leg_hidden = {hidden.back() + 3};  // a different shape for the legs
   limbs.features = features;
+  limbs.arm_sees_legs = arm_sees_legs;
   AngleNet net(spec, limbs, LimbLayout::from_model(m), m.lower(), m.upper());
   nn::Rng rng(seed);
   net.init(rng);
@@ -124,7 +125,9 @@ TEST(LimbLayout, MirroredAnglesGiveTheMirroredSpec) {
 }
 
 TEST(LimbNet, RawOutputsAreMirrorEquivariant) {
-  AngleNet net = fresh_limbs({16, 16}, 5);
+  for (bool legs : {false, true}) {
+  SCOPED_TRACE(legs ? "the arm sees the legs" : "the arm alone");
+  AngleNet net = fresh_limbs({16, 16}, 5, true, 2, legs);
   const nn::Mat<double> X = random_specs(40, 11);
   nn::Mat<double> warm = X;
   net.forward(warm, true);  // running statistics away from their initial values
@@ -139,11 +142,12 @@ TEST(LimbNet, RawOutputsAreMirrorEquivariant) {
       worst = std::max(worst, std::fabs(b(L.leg[1][k], c) - L.leg_sign[k] * a(L.leg[0][k], c)));
   }
   EXPECT_LT(worst, 1e-12);
+  }
 }
 
 TEST(LimbNet, GradientsMatchFiniteDifferences) {
   for (bool bn : {true, false}) {
-    AngleNet net = fresh_limbs({6, 5}, 7, bn, bn ? 2 : 0);
+    AngleNet net = fresh_limbs({6, 5}, 7, bn, bn ? 2 : 0, !bn);
     const nn::Mat<double> X = random_specs(9, 13);
     nn::Mat<double> C(21, 9);
     for (Eigen::Index k = 0; k < C.size(); ++k) C.data()[k] = std::sin(1.7 * static_cast<double>(k));
@@ -172,9 +176,11 @@ TEST(LimbNet, GradientsMatchFiniteDifferences) {
 }
 
 TEST(LimbNet, SaveLoadAndTheFastPredictorAgreeWithTheForwardPass) {
-  for (int features : {0, 1, 2}) {
-  SCOPED_TRACE("features " + std::to_string(features));
-  AngleNet net = fresh_limbs({24, 24}, 17, true, features);
+  for (int variant : {0, 1, 2, 3, 4}) {
+  const int features = variant % 3;
+  const bool legs = variant >= 3;  // the arm sees the legs (raw and frame features)
+  SCOPED_TRACE("features " + std::to_string(features) + (legs ? ", arm sees legs" : ""));
+  AngleNet net = fresh_limbs({24, 24}, 17, true, features, legs);
   if (features == 1) net.set_output(NetOutput::kClamp);
   const int T = 37;  // not a multiple of the predictor's block
   nn::Mat<double> X = random_specs(T, 19);
@@ -186,10 +192,12 @@ TEST(LimbNet, SaveLoadAndTheFastPredictorAgreeWithTheForwardPass) {
   EXPECT_EQ(back.hidden(), (std::vector<int>{24, 24}));
   EXPECT_EQ(back.leg_mlp().spec().hidden, (std::vector<int>{27}));
   EXPECT_EQ(back.limb_spec().features, features);
+  EXPECT_EQ(back.limb_spec().arm_sees_legs, legs);
   EXPECT_EQ(back.output(), features == 1 ? NetOutput::kClamp : NetOutput::kSigmoid);
   EXPECT_EQ(back.layout().leg[1], net.layout().leg[1]);
   const std::size_t n = static_cast<std::size_t>(limb_feature_count(features));
-  EXPECT_EQ(back.macs_per_frame(), 2u * (n * 24 + 24 * 24 + 24 * 5 + 2 * n * 27 + 27 * 6));
+  const std::size_t na = legs ? 3 * n : n;
+  EXPECT_EQ(back.macs_per_frame(), 2u * (na * 24 + 24 * 24 + 24 * 5 + 2 * n * 27 + 27 * 6));
   nn::Mat<double> Q = net.forward(X, false);
   net.scale_outputs(Q);
   std::vector<float> spec(static_cast<std::size_t>(T) * 28), q(static_cast<std::size_t>(T) * 21),
