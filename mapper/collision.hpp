@@ -10,10 +10,10 @@
 /// second derivatives at the margin (no kink in the curvature there for L-BFGS to trip over: with
 /// x^2 it needed 4x the unconverged frames), w at contact, C1 everywhere, and a slope of 3 w / m
 /// per metre from contact on, far above the NPR's pull on a limb, so that minimisers settle inside
-/// the margin but outside contact. Linear in contact rather than quadratic, so that a target deep inside the body (a
-/// hand through the torso) pushes the angles out as hard as a graze, and does not swamp the rest
-/// of an objective (the network's loss over a batch). Each capsule pair of a checked link pair
-/// counts.
+/// the margin but outside contact. Linear in contact rather than quadratic, so that a target deep
+/// inside the body (a hand through the torso) pushes the angles out as hard as a graze, and does
+/// not swamp the rest of an objective (the network's loss over a batch). Each capsule pair of a
+/// checked link pair counts.
 
 #include <Eigen/Core>
 #include <cstddef>
@@ -99,9 +99,9 @@ class SelfCollision {
   void distances(const FkData<double>& fk, double* d) const;
 
   /// @brief The smallest signed distance (m) over the checked pairs, exactly as the minimum of
-  /// distances(), at a fraction of its cost: capsule pairs are visited closest-at-the-default-pose
-  /// first and skipped when their bounding spheres are farther apart than the smallest distance
-  /// found so far. +inf without pairs.
+  /// distances(), at a fraction of its cost: link pairs, and their capsule pairs, are visited
+  /// closest-at-the-default-pose first and skipped when spheres around them are farther apart than
+  /// the smallest distance found so far. +inf without pairs.
   double min_distance(const FkData<double>& fk) const;
 
   /// @brief The penalty summed over every capsule pair, for frames computed by the full
@@ -121,8 +121,15 @@ class SelfCollision {
   std::vector<std::vector<int>> by_link_;  // capsule indices per link
   std::vector<Pair> pairs_, excluded_;
   std::vector<CapsulePair> capsule_pairs_;
-  std::vector<int> search_order_;  // capsule pairs, closest at the default pose first
-  std::vector<double> bound_;      // per capsule: bounding sphere radius about its midpoint
+  struct LinkSphere {
+    Eigen::Vector3d centre{0, 0, 0};  // link frame
+    double radius = 0;
+  };
+  std::vector<double> bound_;                    // per capsule: bounding radius about its midpoint
+  std::vector<LinkSphere> link_sphere_;          // per link: a sphere around its capsules
+  std::vector<int> collision_links_;             // the links that have capsules
+  std::vector<int> pair_order_;                  // pairs(), closest at the default pose first
+  std::vector<std::vector<int>> pair_capsules_;  // per pair: its capsule pairs, closest first
   std::vector<std::vector<ChainDof>> chains_;
 };
 

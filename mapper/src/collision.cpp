@@ -206,28 +206,107 @@ SelfCollision::SelfCollision(const RobotModel& model, double exclude_m) : model_
     at_default.push_back(capsule_distance(e.a[ia], e.b[ia], capsules_[ia].radius, e.a[ib], e.b[ib],
                                           capsules_[ib].radius));
   }
-  search_order_.resize(capsule_pairs_.size());
-  std::iota(search_order_.begin(), search_order_.end(), 0);
-  std::stable_sort(search_order_.begin(), search_order_.end(), [&](int x, int y) {
-    return at_default[static_cast<std::size_t>(x)] < at_default[static_cast<std::size_t>(y)];
+  // Per link, a sphere around its capsules (centre: the mean of their midpoints).
+  link_sphere_.assign(L, {});
+  for (std::size_t l = 0; l < L; ++l) {
+    if (by_link_[l].empty()) continue;
+    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+    for (int i : by_link_[l])
+      c += 0.5 *
+           (capsules_[static_cast<std::size_t>(i)].a + capsules_[static_cast<std::size_t>(i)].b);
+    c /= static_cast<double>(by_link_[l].size());
+    double r = 0;
+    for (int i : by_link_[l]) {
+      const Capsule& cap = capsules_[static_cast<std::size_t>(i)];
+      r = std::max(r, (0.5 * (cap.a + cap.b) - c).norm() + bound_[static_cast<std::size_t>(i)]);
+    }
+    link_sphere_[l] = {c, r};
+    collision_links_.push_back(static_cast<int>(l));
+  }
+  // The link pairs and their capsule pairs, closest at the default pose first.
+  pair_capsules_.assign(pairs_.size(), {});
+  std::vector<double> pair_default(pairs_.size(), std::numeric_limits<double>::infinity());
+  for (std::size_t k = 0; k < capsule_pairs_.size(); ++k) {
+    const auto pi = static_cast<std::size_t>(capsule_pairs_[k].pair);
+    pair_capsules_[pi].push_back(static_cast<int>(k));
+    pair_default[pi] = std::min(pair_default[pi], at_default[k]);
+  }
+  for (auto& v : pair_capsules_)
+    std::stable_sort(v.begin(), v.end(), [&](int x, int y) {
+      return at_default[static_cast<std::size_t>(x)] < at_default[static_cast<std::size_t>(y)];
+    });
+  pair_order_.resize(pairs_.size());
+  std::iota(pair_order_.begin(), pair_order_.end(), 0);
+  std::stable_sort(pair_order_.begin(), pair_order_.end(), [&](int x, int y) {
+    return pair_default[static_cast<std::size_t>(x)] < pair_default[static_cast<std::size_t>(y)];
   });
 }
 
-
 double SelfCollision::min_distance(const FkData<double>& fk) const {
-  const Ends e(capsules_, fk);
+  // Link pairs closest-at-the-default-pose first; a link pair is skipped when the spheres around
+  // its links' capsules cannot beat the best distance so far, a capsule pair likewise; the end
+  // points of a link's capsules are transformed when first needed.
+  constexpr std::size_t kStack = 64;
+  Eigen::Vector3d ea[kStack], eb[kStack];
+  std::vector<Eigen::Vector3d> va, vb;
+  Eigen::Vector3d* a = ea;
+  Eigen::Vector3d* b = eb;
+  if (capsules_.size() > kStack) {
+    va.resize(capsules_.size()), vb.resize(capsules_.size());
+    a = va.data(), b = vb.data();
+  }
+  std::vector<char> done_heap;
+  char done_stack[kStack] = {};
+  char* done = done_stack;
+  if (link_sphere_.size() > kStack) {
+    done_heap.assign(link_sphere_.size(), 0);
+    done = done_heap.data();
+  }
+  Eigen::Vector3d cs[kStack];
+  std::vector<Eigen::Vector3d> vc;
+  Eigen::Vector3d* centre = cs;
+  if (link_sphere_.size() > kStack) {
+    vc.resize(link_sphere_.size());
+    centre = vc.data();
+  }
+  for (int l : collision_links_) {
+    const Frame<double>& X = fk.X_BL[static_cast<std::size_t>(l)];
+    centre[l] = X.R * link_sphere_[static_cast<std::size_t>(l)].centre + X.p;
+  }
+  auto ends = [&](int link) {
+    if (done[link]) return;
+    done[link] = 1;
+    const Frame<double>& X = fk.X_BL[static_cast<std::size_t>(link)];
+    for (int c : by_link_[static_cast<std::size_t>(link)]) {
+      const auto i = static_cast<std::size_t>(c);
+      a[i] = X.R * capsules_[i].a + X.p;
+      b[i] = X.R * capsules_[i].b + X.p;
+    }
+  };
+  // Is |x - y| - r >= best, i.e. can nothing within these spheres beat it?
+  auto beyond = [](const Eigen::Vector3d& x, const Eigen::Vector3d& y, double r, double best) {
+    const double reach = r + best;
+    return reach < 0 || (std::isfinite(reach) && (x - y).squaredNorm() > reach * reach);
+  };
   double best = std::numeric_limits<double>::infinity();
-  for (int k : search_order_) {
-    const CapsulePair& cp = capsule_pairs_[static_cast<std::size_t>(k)];
-    const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
-    // Its distance is at least |midpoint a - midpoint b| - bound a - bound b: skip it when that
-    // cannot beat the best so far (the midpoints' sums are twice the midpoints).
-    const double reach = bound_[ia] + bound_[ib] + best;
-    if (reach < 0 || (std::isfinite(reach) &&
-                      (e.a[ia] + e.b[ia] - e.a[ib] - e.b[ib]).squaredNorm() > 4 * reach * reach))
+  for (int pi : pair_order_) {
+    const Pair& p = pairs_[static_cast<std::size_t>(pi)];
+    if (beyond(centre[p.link_a], centre[p.link_b],
+               link_sphere_[static_cast<std::size_t>(p.link_a)].radius +
+                   link_sphere_[static_cast<std::size_t>(p.link_b)].radius,
+               best))
       continue;
-    best = std::min(best, capsule_distance(e.a[ia], e.b[ia], capsules_[ia].radius, e.a[ib], e.b[ib],
-                                           capsules_[ib].radius));
+    ends(p.link_a);
+    ends(p.link_b);
+    for (int k : pair_capsules_[static_cast<std::size_t>(pi)]) {
+      const CapsulePair& cp = capsule_pairs_[static_cast<std::size_t>(k)];
+      const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
+      // Midpoints (the sums are twice them) and bounding radii.
+      if (beyond(0.5 * (a[ia] + b[ia]), 0.5 * (a[ib] + b[ib]), bound_[ia] + bound_[ib], best))
+        continue;
+      best = std::min(best, capsule_distance(a[ia], b[ia], capsules_[ia].radius, a[ib], b[ib],
+                                             capsules_[ib].radius));
+    }
   }
   return best;
 }
