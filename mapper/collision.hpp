@@ -17,6 +17,7 @@
 
 #include <Eigen/Core>
 #include <cstddef>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -96,7 +97,11 @@ class SelfCollision {
 
   /// @brief Signed distance (m) of each checked pair (the minimum over their capsules) for
   /// computed link frames (FkData::X_BL). @param d out: pairs().size() values.
-  void distances(const FkData<double>& fk, double* d) const;
+  /// @param exact_below only distances below this are needed exactly: a pair whose bounding
+  /// spheres show it cannot come closer is written as +inf without its capsules' distances (the
+  /// reports ask for contacts only; the default computes every pair).
+  void distances(const FkData<double>& fk, double* d,
+                 double exact_below = std::numeric_limits<double>::infinity()) const;
 
   /// @brief The smallest signed distance (m) over the checked pairs, exactly as the minimum of
   /// distances(), at a fraction of its cost: link pairs, and their capsule pairs, are visited

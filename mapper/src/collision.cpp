@@ -327,14 +327,29 @@ double SelfCollision::pair_distance(const FkData<double>& fk, int a, int b) cons
   return best;
 }
 
-void SelfCollision::distances(const FkData<double>& fk, double* d) const {
+void SelfCollision::distances(const FkData<double>& fk, double* d, double exact_below) const {
   const Ends e(capsules_, fk);
-  std::fill(d, d + pairs_.size(), std::numeric_limits<double>::infinity());
-  for (const CapsulePair& cp : capsule_pairs_) {
-    const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
-    double& v = d[static_cast<std::size_t>(cp.pair)];
-    v = std::min(v, capsule_distance(e.a[ia], e.b[ia], capsules_[ia].radius, e.a[ib], e.b[ib],
-                                     capsules_[ib].radius));
+  const bool all = !std::isfinite(exact_below);
+  for (std::size_t pi = 0; pi < pairs_.size(); ++pi) {
+    double& v = d[pi];
+    v = std::numeric_limits<double>::infinity();
+    if (!all) {
+      const Pair& p = pairs_[pi];
+      const LinkSphere& sa = link_sphere_[static_cast<std::size_t>(p.link_a)];
+      const LinkSphere& sb = link_sphere_[static_cast<std::size_t>(p.link_b)];
+      const Frame<double>& Xa = fk.X_BL[static_cast<std::size_t>(p.link_a)];
+      const Frame<double>& Xb = fk.X_BL[static_cast<std::size_t>(p.link_b)];
+      const double reach = sa.radius + sb.radius + exact_below;
+      if (reach < 0 ||
+          ((Xa.R * sa.centre + Xa.p) - (Xb.R * sb.centre + Xb.p)).squaredNorm() > reach * reach)
+        continue;
+    }
+    for (int k : pair_capsules_[pi]) {
+      const CapsulePair& cp = capsule_pairs_[static_cast<std::size_t>(k)];
+      const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
+      v = std::min(v, capsule_distance(e.a[ia], e.b[ia], capsules_[ia].radius, e.a[ib], e.b[ib],
+                                       capsules_[ib].radius));
+    }
   }
 }
 

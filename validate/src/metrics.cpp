@@ -1,6 +1,7 @@
 #include "validate/metrics.hpp"
 
 #include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -277,7 +278,7 @@ ClipMetrics compute_clip_metrics(const ClipInput& clip, const MetricsOptions& op
     mean.add(m.npr[t]);
     if (m.npr[t].total > s.npr_max || t == 0) s.npr_max = m.npr[t].total, s.worst_frame = t;
     if (sc) {
-      sc->distances(fk, dist.data());
+      sc->distances(fk, dist.data(), -opt.collision_tolerance_m);  // contacts are what counts
       for (std::size_t i = 0; i < P; ++i) {
         if (!(dist[i] < -opt.collision_tolerance_m)) continue;
         const double depth = -dist[i];
@@ -524,62 +525,121 @@ std::string summary_json(const ClipSummary& s) {
   return summary_to_json(s).dump(1);
 }
 
+namespace {
+
+// The per-frame series are written directly (nlohmann's tree of one node per number cost more than
+// the mapping): numbers as float32 in their shortest round-trip form.
+struct SeriesWriter {
+  std::string& o;
+  void num(double v) {
+    const float f = static_cast<float>(v);
+    if (!std::isfinite(f)) {
+      o += "null";
+      return;
+    }
+    char b[32];
+    const auto r = std::to_chars(b, b + sizeof b, f);
+    o.append(b, r.ptr);
+  }
+  void key(const char* k) {
+    if (o.back() != '{') o += ',';
+    o += '"';
+    o += k;
+    o += "\":";
+  }
+  template <class V>
+  void array(const V& v) {
+    o += '[';
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      if (i) o += ',';
+      num(static_cast<double>(v[i]));
+    }
+    o += ']';
+  }
+  void rows(const double* v, std::size_t T, std::size_t cols) {
+    o += '[';
+    for (std::size_t t = 0; t < T; ++t) {
+      if (t) o += ',';
+      o += '[';
+      for (std::size_t c = 0; c < cols; ++c) {
+        if (c) o += ',';
+        num(v[t * cols + c]);
+      }
+      o += ']';
+    }
+    o += ']';
+  }
+  void ints(const std::vector<int>& v) {
+    o += '[';
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      if (i) o += ',';
+      o += std::to_string(v[i]);
+    }
+    o += ']';
+  }
+};
+
+}  // namespace
+
 std::string ClipMetrics::to_json(bool per_frame) const {
   json j;
   j["limbs"] = kLimbNames;
   j["summary"] = summary_to_json(summary);
-  if (per_frame) {
-    const std::size_t T = summary.frames;
-    json pf;
-    auto f32 = [](const std::vector<double>& v) { return std::vector<float>(v.begin(), v.end()); };
-    std::vector<double> total(T), trans(T), quat(T);
-    std::vector<std::array<float, 4>> pos(T), pos_m(T), rot(T);
-    for (std::size_t t = 0; t < T; ++t) {
-      total[t] = npr[t].total, trans[t] = npr[t].trans, quat[t] = npr[t].quat;
-      for (std::size_t k = 0; k < 4; ++k) {
-        pos[t][k] = static_cast<float>(npr[t].limbs[k].position);
-        pos_m[t][k] = static_cast<float>(npr[t].limbs[k].position_m);
-        rot[t][k] = static_cast<float>(npr[t].limbs[k].rotation_deg);
-      }
+  std::string o = j.dump();
+  if (!per_frame) return o + "\n";
+  o.pop_back();  // the closing brace: the per-frame block follows
+  const std::size_t T = summary.frames;
+  o.reserve(o.size() + T * (dof * 4 + 80) * 12);
+  o += ",\"per_frame\":{";
+  SeriesWriter w{o};
+  std::vector<double> total(T), trans(T), quat(T), pos(T * 4), pos_m(T * 4), rot(T * 4);
+  for (std::size_t t = 0; t < T; ++t) {
+    total[t] = npr[t].total, trans[t] = npr[t].trans, quat[t] = npr[t].quat;
+    for (std::size_t k = 0; k < 4; ++k) {
+      pos[t * 4 + k] = npr[t].limbs[k].position;
+      pos_m[t * 4 + k] = npr[t].limbs[k].position_m;
+      rot[t * 4 + k] = npr[t].limbs[k].rotation_deg;
     }
-    pf["npr_total"] = f32(total);
-    pf["npr_trans"] = f32(trans);
-    pf["npr_quat_deg"] = f32(quat);
-    pf["position_error"] = pos;
-    pf["position_error_m"] = pos_m;
-    pf["rotation_error_deg"] = rot;
-    // Series in float32 (7 significant digits: half the size of doubles).
-    auto rows = [&](const std::vector<double>& v, std::size_t cols) {
-      json a = json::array();
-      for (std::size_t t = 0; t < T; ++t)
-        a.push_back(std::vector<float>(v.begin() + static_cast<long>(t * cols),
-                                       v.begin() + static_cast<long>((t + 1) * cols)));
-      return a;
-    };
-    pf["angles"] = rows(angles, dof);
-    pf["velocity"] = rows(velocity, dof);
-    pf["acceleration"] = rows(acceleration, dof);
-    pf["jerk"] = rows(jerk, dof);
-    pf["human_spec"] = rows(target_spec, 28);
-    pf["robot_spec"] = rows(robot_spec, 28);
-    pf["min_limit_margin"] = f32(min_margin);
-    pf["max_velocity_ratio"] = f32(velocity_ratio);
-    pf["human_common_yaw_deg"] = f32(human_common_yaw_deg);
-    pf["robot_common_yaw_deg"] = f32(robot_common_yaw_deg);
-    pf["contacts"] = contacts;
-    pf["penetration_m"] = f32(penetration);
-    pf["contact_pairs"] = contact_pairs;
-    if (summary.human.available) {
-      pf["bone_deviation"] = f32(bone_deviation);
-      pf["foot_sliding_speed"] = rows(foot_speed, 2);
-      json fc = json::array();
-      for (std::size_t t = 0; t < T; ++t)
-        fc.push_back({foot_contact[2 * t] != 0, foot_contact[2 * t + 1] != 0});
-      pf["foot_contact"] = fc;
-    }
-    j["per_frame"] = pf;
   }
-  return j.dump() + "\n";
+  w.key("npr_total"), w.array(total);
+  w.key("npr_trans"), w.array(trans);
+  w.key("npr_quat_deg"), w.array(quat);
+  w.key("position_error"), w.rows(pos.data(), T, 4);
+  w.key("position_error_m"), w.rows(pos_m.data(), T, 4);
+  w.key("rotation_error_deg"), w.rows(rot.data(), T, 4);
+  w.key("angles"), w.rows(angles.data(), T, dof);
+  w.key("velocity"), w.rows(velocity.data(), T, dof);
+  w.key("acceleration"), w.rows(acceleration.data(), T, dof);
+  w.key("jerk"), w.rows(jerk.data(), T, dof);
+  w.key("human_spec"), w.rows(target_spec.data(), T, 28);
+  w.key("robot_spec"), w.rows(robot_spec.data(), T, 28);
+  w.key("min_limit_margin"), w.array(min_margin);
+  w.key("max_velocity_ratio"), w.array(velocity_ratio);
+  w.key("human_common_yaw_deg"), w.array(human_common_yaw_deg);
+  w.key("robot_common_yaw_deg"), w.array(robot_common_yaw_deg);
+  w.key("contacts"), w.ints(contacts);
+  w.key("penetration_m"), w.array(penetration);
+  w.key("contact_pairs");
+  o += '[';
+  for (std::size_t t = 0; t < contact_pairs.size(); ++t) {
+    if (t) o += ',';
+    w.ints(contact_pairs[t]);
+  }
+  o += ']';
+  if (summary.human.available) {
+    w.key("bone_deviation"), w.array(bone_deviation);
+    w.key("foot_sliding_speed"), w.rows(foot_speed.data(), T, 2);
+    w.key("foot_contact");
+    o += '[';
+    for (std::size_t t = 0; t < T; ++t) {
+      if (t) o += ',';
+      o += foot_contact[2 * t] ? "[true," : "[false,";
+      o += foot_contact[2 * t + 1] ? "true]" : "false]";
+    }
+    o += ']';
+  }
+  o += "}}\n";
+  return o;
 }
 
 // --- Corpus

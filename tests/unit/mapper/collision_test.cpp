@@ -252,7 +252,8 @@ TEST(Collision, IkAvoidsContactTheTargetAsksFor) {
 }
 
 TEST(Collision, MinDistanceIsTheMinimumOfTheDistances) {
-  // The pruned search gives exactly the smallest of distances(), in contact and far from it.
+  // The pruned searches give exactly the smallest of distances() and its contacts, in contact and
+  // far from it.
   const RobotModel& m = RobotModel::nao();
   const SelfCollision sc(m);
   std::mt19937 rng(13);
@@ -265,6 +266,15 @@ TEST(Collision, MinDistanceIsTheMinimumOfTheDistances) {
     sc.distances(fk, d.data());
     const double want = *std::min_element(d.begin(), d.end());
     EXPECT_EQ(sc.min_distance(fk), want) << k;
+    // Only the contacts asked for: the same values below 0, +inf or >= 0 elsewhere.
+    std::vector<double> c(d.size());
+    sc.distances(fk, c.data(), 0.0);
+    for (std::size_t i = 0; i < d.size(); ++i) {
+      if (d[i] < 0)
+        EXPECT_EQ(c[i], d[i]);
+      else
+        EXPECT_GE(c[i], 0);
+    }
     in_contact += want < 0;
   }
   EXPECT_GT(in_contact, 100);
