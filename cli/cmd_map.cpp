@@ -41,7 +41,7 @@ struct MapArgs {
   double smooth = 0;
   bool mirror = false;
   // the objective and the solver
-  double w_trans = 1, w_quat = 1, rotation_smoothing = 1, smooth_weight = 0;
+  double w_trans = 1, w_quat = 1, rotation_smoothing = 1, smooth_weight = 0.05;
   std::vector<double> limb_position, limb_rotation;
   int max_iterations = 200, random_starts = 4, refine = 0, guard = 100;
   double reseed_cost = -1, collision_weight = 10, collision_margin_mm = 5;
@@ -322,7 +322,8 @@ void add_map(CLI::App& app, Registry& reg) {
       ->check(CLI::PositiveNumber);
   c->add_option("--smooth-weight", a->smooth_weight,
                 "Weight of |q - q_previous|^2 (rad^2): steadier angles where the target is noisy "
-                "or ambiguous, at some cost in NPR (default 0, the seed has none)")
+                "or ambiguous (default 0.05: the same motion turned maps alike; 0 = the seed's "
+                "problem; larger: smoother, at some cost in NPR)")
       ->check(CLI::NonNegativeNumber);
   c->add_option("--collision-weight", a->collision_weight,
                 "Self-collision term: the penalty (NPR units) of a pair of the robot's capsules "

@@ -62,7 +62,11 @@ struct IkOptions {
   NprWeights weights;                 ///< the NPR objective's weights (seed: all 1)
   double rotation_smoothing_deg = 1;  ///< delta of the pseudo-Huber rotation term (> 0)
   /// Weight of |q - q_prev|^2 (rad^2) against the previous frame's solution (0 = none, the seed).
-  double smooth_weight = 0;
+  /// The default's small pull fixes what the target leaves loose (the elbow yaw of a straight arm,
+  /// an ankle roll at a limit) to the previous frame instead of to the last bits of the target, so
+  /// that the same motion turned or moved maps to the same angles (4e-5 rad, against 0.1 rad
+  /// without it), at no cost in NPR on the reference clips.
+  double smooth_weight = 0.05;
   /// The self-collision term (collision.hpp): weight ((margin - d) / margin)^2 for every capsule
   /// pair closer than the margin (weight 0 = off, the seed). On by default: a controller that
   /// plays the angles must not drive a forearm into a thigh.

@@ -566,6 +566,8 @@ double IkProblem::cost_gradient(int g, const double* x, double* grad) {
 // The solver
 
 namespace {
+constexpr double kTieTolerance = 1e-6;  // relative: starts whose costs differ less are tied
+
 // splitmix64: reproducible on every platform.
 struct SplitMix {
   std::uint64_t s;
@@ -679,7 +681,10 @@ void IkSolver::solve(const double* target, double* q, bool warm, const double* q
       ++s.starts;
       s.iterations += r.iterations;
       const double rc = std::isnan(r.cost) ? std::numeric_limits<double>::infinity() : r.cost;
-      if (!have || rc < best_cost) {
+      // A later start must be better by more than rounding: distinct minima of (nearly) equal
+      // cost (mirror-image branches) are then chosen by start order, not by the last bits of the
+      // target, so that a clip and the same clip turned or moved map alike.
+      if (!have || rc < best_cost - kTieTolerance * (1 + std::abs(best_cost))) {
         have = true;
         best_cost = rc;
         best_res = r;

@@ -224,6 +224,7 @@ TEST(Ik, WarmStartReducesIterations) {
       o.method = method;
       o.warm_start = warm;
       o.collision.weight = 0;  // the random end poses may collide
+      o.smooth_weight = 0;     // reaching each frame exactly: no pull towards the previous one
       IkSolver ik(m, o);
       std::vector<double> q(T * dof);
       IkClipSummary cs;
@@ -494,8 +495,8 @@ TEST(IkMapCommand, SpecsJointsAndBadFiles) {
   std::vector<float> bad(10 * 5, 0.f);
   npy::save((dir / "in" / "bad.npy").string(), {10, 5}, bad.data());
   std::string out;
-  const std::string cmd = h3d_program() + " map -q -j 2 --method nlopt " + (dir / "in").string() +
-                          " -o " + (dir / "out").string() + " 2>&1";
+  const std::string cmd = h3d_program() + " map -q -j 2 --method nlopt --smooth-weight 0 " +
+                          (dir / "in").string() + " -o " + (dir / "out").string() + " 2>&1";
   EXPECT_EQ(test::run(cmd, &out), 1) << out;  // bad.npy fails, the other is mapped
   EXPECT_NE(out.find("bad.npy"), std::string::npos) << out;
   EXPECT_NE(out.find("expected (T, 4, 7)"), std::string::npos) << out;
