@@ -28,8 +28,9 @@ struct MappingSetup {
   /// contact (collision.hpp; the IK's collision term must be on) is re-solved by the IK started
   /// from the network's angles, with at most this many evaluations per group (0 = off), so that no
   /// frame is written in contact. The network is trained with the same collision term: the guard
-  /// is a safety net for the few frames it misses, and the summary counts them.
-  int guard_iterations = 100;
+  /// is a safety net for the few frames it misses, and the summary counts them. Two starts: the
+  /// network's angles and the frame before; the lower objective is kept.
+  int guard_iterations = 200;
   /// Write the per-frame records in the .ik.json (summary_json()); off, it holds the clip's
   /// figures only.
   bool per_frame_json = false;
@@ -57,6 +58,7 @@ class ClipMapper {
   std::unique_ptr<SelfCollision> collision_;
   std::unique_ptr<AnglePredictor> predictor_;
   std::vector<float> specf_, qf_;
+  std::vector<double> guard_q_;
   FkData<double> fk_;
 };
 

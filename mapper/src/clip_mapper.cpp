@@ -71,7 +71,22 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
       if (collision_) {
         f.min_distance = collision_->min_distance(fk_);
         if (f.min_distance < 0 && guard_) {
-          guard_->solve(spec + t * 28, q + t * dof, true, nullptr, f);
+          // Two starts, the better kept: the network's angles, and the frame before (written
+          // free of contact), which carries a run of contact frames along as the IK's warm starts
+          // do; from the network's angles alone a deep contact can end far from the target.
+          double* qt = q + t * dof;
+          guard_q_.assign(qt, qt + dof);
+          guard_->solve(spec + t * 28, qt, true, nullptr, f);
+          if (t > 0) {
+            std::copy(qt - dof, qt, guard_q_.begin());
+            IkFrameSummary g;
+            guard_->solve(spec + t * 28, guard_q_.data(), true, nullptr, g);
+            if (g.cost < f.cost) {
+              std::copy(guard_q_.begin(), guard_q_.end(), qt);
+              g.iterations += f.iterations;
+              f = g;
+            }
+          }
           f.message = "network + collision guard";
           ++summary.guarded_frames;
         }
