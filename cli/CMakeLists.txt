@@ -14,6 +14,13 @@ endif()
 # Only the shared libraries the program calls are recorded as needed: the heavy ones are the
 # modules' (formats/plugin.hpp), loaded on first use.
 target_link_options(h3d PRIVATE -Wl,--as-needed)
+# Building the program builds the modules it loads (a module left behind by its headers is refused
+# at load time: `--target h3d` must not leave one stale).
+foreach(m ceres draw_opencv assimp)
+  if(TARGET h3d_module_${m})
+    add_dependencies(h3d h3d_module_${m})
+  endif()
+endforeach()
 install(TARGETS h3d RUNTIME DESTINATION bin)
 # The bundled data (files::data_dir() finds PREFIX/share/h3dkit beside PREFIX/bin).
 install(DIRECTORY ${H3D_DATA_DIR}/ DESTINATION share/h3dkit)

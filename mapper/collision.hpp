@@ -107,7 +107,12 @@ class SelfCollision {
   /// distances(), at a fraction of its cost: link pairs, and their capsule pairs, are visited
   /// closest-at-the-default-pose first and skipped when spheres around them are farther apart than
   /// the smallest distance found so far. +inf without pairs.
-  double min_distance(const FkData<double>& fk) const;
+  /// @param below only a minimum below this is needed exactly: pairs that cannot come closer are
+  /// skipped from the start, and `below` is returned when none does (the true minimum is then at
+  /// least that). With the larger of a clip's running minimum and 0, the clip's minimum and its
+  /// frames in contact stay exact.
+  double min_distance(const FkData<double>& fk,
+                      double below = std::numeric_limits<double>::infinity()) const;
 
   /// @brief The penalty summed over every capsule pair, for frames computed by the full
   /// forward_kinematics() (X_RL), and optionally its gradient with respect to the controlled

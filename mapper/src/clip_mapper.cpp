@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include <nlohmann/json.hpp>
 
@@ -23,8 +24,9 @@ ClipMapper::ClipMapper(const RobotModel& model, const MappingSetup& setup)
       ik.smooth_weight = 0;
       solver_ = std::make_unique<IkSolver>(model_, ik);
     }
+    // Contacts are measured (and reported) whether or not the mapping avoids them.
+    collision_ = std::make_unique<SelfCollision>(model_, setup_.ik.collision_exclude_m);
     if (setup_.ik.collision.weight > 0) {
-      collision_ = std::make_unique<SelfCollision>(model_, setup_.ik.collision_exclude_m);
       if (setup_.guard_iterations > 0 && !solver_) {
         IkOptions ik = setup_.ik;
         ik.max_iterations = setup_.guard_iterations;
@@ -52,6 +54,7 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
   summary.guarded_frames = 0;
   const std::array<double, 4> lengths = limb_lengths(model_);
   double pred[28];
+  double clip_min = std::numeric_limits<double>::infinity();
   for (std::size_t t = 0; t < T; ++t) {
     for (std::size_t i = 0; i < dof; ++i) {  // float32 sigmoid outputs: a few ulps outside
       const Eigen::Index k = static_cast<Eigen::Index>(i);
@@ -69,7 +72,11 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
       f.cost = f.npr.total;
       f.message = "network";
       if (collision_) {
-        f.min_distance = collision_->min_distance(fk_);
+        // Exact below the clip's running minimum (kept at or below 0, so that every contact is
+        // found): the clip's minimum and its contact frames are exact, most frames cheap.
+        f.min_distance = collision_->min_distance(
+            fk_, setup_.per_frame_json ? std::numeric_limits<double>::infinity()
+                                       : std::max(clip_min, 0.0));
         if (f.min_distance < 0 && guard_) {
           // Two starts, the better kept: the network's angles, and the frame before (written
           // free of contact), which carries a run of contact frames along as the IK's warm starts
@@ -90,6 +97,7 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
           f.message = "network + collision guard";
           ++summary.guarded_frames;
         }
+        clip_min = std::min(clip_min, f.min_distance);
       }
     }
     f.converged = true;

@@ -242,7 +242,7 @@ SelfCollision::SelfCollision(const RobotModel& model, double exclude_m) : model_
   });
 }
 
-double SelfCollision::min_distance(const FkData<double>& fk) const {
+double SelfCollision::min_distance(const FkData<double>& fk, double below) const {
   // Link pairs closest-at-the-default-pose first; a link pair is skipped when the spheres around
   // its links' capsules cannot beat the best distance so far, a capsule pair likewise; the end
   // points of a link's capsules are transformed when first needed.
@@ -288,7 +288,7 @@ double SelfCollision::min_distance(const FkData<double>& fk) const {
     const double reach = r + best;
     return reach < 0 || (std::isfinite(reach) && (x - y).squaredNorm() > reach * reach);
   };
-  double best = std::numeric_limits<double>::infinity();
+  double best = below;
   for (int pi : pair_order_) {
     const Pair& p = pairs_[static_cast<std::size_t>(pi)];
     if (beyond(centre[p.link_a], centre[p.link_b],

@@ -127,6 +127,7 @@ class IkProblem {
   double pred_[28] = {};
 
   std::unique_ptr<SelfCollision> collision_;
+  std::unique_ptr<SelfCollision> checker_;      // measures contacts when collision_ is off
   double collision_sqrt_ = 0;                   // sqrt(weight)
   int prepared_group_ = -1;                     // the group whose fixed capsules are cached
   std::vector<Eigen::Vector3d> cap_a_, cap_b_;  // capsule end points, root frame

@@ -372,10 +372,12 @@ void IkProblem::collision_residuals(int g, const double* x, double* r, double* J
 }
 
 double IkProblem::min_distance(const double* q) {
-  if (!collision_) return std::numeric_limits<double>::infinity();
+  // Without the term (weight 0) the result is still measured, by a checker of the same capsules.
+  if (!collision_ && !checker_)
+    checker_ = std::make_unique<SelfCollision>(model_, options_.collision_exclude_m);
   forward_kinematics(model_, q, fk_all_);
   prepared_group_ = -1;
-  return collision_->min_distance(fk_all_);
+  return (collision_ ? collision_ : checker_)->min_distance(fk_all_);
 }
 
 double IkProblem::residuals(int g, const double* x, double* r) {

@@ -217,7 +217,8 @@ TEST(Collision, IkGroupTermsMatchFiniteDifferences) {
 TEST(Collision, IkAvoidsContactTheTargetAsksFor) {
   // Targets that put a forearm into a thigh (the arms hanging close to the body, as people stand):
   // the robot spec of colliding configurations. Without the term the IK reproduces the contact;
-  // with it (the default) the result is free of contact, for NLopt and Ceres.
+  // with it (the default) the result is free of contact, for NLopt and Ceres; both report the
+  // closest distance of their result.
   const RobotModel& m = RobotModel::nao();
   std::mt19937 rng(5);
   const SelfCollision sc(m);
@@ -236,7 +237,7 @@ TEST(Collision, IkAvoidsContactTheTargetAsksFor) {
       robot_spec(m, q0.data(), fk, target.data());
       std::vector<double> qa(m.dof()), qb(m.dof());
       const IkFrameSummary sa = with.solve(target.data(), qa.data());
-      without.solve(target.data(), qb.data());
+      const IkFrameSummary sb = without.solve(target.data(), qb.data());
       forward_kinematics(m, qa.data(), fk);
       sc.distances(fk, d.data());
       const double da = *std::min_element(d.begin(), d.end());
@@ -244,7 +245,10 @@ TEST(Collision, IkAvoidsContactTheTargetAsksFor) {
       contacts_with += da < 0;
       forward_kinematics(m, qb.data(), fk);
       sc.distances(fk, d.data());
-      contacts_without += *std::min_element(d.begin(), d.end()) < 0;
+      const double db = *std::min_element(d.begin(), d.end());
+      // Without the term the contact left is still measured and reported.
+      EXPECT_NEAR(sb.min_distance, db, 1e-12);
+      contacts_without += db < 0;
     }
     EXPECT_GE(contacts_without, static_cast<int>(poses.size()) * 3 / 4) << ik_method_name(method);
     EXPECT_EQ(contacts_with, 0) << ik_method_name(method);
@@ -253,7 +257,7 @@ TEST(Collision, IkAvoidsContactTheTargetAsksFor) {
 
 TEST(Collision, MinDistanceIsTheMinimumOfTheDistances) {
   // The pruned searches give exactly the smallest of distances() and its contacts, in contact and
-  // far from it.
+  // far from it, and with a bound exactly what is below it.
   const RobotModel& m = RobotModel::nao();
   const SelfCollision sc(m);
   std::mt19937 rng(13);
@@ -266,6 +270,14 @@ TEST(Collision, MinDistanceIsTheMinimumOfTheDistances) {
     sc.distances(fk, d.data());
     const double want = *std::min_element(d.begin(), d.end());
     EXPECT_EQ(sc.min_distance(fk), want) << k;
+    // Bounded: exact below the bound, the bound itself otherwise.
+    for (const double below : {0.0, 0.004, 0.03, want, want + 1e-4}) {
+      const double got = sc.min_distance(fk, below);
+      if (want < below)
+        EXPECT_EQ(got, want) << k << " " << below;
+      else
+        EXPECT_EQ(got, below) << k << " " << below;
+    }
     // Only the contacts asked for: the same values below 0, +inf or >= 0 elsewhere.
     std::vector<double> c(d.size());
     sc.distances(fk, c.data(), 0.0);
