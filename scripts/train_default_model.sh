@@ -5,7 +5,7 @@
 # (train-net's default), the arm MLPs seeing both legs (--arm-sees-legs: where the thighs are).
 #   data/nao/angle_net.npz       the default of h3d map: limbs architecture, arm and leg MLPs
 #                                128 x 128, rich features (about 40 minutes on one core)
-#   data/nao/angle_net_fast.npz  limbs, 32 x 32, rich features, clamp output: several times
+#   data/nao/angle_net_fast.npz  limbs, 48 x 48, rich features, clamp output: several times
 #                                faster, less accurate (about 15 minutes)
 # Both are trained at once (one core each). Writes data/nao/angle_net{,_fast}.{npz,csv,png}.
 #
@@ -20,7 +20,7 @@ WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
 $H3D synth -o "$WORK/motions" >/dev/null
 $H3D dataset "$WORK/motions" -o "$WORK/dataset.npz"
-$H3D train-net "$WORK/dataset.npz" -o data/nao/angle_net_fast.npz --arch limbs --hidden 32 32 \
+$H3D train-net "$WORK/dataset.npz" -o data/nao/angle_net_fast.npz --arch limbs --hidden 48 48 \
   --features rich --arm-sees-legs --output-layer clamp --epochs "$EPOCHS_FAST" --schedule cosine -j1 -q \
   --log data/nao/angle_net_fast.csv --plot data/nao/angle_net_fast.png &
 FAST=$!
