@@ -50,7 +50,7 @@ struct PipelineArgs {
   double smooth = 0, rate_ms = 12, blend_s = 3;
   int max_iterations = 200, jobs = 0, refine = 0;
   bool quiet = false, restart = false, sync = false, no_figures = false, animation = false,
-       no_joints = false;
+       no_joints = false, per_frame = false;
 };
 
 // A clip of the run: where it is read from, and its name (the output paths derive from it).
@@ -208,6 +208,7 @@ int run_pipeline(const PipelineArgs& a) {
   validate::ReportOptions ro;
   ro.figures = !a.no_figures;
   ro.animation = a.animation;
+  ro.per_frame_json = a.per_frame;
   const std::string report_dir = (fs::path(a.output) / kReportDir).string();
 
   // Jobs: the main output of a clip is its angle file, written last (so its presence means the
@@ -493,6 +494,10 @@ void add_pipeline(CLI::App& app, Registry& reg) {
       ->check(CLI::NonNegativeNumber);
   c->add_flag("--no-figures", a->no_figures, "No PNG figures in the report");
   c->add_flag("--animation", a->animation, "Also an animated GIF per clip");
+  c->add_flag("--per-frame", a->per_frame,
+              "Each clip's report metrics.json with its per-frame series (angles, velocities, "
+              "specs, errors, contacts: about 2 KB a frame; default: the clip's figures only, as "
+              "h3d report --no-per-frame)");
   c->add_flag("--no-joints", a->no_joints, "Do not write OUT/new_joints/");
   c->add_flag("--restart", a->restart, "Redo every clip (default: skip clips already done)");
   c->add_option("-j,--jobs", a->jobs, "Worker threads (default: all cores)")

@@ -21,15 +21,16 @@ struct MappingSetup {
   IkOptions ik;                   ///< the IK (and its NPR weights, used by the summary)
   const AngleNet* net = nullptr;  ///< use_net: the model (must outlive the mappers)
   /// use_net: refine each frame's prediction by this many IK iterations (evaluations) started from
-  /// it (0 = the network alone, the default). A few close most of the gap to the full IK at a
-  /// fraction of its cost (see docs/net.md).
+  /// it (0 = the network alone, the default). With the collision term a few raise the NPR rather
+  /// than lower it (docs/net.md#results): the full IK's hundred-odd evaluations win it back.
   int refine_iterations = 0;
   /// use_net: the collision guard. A frame whose angles put a pair of the robot's capsules in
   /// contact (collision.hpp; the IK's collision term must be on) is re-solved by the IK started
   /// from the network's angles, with at most this many evaluations per group (0 = off), so that no
   /// frame is written in contact. The network is trained with the same collision term: the guard
-  /// is a safety net for the few frames it misses, and the summary counts them. Two starts: the
-  /// network's angles and the frame before; the lower objective is kept.
+  /// is a safety net for the few frames it misses, and the summary counts them. Started from the
+  /// network's angles, and also from the frame before where that ends in contact or further from
+  /// the target than the network was; the lower objective is kept.
   int guard_iterations = 200;
   /// Write the per-frame records in the .ik.json (summary_json()); off, it holds the clip's
   /// figures only.

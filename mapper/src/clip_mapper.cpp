@@ -82,9 +82,13 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
           // free of contact), which carries a run of contact frames along as the IK's warm starts
           // do; from the network's angles alone a deep contact can end far from the target.
           double* qt = q + t * dof;
+          const double network_npr = f.npr.total;
           guard_q_.assign(qt, qt + dof);
           guard_->solve(spec + t * 28, qt, true, nullptr, f);
-          if (t > 0) {
+          // The second start only where the first ends in contact or further from the target
+          // than the network was (a run of deep contacts); elsewhere it changes nothing (the
+          // 7 reference clips: NPR 10.60 either way) and costs a fifth of the run.
+          if (t > 0 && (f.min_distance < 0 || f.npr.total > network_npr)) {
             std::copy(qt - dof, qt, guard_q_.begin());
             IkFrameSummary g;
             guard_->solve(spec + t * 28, guard_q_.data(), true, nullptr, g);

@@ -218,6 +218,19 @@ check(abs(side["rate_ms"] - 10) < 1e-12, f"10 ms: sidecar rate {side['rate_ms']}
 check_rows("10 ms", side["names"], [k * 0.01 for k in range(shape[0])],
            [list(data[k * 26:(k + 1) * 26]) for k in range(shape[0])], 0.01)
 
+# Per-frame series: the clip's metrics.json holds them only with --per-frame.
+def clip_metrics(out, name):
+    with open(os.path.join(out, "report", "clips", name, "metrics.json")) as f:
+        return json.load(f)
+check("per_frame" not in clip_metrics(O10, names[-1]), "pipeline: no per-frame series by default")
+OPF = os.path.join(TMP, "out_per_frame")
+r = h3d("pipeline", one, "-o", OPF, "--per-frame", "-q", "--no-figures")
+check(r.returncode == 0, f"pipeline --per-frame: {r.returncode} {r.stderr}")
+pf = clip_metrics(OPF, names[-1]).get("per_frame", {})
+T1 = read_npy(one)[0][0]
+check(len(pf.get("npr_total", [])) == T1 and len(pf.get("angles", [])) == T1,
+      f"pipeline --per-frame: the series of the {T1} frames ({len(pf.get('npr_total', []))})")
+
 # --- 4. resuming --------------------------------------------------------------------------------
 
 r = h3d("pipeline", S, "-o", O, "--format", "npy,csv,json,naoqi,ros2", "--summary", os.path.join(TMP, "again.json"), "-q")

@@ -2,12 +2,15 @@
 // and its summary is the NPR of those angles; IK refinement of the network's angles lowers the error.
 
 #include <gtest/gtest.h>
+#include <algorithm>
 #include <cmath>
+#include <random>
 
 #include "converters/synth.hpp"
 #include "formats/error.hpp"
 #include "mapper/angle_net.hpp"
 #include "mapper/clip_mapper.hpp"
+#include "mapper/collision.hpp"
 #include "mapper/ik.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/limb_spec.hpp"
@@ -107,4 +110,69 @@ TEST(ClipMapper, AngleWithinStaysWithinAfterRounding) {
   const float above = std::nextafter(std::nextafter(std::nextafter(static_cast<float>(hi), 1.f), 1.f), 1.f);
   EXPECT_LE(static_cast<double>(angle_within(above, lo, hi)), hi);
   EXPECT_GE(static_cast<double>(angle_within(-5.0, lo, hi)), lo);
+}
+
+TEST(ClipMapper, CollisionGuardLeavesNoFrameInContact) {
+  // Targets that ask for contact (the robot spec of random poses with a pair 10 mm or more inside
+  // each other, as one clip): the network's angles touch in some frames; with the guard (the
+  // default) no frame is written in contact and those frames are counted; without it the contacts
+  // are reported. Either way the clip's closest distance is exactly the minimum over its frames.
+  const RobotModel& m = RobotModel::nao();
+  const AngleNet net = AngleNet::load(default_model_path());
+  const SelfCollision sc(m);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(0, 1);
+  FkData<double> fk;
+  std::vector<double> d(sc.pairs().size()), spec;
+  std::size_t T = 0;
+  for (int tries = 0; tries < 100000 && T < 60; ++tries) {
+    Eigen::VectorXd q(static_cast<Eigen::Index>(m.dof()));
+    for (Eigen::Index i = 0; i < q.size(); ++i)
+      q[i] = m.lower()[i] + u(rng) * (m.upper()[i] - m.lower()[i]);
+    forward_kinematics(m, q.data(), fk);
+    sc.distances(fk, d.data());
+    if (*std::min_element(d.begin(), d.end()) > -0.01) continue;
+    spec.resize((T + 1) * 28);
+    robot_spec(m, q.data(), fk, spec.data() + T * 28);
+    ++T;
+  }
+  ASSERT_GE(T, 40u);
+  auto exact_min = [&](const double* q) {
+    forward_kinematics(m, q, fk);
+    sc.distances(fk, d.data());
+    return *std::min_element(d.begin(), d.end());
+  };
+  std::size_t contacts_without = 0;
+  for (const int guard : {0, 200}) {
+    MappingSetup setup;
+    setup.use_net = true;
+    setup.net = &net;
+    setup.guard_iterations = guard;
+    ClipMapper cm(m, setup);
+    std::vector<double> q(T * m.dof());
+    IkClipSummary s;
+    cm.map(spec.data(), T, q.data(), s);
+    std::size_t contacts = 0;
+    double clip_min = std::numeric_limits<double>::infinity();
+    for (std::size_t t = 0; t < T; ++t) {
+      for (std::size_t i = 0; i < m.dof(); ++i) {
+        const auto k = static_cast<Eigen::Index>(i);
+        EXPECT_GE(q[t * m.dof() + i], m.lower()[k]);
+        EXPECT_LE(q[t * m.dof() + i], m.upper()[k]);
+      }
+      const double dt = exact_min(q.data() + t * m.dof());
+      contacts += dt < 0;
+      clip_min = std::min(clip_min, dt);
+    }
+    EXPECT_EQ(s.contact_frames, contacts) << "guard " << guard;
+    EXPECT_DOUBLE_EQ(s.min_distance, clip_min) << "guard " << guard;
+    if (guard == 0) {
+      contacts_without = contacts;
+      EXPECT_GT(contacts, 0u);
+      EXPECT_EQ(s.guarded_frames, 0u);
+    } else {
+      EXPECT_EQ(contacts, 0u);
+      EXPECT_EQ(s.guarded_frames, contacts_without);
+    }
+  }
 }
