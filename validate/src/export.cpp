@@ -183,6 +183,24 @@ std::string fmt(const char* f, double v) {
   return b;
 }
 
+// Rows of `width` values in one buffer (a clip's resampled frames and its blends: a few thousand
+// rows, which as separate vectors cost an allocation each).
+struct RowBuffer {
+  explicit RowBuffer(std::size_t w) : width(w) {}
+  std::size_t width;
+  std::vector<double> v;
+  std::size_t size() const { return v.size() / width; }
+  bool empty() const { return v.empty(); }
+  double* operator[](std::size_t k) { return v.data() + k * width; }
+  const double* operator[](std::size_t k) const { return v.data() + k * width; }
+  double* add() {
+    v.resize(v.size() + width);
+    return v.data() + v.size() - width;
+  }
+  void push_back(const double* r) { std::copy(r, r + width, add()); }  // r not in this buffer
+  void append(const RowBuffer& o) { v.insert(v.end(), o.v.begin(), o.v.end()); }
+};
+
 }  // namespace
 
 // --- options
@@ -401,7 +419,7 @@ ControllerClip ClipExporter::make(const double* q_in, std::size_t T) const {
         fmt("%.4f", lo_[first_d]) + ", " + fmt("%.4f", hi_[first_d]) + "])");
 
   // 2. Resampled to the control cycle: R[k][d].
-  std::vector<std::vector<double>> R;
+  RowBuffer R(dof_);
   const bool seed = opt_.interp == ExportInterp::kSeed;
   if (seed) {
     // The seed's 8x linear upsampling onto linspace(0, T-1, K T), sampled at floor(r dt fps K)
@@ -415,9 +433,8 @@ ControllerClip ClipExporter::make(const double* q_in, std::size_t T) const {
           std::floor(rf * opt_.rate_ms * opt_.input_fps * static_cast<double>(K) / 1000.0 + 1e-9));
       if (m > M - 1) m = M - 1;
       const double s = m == M - 1 ? static_cast<double>(T - 1) : static_cast<double>(m) * step;
-      std::vector<double> row(dof_);
+      double* row = R.add();
       for (std::size_t d = 0; d < dof_; ++d) row[d] = linear_at(y[d], s);
-      R.push_back(std::move(row));
     }
   } else {
     // Rows at k dt until the last frame is reached (the last row holds it: at most one cycle).
@@ -426,7 +443,7 @@ ControllerClip ClipExporter::make(const double* q_in, std::size_t T) const {
     std::vector<std::vector<double>> slopes(dof_);
     if (opt_.interp == ExportInterp::kPchip)
       for (std::size_t d = 0; d < dof_; ++d) pchip_slopes(y[d], slopes[d]);
-    R.assign(n, std::vector<double>(dof_));
+    R.v.assign(n * dof_, 0.0);
     for (std::size_t k = 0; k < n; ++k) {
       const double s = std::min(static_cast<double>(k) * opt_.rate_ms * opt_.input_fps / 1000.0,
                                 static_cast<double>(T - 1));
@@ -443,7 +460,7 @@ ControllerClip ClipExporter::make(const double* q_in, std::size_t T) const {
   // (which alone guarantees |R[k+1] - R[k]| <= step for every k, as each R[k] is placed relative
   // to the final R[k+1]). The timing is kept; only values that move too fast change.
   {
-    const std::vector<std::vector<double>> before = R;
+    const RowBuffer before = R;
     double worst = 0;
     std::size_t worst_k = 0, worst_d = 0;
     for (std::size_t k = 1; k < R.size(); ++k)
@@ -470,10 +487,10 @@ ControllerClip ClipExporter::make(const double* q_in, std::size_t T) const {
 
   // 4. Blends from and to the default pose, long enough for the speed limits.
   const std::vector<double>& D = default_dof_;
-  const std::vector<double>& first = R.front();
-  const std::vector<double>& last = R.back();
+  const double* first = R[0];
+  const double* last = R[R.size() - 1];
   // Intervals a blend from a to b needs: the largest |b - a| * peak / step over the joints.
-  auto needed = [&](const std::vector<double>& a, const std::vector<double>& b, double peak) {
+  auto needed = [&](const double* a, const double* b, double peak) {
     std::size_t n = 0;
     bool moves = false;
     for (std::size_t d = 0; d < dof_; ++d) {
@@ -485,19 +502,19 @@ ControllerClip ClipExporter::make(const double* q_in, std::size_t T) const {
     }
     return moves ? std::max<std::size_t>(n, 1) : 0;
   };
-  std::vector<std::vector<double>> rows;
+  RowBuffer rows(dof_);
   const std::size_t ask_in = static_cast<std::size_t>(std::llround(opt_.blend_in_s / dt));
   const std::size_t ask_out = static_cast<std::size_t>(std::llround(opt_.blend_out_s / dt));
   std::size_t n_out = 0;
   if (seed) {
     // The seed's linear blend: n rows from the default pose to frame 0, both ends included.
-    const std::size_t need = needed(D, first, 1.0);
+    const std::size_t need = needed(D.data(), first, 1.0);
     std::size_t n = ask_in;
     if (need > 0 && (n < 2 || n - 1 < need)) n = need + 1;
     clip.blend_in_extended = n > ask_in;
     for (std::size_t i = 0; i < n; ++i) {
       if (i == 0) {
-        rows.push_back(D);
+        rows.push_back(D.data());
         continue;
       }
       if (i == n - 1) {
@@ -505,53 +522,49 @@ ControllerClip ClipExporter::make(const double* q_in, std::size_t T) const {
         continue;
       }
       const double f = static_cast<double>(i) / static_cast<double>(n - 1);
-      std::vector<double> r(dof_);
+      double* r = rows.add();
       for (std::size_t d = 0; d < dof_; ++d) r[d] = D[d] + f * (first[d] - D[d]);
-      rows.push_back(std::move(r));
     }
     clip.blend_in_rows = rows.size();
     clip.blend_in_s = n > 1 ? static_cast<double>(n - 1) * dt : 0.0;
-    rows.insert(rows.end(), R.begin(), R.end());
-    n_out = std::max(ask_out, needed(last, D, 1.0));
+    rows.append(R);
+    n_out = std::max(ask_out, needed(last, D.data(), 1.0));
     clip.blend_out_extended = n_out > ask_out;
     for (std::size_t i = 1; i <= n_out; ++i) {
       if (i == n_out) {
-        rows.push_back(D);
+        rows.push_back(D.data());
         break;
       }
       const double f = static_cast<double>(i) / static_cast<double>(n_out);
-      std::vector<double> r(dof_);
+      double* r = rows.add();
       for (std::size_t d = 0; d < dof_; ++d) r[d] = last[d] + f * (D[d] - last[d]);
-      rows.push_back(std::move(r));
     }
   } else {
     // Minimum-jerk blends (zero speed and acceleration at both ends), n intervals each.
-    const std::size_t n_in = std::max(ask_in, needed(D, first, kMinJerkPeak));
+    const std::size_t n_in = std::max(ask_in, needed(D.data(), first, kMinJerkPeak));
     clip.blend_in_extended = n_in > ask_in;
     for (std::size_t i = 0; i < n_in; ++i) {
       if (i == 0) {
-        rows.push_back(D);
+        rows.push_back(D.data());
         continue;
       }
       const double s = min_jerk(static_cast<double>(i) / static_cast<double>(n_in));
-      std::vector<double> r(dof_);
+      double* r = rows.add();
       for (std::size_t d = 0; d < dof_; ++d) r[d] = D[d] + s * (first[d] - D[d]);
-      rows.push_back(std::move(r));
     }
     clip.blend_in_rows = rows.size();
     clip.blend_in_s = static_cast<double>(n_in) * dt;
-    rows.insert(rows.end(), R.begin(), R.end());
-    n_out = std::max(ask_out, needed(last, D, kMinJerkPeak));
+    rows.append(R);
+    n_out = std::max(ask_out, needed(last, D.data(), kMinJerkPeak));
     clip.blend_out_extended = n_out > ask_out;
     for (std::size_t i = 1; i <= n_out; ++i) {
       if (i == n_out) {
-        rows.push_back(D);
+        rows.push_back(D.data());
         break;
       }
       const double s = min_jerk(static_cast<double>(i) / static_cast<double>(n_out));
-      std::vector<double> r(dof_);
+      double* r = rows.add();
       for (std::size_t d = 0; d < dof_; ++d) r[d] = last[d] + s * (D[d] - last[d]);
-      rows.push_back(std::move(r));
     }
   }
   clip.blend_out_rows = n_out;
@@ -563,7 +576,7 @@ ControllerClip ClipExporter::make(const double* q_in, std::size_t T) const {
     clip.warnings.push_back("blend-out extended from " + fmt("%.3g", opt_.blend_out_s) + " s to " +
                             fmt("%.3g", clip.blend_out_s) + " s to respect the speed limits");
   // A clip that is the default pose throughout and asks for no blends still has its one row.
-  if (rows.empty()) rows.push_back(D);
+  if (rows.empty()) rows.push_back(D.data());
 
   // 5. The controller's joints (mimics through to_controller), rounded to float32 within the
   // limits; identity mimics take their master's float.
@@ -572,7 +585,7 @@ ControllerClip ClipExporter::make(const double* q_in, std::size_t T) const {
   clip.angles.resize(clip.rows * nc_);
   std::vector<double> c(nc_);
   for (std::size_t k = 0; k < clip.rows; ++k) {
-    model_.to_controller(rows[k].data(), c.data());
+    model_.to_controller(rows[k], c.data());
     float* out = clip.angles.data() + k * nc_;
     for (std::size_t i = 0; i < nc_; ++i) out[i] = within(c[i], c_lo_[i], c_hi_[i]);
     for (std::size_t i = 0; i < nc_; ++i)
