@@ -26,33 +26,55 @@ void chunk(std::string& o, const char type[4], const unsigned char* data, std::s
   put32(o, static_cast<std::uint32_t>(crc));
 }
 
-int paeth(int a, int b, int c) {
-  const int p = a + b - c, pa = std::abs(p - a), pb = std::abs(p - b), pc = std::abs(p - c);
-  return pa <= pb && pa <= pc ? a : (pb <= pc ? b : c);
+// |v| of a filtered byte read as signed: the cost of the usual heuristic.
+inline std::uint32_t magnitude(std::uint8_t v) { return v < 128 ? v : 256u - v; }
+
+// Bytes [from, to) of a row filtered with each of the 5 filter types (a the byte to the left, b
+// above, c above-left; a = c = 0 in the first pixel), their costs added. Branch-free (the Paeth
+// choice as selects) over restrict pointers, so that it vectorises. kFirst: the first pixel's bytes.
+template <bool kFirst>
+void filter_span(const std::uint8_t* __restrict cur, const std::uint8_t* __restrict prev,
+                 std::size_t from, std::size_t to, std::uint8_t* __restrict f0,
+                 std::uint8_t* __restrict f1, std::uint8_t* __restrict f2,
+                 std::uint8_t* __restrict f3, std::uint8_t* __restrict f4, std::uint32_t* cost) {
+  constexpr std::size_t bpp = 3;
+  std::uint32_t c0 = 0, c1 = 0, c2 = 0, c3 = 0, c4 = 0;
+  for (std::size_t i = from; i < to; ++i) {
+    const int x = cur[i], b = prev[i];
+    const int a = kFirst ? 0 : cur[i - bpp], c = kFirst ? 0 : prev[i - bpp];
+    const int pa = std::abs(b - c), pb = std::abs(a - c), pc = std::abs(a + b - 2 * c);
+    const int pred = pa <= pb && pa <= pc ? a : (pb <= pc ? b : c);
+    const auto v0 = static_cast<std::uint8_t>(x), v1 = static_cast<std::uint8_t>(x - a),
+               v2 = static_cast<std::uint8_t>(x - b),
+               v3 = static_cast<std::uint8_t>(x - ((a + b) >> 1)),
+               v4 = static_cast<std::uint8_t>(x - pred);
+    f0[i] = v0, f1[i] = v1, f2[i] = v2, f3[i] = v3, f4[i] = v4;
+    c0 += magnitude(v0), c1 += magnitude(v1), c2 += magnitude(v2), c3 += magnitude(v3),
+        c4 += magnitude(v4);
+  }
+  cost[0] += c0, cost[1] += c1, cost[2] += c2, cost[3] += c3, cost[4] += c4;
 }
 
 // Row `cur` filtered with each of the 5 filter types (prev = the row above, zeros for the first);
 // out gets the filter byte and the filtered row with the smallest sum of |signed byte| (the usual
-// heuristic: small residues compress best).
+// heuristic: small residues compress best; ties to the lower type).
 void filter_row(const std::uint8_t* cur, const std::uint8_t* prev, std::size_t n,
                 std::array<std::vector<std::uint8_t>, 5>& tmp, std::uint8_t* out) {
-  constexpr std::size_t bpp = 3;
-  std::array<unsigned long, 5> cost{};
-  for (std::size_t i = 0; i < n; ++i) {
-    const int x = cur[i], a = i >= bpp ? cur[i - bpp] : 0, b = prev[i],
-              c = i >= bpp ? prev[i - bpp] : 0;
-    const std::uint8_t f[5] = {static_cast<std::uint8_t>(x), static_cast<std::uint8_t>(x - a),
-                               static_cast<std::uint8_t>(x - b),
-                               static_cast<std::uint8_t>(x - ((a + b) >> 1)),
-                               static_cast<std::uint8_t>(x - paeth(a, b, c))};
-    for (std::size_t k = 0; k < 5; ++k) {
-      tmp[k][i] = f[k];
-      cost[k] += f[k] < 128 ? f[k] : 256u - f[k];
-    }
+  constexpr std::size_t bpp = 3, block = std::size_t{1} << 24;  // 32-bit costs: <= 128 a byte
+  std::uint64_t total[5] = {};
+  for (std::size_t at = 0; at < n; at += block) {
+    const std::size_t end = std::min(n, at + block), mid = std::min(end, std::max(at, bpp));
+    std::uint32_t cost[5] = {};
+    // The first pixel apart, so that the main span has no branch on i.
+    filter_span<true>(cur, prev, at, mid, tmp[0].data(), tmp[1].data(), tmp[2].data(), tmp[3].data(),
+                tmp[4].data(), cost);
+    filter_span<false>(cur, prev, mid, end, tmp[0].data(), tmp[1].data(), tmp[2].data(), tmp[3].data(),
+                tmp[4].data(), cost);
+    for (int k = 0; k < 5; ++k) total[k] += cost[k];
   }
   std::size_t best = 0;
   for (std::size_t k = 1; k < 5; ++k)
-    if (cost[k] < cost[best]) best = k;
+    if (total[k] < total[best]) best = k;
   out[0] = static_cast<std::uint8_t>(best);
   std::copy(tmp[best].begin(), tmp[best].end(), out + 1);
 }
