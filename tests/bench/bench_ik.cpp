@@ -288,35 +288,6 @@ void BM_NetClip(benchmark::State& state, std::string path, std::size_t T) {
       benchmark::Counter::kIsRate);
 }
 
-void BM_NetMap(benchmark::State& state, const Corpus& (*get)()) {
-  const Corpus* corpus = &get();
-  std::error_code ec;
-  if (corpus->specs.empty() || !fs::exists(default_model_path(), ec)) {
-    state.SkipWithError("corpus or model absent (set H3D_REFERENCE_DIR)");
-    return;
-  }
-  const AngleNet net = AngleNet::load(default_model_path());
-  const RobotModel& m = RobotModel::nao();
-  MappingSetup setup;
-  setup.use_net = true;
-  setup.net = &net;
-  ClipMapper mapper(m, setup);
-  std::vector<double> q;
-  IkClipSummary cs;
-  NprMean mean;
-  for (auto _ : state) {
-    mean = NprMean{};
-    for (const auto& spec : corpus->specs) {
-      const std::size_t T = spec.size() / 28;
-      q.resize(T * m.dof());
-      mapper.map(spec.data(), T, q.data(), cs);
-      for (const auto& f : cs.frames) mean.add(f.npr);
-      benchmark::DoNotOptimize(q.data());
-    }
-  }
-  set_counters(state, static_cast<double>(corpus->frames), mean.mean());
-}
-
 void BM_NetRefine(benchmark::State& state, const Corpus& (*get)(), int refine) {
   const Corpus* corpus = &get();
   std::error_code ec;
@@ -346,6 +317,8 @@ void BM_NetRefine(benchmark::State& state, const Corpus& (*get)(), int refine) {
   }
   set_counters(state, static_cast<double>(corpus->frames), mean.mean());
 }
+
+void BM_NetMap(benchmark::State& state, const Corpus& (*get)()) { BM_NetRefine(state, get, 0); }
 
 const bool registered = [] {
   for (const Variant& v : variants()) {

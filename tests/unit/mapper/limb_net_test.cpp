@@ -11,6 +11,7 @@
 #include "mapper/angle_net.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/robot_model.hpp"
+#include "tests/unit/mapper/random_specs.hpp"
 #include "tests/support/test_support.hpp"
 
 using namespace h3d;
@@ -34,24 +35,7 @@ AngleNet fresh_limbs(const std::vector<int>& hidden, std::uint64_t seed, bool ba
   return net;
 }
 
-// Specs of random robot poses (reachable, so every value is in its natural range).
-nn::Mat<double> random_specs(int n, std::uint64_t seed) {
-  const RobotModel& m = RobotModel::nao();
-  nn::Rng rng(seed);
-  FkData<double> fk;
-  std::vector<double> q(m.dof());
-  nn::Mat<double> X(28, n);
-  double s[28];
-  for (int c = 0; c < n; ++c) {
-    for (std::size_t j = 0; j < m.dof(); ++j) {
-      const auto jj = static_cast<Eigen::Index>(j);
-      q[j] = m.lower()[jj] + (m.upper()[jj] - m.lower()[jj]) * rng.uniform();
-    }
-    robot_spec(m, q.data(), fk, s);
-    for (int k = 0; k < 28; ++k) X(k, c) = s[k];
-  }
-  return X;
-}
+using testing_poses::random_specs;
 
 // The mirror of a whole spec: left and right limbs swapped, each mirrored.
 nn::Mat<double> mirror_specs(const nn::Mat<double>& X) {

@@ -13,6 +13,7 @@
 #include "mapper/angle_net.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/robot_model.hpp"
+#include "tests/unit/mapper/random_specs.hpp"
 #include "mapper/src/predictor_isa.hpp"
 
 using namespace h3d;
@@ -34,24 +35,7 @@ std::vector<PredictorIsa> supported_isas() {
   return v;
 }
 
-// Specs of random robot poses within the limits (T frames as columns).
-nn::Mat<double> random_specs(int T, std::uint64_t seed) {
-  const RobotModel& m = RobotModel::nao();
-  nn::Rng rng(seed);
-  FkData<double> fk;
-  std::vector<double> q(m.dof());
-  nn::Mat<double> X(28, T);
-  double s[28];
-  for (int c = 0; c < T; ++c) {
-    for (std::size_t j = 0; j < m.dof(); ++j) {
-      const auto jj = static_cast<Eigen::Index>(j);
-      q[j] = m.lower()[jj] + (m.upper()[jj] - m.lower()[jj]) * rng.uniform();
-    }
-    robot_spec(m, q.data(), fk, s);
-    for (int k = 0; k < 28; ++k) X(k, c) = s[k];
-  }
-  return X;
-}
+using testing_poses::random_specs;
 
 struct Config {
   const char* name;
