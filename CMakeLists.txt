@@ -3,7 +3,8 @@ project(h3dkit VERSION 0.1.0 LANGUAGES CXX)
 
 # One library per module; the data flows one way (pipeline.md section 5):
 #   formats -> converters -> mapper -> validate -> sim    (diffusion feeds converters' inputs)
-# A module links only modules to its left; tests/check_layering.cmake enforces it on the includes.
+# with nn (the one neural-network core) on the ground floor beside formats. A module links only
+# modules to its left; tests/check_layering.cmake enforces it on the includes.
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -46,6 +47,7 @@ include(cmake/h3d_module.cmake)
 add_subdirectory(formats)
 add_subdirectory(converters)
 if(NOT H3D_CORE_ONLY)
+  add_subdirectory(nn)
   add_subdirectory(mapper)
   add_subdirectory(diffusion)
   add_subdirectory(validate)

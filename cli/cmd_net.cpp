@@ -102,7 +102,7 @@ int run_train(const TrainArgs& a) {
   opt.output = a.output_layer == "clamp" ? mapper::NetOutput::kClamp : mapper::NetOutput::kSigmoid;
   opt.net.batch_norm = !a.no_bn;
   opt.net.activation =
-      a.activation == "elu" ? mapper::nn::Activation::kELU : mapper::nn::Activation::kReLU;
+      a.activation == "elu" ? nn::Activation::kELU : nn::Activation::kReLU;
   opt.net.outputs = static_cast<int>(mapper::RobotModel::nao().dof());
   opt.max_epochs = a.epochs;
   opt.schedule = a.schedule;

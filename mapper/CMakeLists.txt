@@ -8,7 +8,7 @@ find_package(NLopt REQUIRED)
 file(GLOB H3D_MAPPER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
 list(REMOVE_ITEM H3D_MAPPER_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/ik_ceres.cpp)
 # The Ceres module uses the program's mapper types: its stamp covers every header they come from.
-file(GLOB H3D_CERES_STAMP_HEADERS CONFIGURE_DEPENDS ${H3D_ROOT}/formats/*.hpp
+file(GLOB H3D_CERES_STAMP_HEADERS CONFIGURE_DEPENDS ${H3D_ROOT}/formats/*.hpp ${H3D_ROOT}/nn/*.hpp
      ${H3D_ROOT}/converters/*.hpp ${CMAKE_CURRENT_SOURCE_DIR}/*.hpp ${CMAKE_CURRENT_SOURCE_DIR}/src/*.hpp)
 h3d_module_stamp(ceres ${H3D_CERES_STAMP_HEADERS})
 add_library(h3d_mapper ${H3D_MAPPER_SOURCES})
@@ -16,7 +16,7 @@ add_library(h3d::mapper ALIAS h3d_mapper)
 target_include_directories(h3d_mapper PUBLIC ${H3D_ROOT})
 target_include_directories(h3d_mapper SYSTEM PRIVATE ${urdfdom_INCLUDE_DIRS})
 target_link_libraries(h3d_mapper
-  PUBLIC h3d::converters Eigen3::Eigen
+  PUBLIC h3d::converters h3d::nn Eigen3::Eigen
   PRIVATE h3d_warnings nlohmann_json::nlohmann_json ${urdfdom_LIBRARIES} NLopt::nlopt h3d_stamp_ceres)
 # Programs that link the mapper export its symbols for the Ceres module.
 target_link_options(h3d_mapper INTERFACE

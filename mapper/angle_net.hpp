@@ -26,7 +26,7 @@
 #include <string>
 #include <vector>
 
-#include "mapper/nn.hpp"
+#include "nn/nn.hpp"
 
 namespace h3d::mapper {
 class RobotModel;

@@ -8,7 +8,10 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   liburdfdom-dev libassimp-dev libceres-dev libnlopt-cxx-dev libnlopt-dev
   libopencv-dev
-  python3 python3-numpy
+  libmujoco-dev libqhull-dev
+  libonnx-dev libprotobuf-dev protobuf-compiler
+  libopenmpi-dev openmpi-bin
+  python3 python3-numpy python3-onnx python3-opencv
   time
   chromium fonts-dejavu-core
 )

@@ -81,6 +81,7 @@ target_compile_definitions(h3d_formats_tests PRIVATE H3D_TEST_MODULE_DIR="${H3D_
 h3d_gtest(h3d_converters_tests unit/converters h3d::converters)
 h3d_gtest(h3d_conformance_tests conformance h3d::converters)
 if(TARGET h3d_mapper)
+  h3d_gtest(h3d_nn_tests unit/nn h3d::nn)
   h3d_gtest(h3d_mapper_tests unit/mapper h3d::mapper)
   h3d_gtest(h3d_validate_tests unit/validate h3d::validate)
 endif()

@@ -1,16 +1,18 @@
 cmake_policy(SET CMP0057 NEW)  # IN_LIST
 # Checks the one-way data flow of pipeline.md section 5 on the includes: a module includes only its own
 # headers and those of modules to its left (formats <- converters <- mapper <- validate <- sim; diffusion
-# may use formats and converters only).
-set(order formats converters mapper validate sim)
+# may use formats, nn and converters only). formats and nn are the ground floor: nn may use formats
+# only, and every module may use nn.
+set(order formats nn converters mapper validate sim)
 set(allowed_formats formats)
-set(allowed_converters formats converters)
-set(allowed_mapper formats converters mapper)
-set(allowed_validate formats converters mapper validate)
-set(allowed_sim formats converters mapper validate sim)
-set(allowed_diffusion formats converters diffusion)
+set(allowed_nn formats nn)
+set(allowed_converters formats nn converters)
+set(allowed_mapper formats nn converters mapper)
+set(allowed_validate formats nn converters mapper validate)
+set(allowed_sim formats nn converters mapper validate sim)
+set(allowed_diffusion formats nn converters diffusion)
 set(bad "")
-foreach(mod formats converters mapper validate sim diffusion)
+foreach(mod formats nn converters mapper validate sim diffusion)
   file(GLOB_RECURSE srcs "${ROOT}/${mod}/*.hpp" "${ROOT}/${mod}/*.cpp")
   foreach(f ${srcs})
     file(STRINGS ${f} lines REGEX "^#include \"")

@@ -5,9 +5,9 @@
 #include <gtest/gtest.h>
 #include <cmath>
 
-#include "mapper/nn.hpp"
+#include "nn/nn.hpp"
 
-using namespace h3d::mapper::nn;
+using namespace h3d::nn;
 
 namespace {
 

@@ -1,17 +1,18 @@
 #pragma once
 /// @file
-/// @brief A small, well-tested neural-network core written with Eigen: Linear, BatchNorm1d (train
-/// and eval modes, PyTorch semantics), ReLU, ELU, Sigmoid, a multilayer perceptron built from them,
-/// Adam (with eps), gradient-norm clipping, ReduceLROnPlateau and Xavier-normal initialisation.
-/// Samples are COLUMNS (features x batch). Templated on the scalar (float for fast inference,
-/// double for training and gradient checks); seeded and reproducible.
+/// @brief The project's one neural-network core (pipeline.md section 5: the mapper's angle network,
+/// the simulator's policy and the diffusion generator are built from it), written with Eigen:
+/// Linear, BatchNorm1d (train and eval modes, PyTorch semantics), ReLU, ELU, Sigmoid, a multilayer
+/// perceptron built from them, Adam (with eps), gradient-norm clipping, ReduceLROnPlateau and
+/// Xavier-normal initialisation. Samples are COLUMNS (features x batch). Templated on the scalar
+/// (float for fast inference, double for training and gradient checks); seeded and reproducible.
 
 #include <Eigen/Core>
 #include <cstdint>
 #include <string>
 #include <vector>
 
-namespace h3d::mapper::nn {
+namespace h3d::nn {
 
 template <class S>
 using Mat = Eigen::Matrix<S, Eigen::Dynamic, Eigen::Dynamic>;
@@ -162,4 +163,4 @@ extern template class Mlp<double>;
 extern template class Adam<float>;
 extern template class Adam<double>;
 
-}  // namespace h3d::mapper::nn
+}  // namespace h3d::nn

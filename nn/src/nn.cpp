@@ -1,10 +1,10 @@
-#include "mapper/nn.hpp"
+#include "nn/nn.hpp"
 
 #include <cmath>
 
 #include "formats/error.hpp"
 
-namespace h3d::mapper::nn {
+namespace h3d::nn {
 
 // --- Rng
 // ------------------------------------------------------------------------------------------------
@@ -349,4 +349,4 @@ template class Adam<double>;
 template double clip_grad_norm<float>(const std::vector<Param<float>*>&, double);
 template double clip_grad_norm<double>(const std::vector<Param<double>*>&, double);
 
-}  // namespace h3d::mapper::nn
+}  // namespace h3d::nn
