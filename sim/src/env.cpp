@@ -1,0 +1,470 @@
+#include "sim/env.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include "formats/batch.hpp"
+#include "formats/error.hpp"
+#include "formats/npy.hpp"
+#include "sim/mujoco.hpp"
+#include "sim/src/pool.hpp"
+
+namespace h3d::sim {
+namespace {
+
+constexpr int kA = kActionSize;
+
+// splitmix64: one 64-bit state per environment, seeded from (seed, index).
+struct Rng {
+  std::uint64_t s = 0;
+  std::uint64_t next() {
+    std::uint64_t z = (s += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+  }
+  double uniform() { return static_cast<double>(next() >> 11) * 0x1.0p-53; }
+  double uniform(double a, double b) { return a + (b - a) * uniform(); }
+  std::size_t below(std::size_t n) {
+    return std::min(n - 1, static_cast<std::size_t>(uniform() * static_cast<double>(n)));
+  }
+};
+
+std::uint64_t stream_seed(std::uint64_t seed, std::size_t env) {
+  Rng a{seed};
+  Rng b{a.next() ^ (0xD1B54A32D192ED03ull * (static_cast<std::uint64_t>(env) + 1))};
+  return b.next();
+}
+
+const char* kTermNames[kRewardTerms] = {"dof_torque", "ankle_torque",       "dof_acc",
+                                        "action_rate", "action",            "torso_flat",
+                                        "feet_flat",   "undesired_contacts", "dof_target",
+                                        "termination"};
+
+struct EnvState {
+  MjData data;
+  Rng rng;
+  std::array<float, kA> target{}, last_action{};
+  int step = 0;  // policy steps done in the episode
+  double next_push = 0;
+  EnvParams params;
+  StepInfo info;
+  std::array<double, kRewardTerms> sums{};
+  bool finished = false;
+  bool target_fixed = false;  // set_target() until the next reset
+  EpisodeRecord record;
+};
+
+}  // namespace
+
+const char* reward_term_name(int term) {
+  return term >= 0 && term < kRewardTerms ? kTermNames[term] : "?";
+}
+
+void TargetSet::add(std::string name, std::size_t frames, const float* angles, double fps) {
+  if (frames == 0) throw Error(name, "a target clip needs at least one frame");
+  if (!(fps > 0)) throw Error(name, "a target clip's frame rate must be positive");
+  Clip c;
+  c.name = std::move(name);
+  c.frames = frames;
+  c.fps = fps;
+  c.angles.assign(angles, angles + frames * kA);
+  for (float v : c.angles)
+    if (!std::isfinite(v)) throw Error(c.name, "a target angle is not finite");
+  clips_.push_back(std::move(c));
+}
+
+TargetSet TargetSet::from_npy_files(const std::vector<std::string>& paths, double fps) {
+  TargetSet t;
+  std::vector<char> scratch;
+  for (const std::string& p : paths) {
+    npy::Array<float> a;
+    npy::load(p, a, scratch);
+    if (a.rank() != 2 || a.dim(1) != static_cast<std::size_t>(kA))
+      throw Error(p, "target clips must be (T, 21) joint angles, not " + npy::shape_str(a.shape));
+    try {
+      t.add(p, a.dim(0), a.data.data(), fps);
+    } catch (const Error& e) {
+      throw Error(p, e.problem());
+    }
+  }
+  return t;
+}
+
+TargetSet TargetSet::single(const std::vector<double>& pose) {
+  if (pose.size() != static_cast<std::size_t>(kA)) throw Error("a target pose needs 21 angles");
+  float q[kA];
+  for (int i = 0; i < kA; ++i) q[i] = static_cast<float>(pose[i]);
+  TargetSet t;
+  t.add("pose", 1, q);
+  return t;
+}
+
+struct VecEnv::Impl {
+  EnvOptions opt;
+  TargetSet targets;
+  std::string xml;
+  MjModel base;
+  std::vector<MjModel> models;  // one per worker (randomised parameters are written into it)
+  std::unique_ptr<WorkerPool> pool;
+  std::vector<EnvState> envs;
+  std::vector<EpisodeRecord> episodes;
+  std::size_t n = 0;
+  int workers = 1, key = -1, episode_steps = 0, ntouch = 0;
+  double dt = 0;
+  std::array<float, kA> q_default{}, lo{}, hi{};
+  std::array<int, kA> qadr{}, vadr{};
+  std::vector<int> ankle_dofs, touch_adr, held_actuators;
+  int torso = -1, lfoot_site = -1, rfoot_site = -1, lhand = -1, rhand = -1;
+  double torso_mass = 0, lhand_mass = 0, rhand_mass = 0;
+  std::array<double, 3> torso_inertia{}, lhand_inertia{}, rhand_inertia{};
+
+  void init(const mapper::RobotModel& robot, std::size_t count, int threads);
+  void reset_env(std::size_t i, EnvState& e, const mjModel* m);
+  void apply_params(mjModel* m, const EnvParams& p) const;
+  void update_target(EnvState& e);
+  void observe(EnvState& e, float* obs);
+  void step_env(std::size_t i, EnvState& e, mjModel* m, const float* in, bool commands, float* obs,
+                float* reward, std::uint8_t* done, std::uint8_t* timeout);
+  void step_all(const float* in, bool commands, float* obs, float* rewards, std::uint8_t* dones,
+                std::uint8_t* timeouts);
+};
+
+void VecEnv::Impl::init(const mapper::RobotModel& robot, std::size_t count, int threads) {
+  if (count == 0) throw Error("an environment needs at least one instance");
+  if (robot.dof() != static_cast<std::size_t>(kA))
+    throw Error(robot.source(), "the environment needs a robot with 21 controlled joints");
+  if (targets.empty()) throw Error("the environment needs at least one target pose");
+  if (opt.decimation < 1) throw Error("decimation must be at least 1");
+  base = MjModel::from_xml_string(xml, "nao.xml");
+  const mjModel* m = base.get();
+  n = count;
+  dt = m->opt.timestep * opt.decimation;
+  episode_steps = std::max(1, static_cast<int>(std::lround(opt.episode_seconds / dt)));
+  key = base.id(mjOBJ_KEY, "crouch");
+  if (key < 0) throw Error("nao.xml", "the model has no keyframe \"crouch\"");
+  if (m->nu < kA) throw Error("nao.xml", "the model has fewer than 21 actuators");
+  if (m->njnt < 1 || m->jnt_type[0] != mjJNT_FREE)
+    throw Error("nao.xml", "the model's first joint must be the base's free joint");
+  torso = m->jnt_bodyid[0];
+  for (int i = 0; i < kA; ++i) {
+    const auto& jt = robot.joints()[robot.dof_joint(static_cast<std::size_t>(i))];
+    const int j = base.id(mjOBJ_JOINT, jt.name);
+    if (j < 0 || m->actuator_trnid[2 * i] != j)
+      throw Error("nao.xml", "actuator " + std::to_string(i) + " must drive joint " + jt.name);
+    qadr[i] = m->jnt_qposadr[j];
+    vadr[i] = m->jnt_dofadr[j];
+    q_default[i] = static_cast<float>(robot.default_pose()[i]);
+    lo[i] = static_cast<float>(m->actuator_ctrlrange[2 * i]);
+    hi[i] = static_cast<float>(m->actuator_ctrlrange[2 * i + 1]);
+    if (jt.name.find("Ankle") != std::string::npos) ankle_dofs.push_back(i);
+  }
+  for (int a = kA; a < m->nu; ++a) held_actuators.push_back(a);
+  for (int s = 0; s < m->nsensor; ++s)
+    if (m->sensor_type[s] == mjSENS_TOUCH) touch_adr.push_back(m->sensor_adr[s]);
+  ntouch = static_cast<int>(touch_adr.size());
+  lfoot_site = base.id(mjOBJ_SITE, "l_sole");
+  rfoot_site = base.id(mjOBJ_SITE, "r_sole");
+  if (lfoot_site < 0 || rfoot_site < 0) throw Error("nao.xml", "the model has no l_sole / r_sole");
+  lhand = base.id(mjOBJ_BODY, "l_wrist");
+  rhand = base.id(mjOBJ_BODY, "r_wrist");
+  auto keep = [&](int b, double& mass, std::array<double, 3>& I) {
+    if (b < 0) return;
+    mass = m->body_mass[b];
+    for (int k = 0; k < 3; ++k) I[k] = m->body_inertia[3 * b + k];
+  };
+  keep(torso, torso_mass, torso_inertia);
+  keep(lhand, lhand_mass, lhand_inertia);
+  keep(rhand, rhand_mass, rhand_inertia);
+  for (std::size_t c = 0; c < targets.size(); ++c)
+    if (targets.clip(c).angles.size() != targets.clip(c).frames * kA)
+      throw Error(targets.clip(c).name, "a target clip must be T x 21");
+
+  workers = std::max(1, std::min<int>(batch::thread_count(threads), static_cast<int>(n)));
+  for (int w = 0; w < workers; ++w) models.push_back(base.copy());
+  pool = std::make_unique<WorkerPool>(workers);
+  envs.resize(n);
+  for (auto& e : envs) e.data = MjData(base);
+}
+
+void VecEnv::Impl::apply_params(mjModel* m, const EnvParams& p) const {
+  for (int g = 0; g < m->ngeom; ++g) m->geom_friction[3 * g] = p.static_friction;
+  auto set = [&](int b, double mass0, const std::array<double, 3>& I0, double add) {
+    if (b < 0 || !(mass0 > 0)) return;
+    m->body_mass[b] = mass0 + add;
+    const double r = (mass0 + add) / mass0;
+    for (int k = 0; k < 3; ++k) m->body_inertia[3 * b + k] = I0[k] * r;
+  };
+  set(torso, torso_mass, torso_inertia, p.base_mass_added);
+  set(lhand, lhand_mass, lhand_inertia, p.left_hand_mass_added);
+  set(rhand, rhand_mass, rhand_inertia, p.right_hand_mass_added);
+}
+
+void VecEnv::Impl::update_target(EnvState& e) {
+  if (opt.target_mode != TargetMode::kSequence || e.target_fixed) return;
+  const TargetSet::Clip& c = targets.clip(e.params.clip);
+  const auto f = std::min<std::size_t>(
+      c.frames - 1, static_cast<std::size_t>(std::floor(e.step * dt * c.fps + 1e-9)));
+  for (int k = 0; k < kA; ++k) e.target[k] = std::clamp(c.angles[f * kA + k], lo[k], hi[k]);
+}
+
+void VecEnv::Impl::reset_env(std::size_t, EnvState& e, const mjModel* m) {
+  mjData* d = e.data.get();
+  mj_resetDataKeyframe(m, d, key);
+  EnvParams p;
+  const Randomization& r = opt.randomization;
+  p.static_friction = p.dynamic_friction = base->geom_friction[0];
+  if (r.enabled) {
+    p.static_friction = e.rng.uniform(r.static_friction_min, r.static_friction_max);
+    p.dynamic_friction = e.rng.uniform(r.dynamic_friction_min, r.dynamic_friction_max);
+    p.base_mass_added = e.rng.uniform(0, r.base_mass_max);
+    p.left_hand_mass_added = e.rng.uniform(0, r.hand_mass_max);
+    p.right_hand_mass_added = e.rng.uniform(0, r.hand_mass_max);
+    e.next_push = e.rng.uniform(r.push_interval_min, r.push_interval_max);
+  }
+  p.clip = e.rng.below(targets.size());
+  const TargetSet::Clip& c = targets.clip(p.clip);
+  p.frame = opt.target_mode == TargetMode::kSequence ? 0 : e.rng.below(c.frames);
+  for (int k = 0; k < kA; ++k) e.target[k] = std::clamp(c.angles[p.frame * kA + k], lo[k], hi[k]);
+  e.params = p;
+  e.target_fixed = false;
+  e.step = 0;
+  e.last_action.fill(0);
+  e.sums.fill(0);
+}
+
+void VecEnv::Impl::observe(EnvState& e, float* obs) {
+  if (!obs) {  // the noise is drawn all the same, so that streams do not depend on the outputs
+    for (int k = 0; k < kA; ++k) e.rng.next();
+    return;
+  }
+  const mjData* d = e.data.get();
+  // Projected gravity from the base quaternion (w, x, y, z): R^T (0, 0, -1) = -(third row of R).
+  const double w = d->qpos[3], x = d->qpos[4], y = d->qpos[5], z = d->qpos[6];
+  const double nq = w * w + x * x + y * y + z * z;
+  const double s = nq > 0 ? 2 / nq : 0;
+  obs[0] = static_cast<float>(-(s * (x * z - w * y)));
+  obs[1] = static_cast<float>(-(s * (y * z + w * x)));
+  obs[2] = static_cast<float>(-(1 - s * (x * x + y * y)));
+  for (int k = 0; k < kA; ++k) {
+    obs[ObsLayout::kTargets + k] = e.target[k];
+    const double noise = e.rng.uniform(-opt.obs_noise, opt.obs_noise);
+    obs[ObsLayout::kJointPos + k] = static_cast<float>(d->qpos[qadr[k]] - q_default[k] + noise);
+    obs[ObsLayout::kLastAction + k] = e.last_action[k];
+  }
+}
+
+void VecEnv::Impl::step_env(std::size_t i, EnvState& e, mjModel* m, const float* in, bool commands,
+                            float* obs, float* reward, std::uint8_t* done, std::uint8_t* timeout) {
+  mjData* d = e.data.get();
+  const Randomization& r = opt.randomization;
+  if (r.enabled) apply_params(m, e.params);
+
+  // Action -> joint commands.
+  std::array<float, kA> a{}, cmd{};
+  for (int k = 0; k < kA; ++k) {
+    float v = in ? in[k] : (commands ? e.target[k] : 0.0f);
+    if (!std::isfinite(v)) v = commands ? q_default[k] : 0.0f;
+    if (commands) {
+      a[k] = static_cast<float>((v - q_default[k]) / opt.action_scale);
+      cmd[k] = v;
+    } else {
+      a[k] = std::clamp(v, -1e3f, 1e3f);
+      cmd[k] = static_cast<float>(q_default[k] + opt.action_scale * a[k]);
+    }
+    d->ctrl[k] = std::clamp(cmd[k], lo[k], hi[k]);
+  }
+  for (int h : held_actuators)
+    d->ctrl[h] = std::clamp(0.0, m->actuator_ctrlrange[2 * h], m->actuator_ctrlrange[2 * h + 1]);
+
+  if (r.enabled && r.push && e.step * dt >= e.next_push) {
+    d->qvel[0] = e.rng.uniform(-r.push_velocity, r.push_velocity);
+    d->qvel[1] = e.rng.uniform(-r.push_velocity, r.push_velocity);
+    e.next_push += e.rng.uniform(r.push_interval_min, r.push_interval_max);
+  }
+
+  std::array<double, 8> touch{};
+  const int nt = std::min<int>(ntouch, static_cast<int>(touch.size()));
+  for (int s = 0; s < opt.decimation; ++s) {
+    mj_step(m, d);
+    for (int t = 0; t < nt; ++t) touch[t] = std::max(touch[t], d->sensordata[touch_adr[t]]);
+  }
+  const bool unstable = d->warning[mjWARN_BADQACC].number > 0 ||
+                        d->warning[mjWARN_BADQVEL].number > 0 ||
+                        d->warning[mjWARN_BADQPOS].number > 0 || !std::isfinite(d->qpos[2]);
+  mj_kinematics(m, d);  // frames of the state after the last integration
+  ++e.step;
+
+  // Terms.
+  std::array<double, kRewardTerms> t{};
+  for (int k = 0; k < kA; ++k) {
+    const double tau = d->qfrc_actuator[vadr[k]] + d->qfrc_passive[vadr[k]];
+    t[kDofTorque] += tau * tau;
+    t[kDofAcc] += d->qacc[vadr[k]] * d->qacc[vadr[k]];
+    t[kActionRate] += std::abs(a[k] - e.last_action[k]);
+    t[kAction] += std::abs(a[k]);
+  }
+  for (int k : ankle_dofs) {
+    const double tau = d->qfrc_actuator[vadr[k]] + d->qfrc_passive[vadr[k]];
+    t[kAnkleTorque] += tau * tau;
+  }
+  const double* R = d->xmat + 9 * torso;
+  const double gx = -R[6], gy = -R[7], gz = -R[8];
+  t[kTorsoFlat] = gx * gx + gy * gy;
+  for (int site : {lfoot_site, rfoot_site}) {
+    const double* F = d->site_xmat + 9 * site;
+    const double fx = -F[6], fy = -F[7];
+    t[kFeetFlat] += std::exp(-(fx * fx + fy * fy) / 3.046e-4);
+  }
+  int contacts = 0;
+  for (int k = 0; k < nt; ++k) contacts += touch[k] > opt.contact_threshold;
+  t[kUndesiredContacts] = contacts;
+  double err = 0;
+  for (int k = 0; k < kA; ++k) err += std::abs(d->qpos[qadr[k]] - e.target[k]);
+  t[kDofTarget] = std::exp(-err / 5);
+
+  const double roll = std::atan2(-gy, -gz), pitch = std::atan2(gx, -gz);
+  const bool fallen = unstable || std::abs(roll) > opt.max_tilt || std::abs(pitch) > opt.max_tilt;
+  const bool timed_out = !fallen && e.step >= episode_steps;
+  t[kTermination] = fallen ? 1 : 0;
+
+  const double scale = opt.scale_by_dt ? dt : 1.0;
+  double total = 0;
+  StepInfo& info = e.info;
+  for (int k = 0; k < kRewardTerms; ++k) {
+    const double v = unstable && k != kTermination ? 0.0 : opt.weights.w[k] * t[k] * scale;
+    info.terms[k] = static_cast<float>(v);
+    e.sums[k] += v;
+    total += v;
+  }
+  info.tilt = static_cast<float>(std::acos(std::clamp(-gz, -1.0, 1.0)));
+  info.roll = static_cast<float>(roll);
+  info.pitch = static_cast<float>(pitch);
+  info.base_height = static_cast<float>(d->qpos[2]);
+  info.fallen = fallen;
+  info.timeout = timed_out;
+  info.joint_error = static_cast<float>(err / kA);
+  info.undesired_contacts = contacts;
+  info.feet_flat = static_cast<float>(t[kFeetFlat]);
+  info.episode_step = e.step;
+  e.last_action = a;
+
+  if (reward) *reward = static_cast<float>(total);
+  if (done) *done = fallen || timed_out;
+  if (timeout) *timeout = timed_out;
+  e.finished = fallen || timed_out;
+  if (e.finished) {
+    e.record.env = i;
+    e.record.steps = e.step;
+    e.record.timeout = timed_out;
+    e.record.sums = e.sums;
+    e.record.total = 0;
+    for (double v : e.sums) e.record.total += v;
+    reset_env(i, e, m);
+  } else {
+    update_target(e);
+  }
+  observe(e, obs);
+}
+
+void VecEnv::Impl::step_all(const float* in, bool commands, float* obs, float* rewards,
+                            std::uint8_t* dones, std::uint8_t* timeouts) {
+  pool->run([&](int w) {
+    const std::size_t b = n * static_cast<std::size_t>(w) / workers,
+                      end = n * static_cast<std::size_t>(w + 1) / workers;
+    for (std::size_t i = b; i < end; ++i)
+      step_env(i, envs[i], models[w].get(), in ? in + i * kA : nullptr, commands,
+               obs ? obs + i * kObsSize : nullptr, rewards ? rewards + i : nullptr,
+               dones ? dones + i : nullptr, timeouts ? timeouts + i : nullptr);
+  });
+  for (auto& e : envs)
+    if (e.finished) {
+      episodes.push_back(e.record);
+      e.finished = false;
+    }
+}
+
+VecEnv::VecEnv(const mapper::RobotModel& robot, TargetSet targets, std::size_t n, int threads,
+               const EnvOptions& opt)
+    : VecEnv(robot, nao_mjcf(robot, opt.mjcf), std::move(targets), n, threads, opt) {}
+
+VecEnv::VecEnv(const mapper::RobotModel& robot, const std::string& mjcf, TargetSet targets,
+               std::size_t n, int threads, const EnvOptions& opt)
+    : impl_(std::make_unique<Impl>()) {
+  impl_->opt = opt;
+  impl_->targets = std::move(targets);
+  impl_->xml = mjcf;
+  impl_->init(robot, n, threads);
+  reset(0);
+}
+
+VecEnv::~VecEnv() = default;
+VecEnv::VecEnv(VecEnv&&) noexcept = default;
+VecEnv& VecEnv::operator=(VecEnv&&) noexcept = default;
+
+std::size_t VecEnv::size() const { return impl_->n; }
+int VecEnv::threads() const { return impl_->workers; }
+int VecEnv::episode_steps() const { return impl_->episode_steps; }
+double VecEnv::dt() const { return impl_->dt; }
+
+void VecEnv::reset(std::uint64_t seed, float* obs) {
+  Impl& s = *impl_;
+  s.pool->run([&](int w) {
+    const std::size_t b = s.n * static_cast<std::size_t>(w) / s.workers,
+                      end = s.n * static_cast<std::size_t>(w + 1) / s.workers;
+    for (std::size_t i = b; i < end; ++i) {
+      EnvState& e = s.envs[i];
+      e.rng.s = stream_seed(seed, i);
+      s.reset_env(i, e, s.models[w].get());
+      mj_forward(s.models[w].get(), e.data.get());
+      e.info = StepInfo();
+      e.finished = false;
+      s.observe(e, obs ? obs + i * kObsSize : nullptr);
+    }
+  });
+  s.episodes.clear();
+}
+
+void VecEnv::step(const float* actions, float* obs, float* rewards, std::uint8_t* dones,
+                  std::uint8_t* timeouts) {
+  if (!actions) throw Error("VecEnv::step needs actions");
+  impl_->step_all(actions, false, obs, rewards, dones, timeouts);
+}
+
+void VecEnv::step_open_loop(const float* joint_cmds, float* obs, float* rewards,
+                            std::uint8_t* dones, std::uint8_t* timeouts) {
+  impl_->step_all(joint_cmds, true, obs, rewards, dones, timeouts);
+}
+
+const StepInfo& VecEnv::info(std::size_t i) const { return impl_->envs.at(i).info; }
+const EnvParams& VecEnv::params(std::size_t i) const { return impl_->envs.at(i).params; }
+const float* VecEnv::target(std::size_t i) const { return impl_->envs.at(i).target.data(); }
+
+void VecEnv::set_target(std::size_t i, const float* q21) {
+  Impl& s = *impl_;
+  EnvState& e = s.envs.at(i);
+  for (int k = 0; k < kA; ++k) e.target[k] = std::clamp(q21[k], s.lo[k], s.hi[k]);
+  e.target_fixed = true;
+}
+
+void VecEnv::push(std::size_t i, double vx, double vy) {
+  mjData* d = impl_->envs.at(i).data.get();
+  d->qvel[0] = vx;
+  d->qvel[1] = vy;
+}
+
+std::vector<EpisodeRecord> VecEnv::take_episodes() {
+  std::vector<EpisodeRecord> out;
+  out.swap(impl_->episodes);
+  return out;
+}
+
+void VecEnv::joint_positions(std::size_t i, float* q21) const {
+  const mjData* d = impl_->envs.at(i).data.get();
+  for (int k = 0; k < kA; ++k) q21[k] = static_cast<float>(d->qpos[impl_->qadr[k]]);
+}
+
+const std::string& VecEnv::mjcf() const { return impl_->xml; }
+
+}  // namespace h3d::sim

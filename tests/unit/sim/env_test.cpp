@@ -1,0 +1,376 @@
+// The whole-body tracking environment (pipeline.md section 4): observation layout, reward terms,
+// terminations, targets, randomisation and determinism across thread counts.
+
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <random>
+#include <set>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "formats/error.hpp"
+#include "formats/npy.hpp"
+#include "mapper/robot_model.hpp"
+#include "sim/env.hpp"
+#include "tests/support/test_support.hpp"
+
+namespace fs = std::filesystem;
+using namespace h3d;
+using namespace h3d::sim;
+
+namespace {
+
+const mapper::RobotModel& nao() { return mapper::RobotModel::nao(); }
+
+std::vector<double> default_pose() {
+  const auto& q = nao().default_pose();
+  return std::vector<double>(q.data(), q.data() + q.size());
+}
+
+// A few poses near the crouch (arms moved), as clips.
+TargetSet some_clips() {
+  TargetSet t;
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> u(-0.3f, 0.3f);
+  for (int c = 0; c < 3; ++c) {
+    const std::size_t frames = 5 + static_cast<std::size_t>(c);
+    std::vector<float> a(frames * kActionSize);
+    for (std::size_t f = 0; f < frames; ++f)
+      for (int k = 0; k < kActionSize; ++k)
+        a[f * kActionSize + k] = static_cast<float>(nao().default_pose()[k]) + (k < 10 ? u(rng) : 0);
+    t.add("clip" + std::to_string(c), frames, a.data(), 20);
+  }
+  return t;
+}
+
+struct Outputs {
+  std::vector<float> obs, rew;
+  std::vector<std::uint8_t> done, timeout;
+  explicit Outputs(std::size_t n) : obs(n * kObsSize), rew(n), done(n), timeout(n) {}
+};
+
+}  // namespace
+
+TEST(SimEnv, ObservationHas66ValuesInFourParts) {
+  VecEnv env(nao(), TargetSet::single(default_pose()), 2, 1);
+  EXPECT_EQ(kObsSize, 66);
+  EXPECT_NEAR(env.dt(), 0.012, 1e-12);
+  EXPECT_EQ(env.episode_steps(), 1250);
+  Outputs o(2);
+  env.reset(1, o.obs.data());
+  const float* ob = o.obs.data();
+  EXPECT_NEAR(ob[0], 0, 1e-6);
+  EXPECT_NEAR(ob[1], 0, 1e-6);
+  EXPECT_NEAR(ob[2], -1, 1e-6);
+  const auto& robot = nao();
+  double noise = 0;
+  for (int k = 0; k < kActionSize; ++k) {
+    // The target is the default pose clipped to the soft limits (the elbows' -0.035 is outside).
+    EXPECT_FLOAT_EQ(ob[ObsLayout::kTargets + k], env.target(0)[k]);
+    EXPECT_NEAR(ob[ObsLayout::kTargets + k], robot.default_pose()[k], 0.04);
+    EXPECT_LE(std::abs(ob[ObsLayout::kJointPos + k]), 0.05 + 1e-6);  // q = default + noise
+    noise += std::abs(ob[ObsLayout::kJointPos + k]);
+    EXPECT_EQ(ob[ObsLayout::kLastAction + k], 0);
+  }
+  EXPECT_GT(noise, 0.1);  // there is noise
+  std::vector<float> a(2 * kActionSize, 0.0f);
+  for (int k = 0; k < kActionSize; ++k) a[k] = 0.01f * static_cast<float>(k);
+  env.step(a.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+  for (int k = 0; k < kActionSize; ++k)
+    EXPECT_FLOAT_EQ(o.obs[ObsLayout::kLastAction + k], a[k]);
+  EXPECT_NEAR(o.obs[2], -1, 0.01);
+}
+
+TEST(SimEnv, RewardTermsAreFiniteWithTheirSigns) {
+  VecEnv env(nao(), some_clips(), 3, 1);
+  Outputs o(3);
+  env.reset(3, o.obs.data());
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> u(-0.5f, 0.5f);
+  std::vector<float> a(3 * kActionSize);
+  for (int s = 0; s < 100; ++s) {
+    for (float& v : a) v = u(rng);
+    env.step(a.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+    for (std::size_t i = 0; i < 3; ++i) {
+      const StepInfo& in = env.info(i);
+      double sum = 0;
+      for (int k = 0; k < kRewardTerms; ++k) {
+        ASSERT_TRUE(std::isfinite(in.terms[k])) << reward_term_name(k);
+        sum += in.terms[k];
+        if (k == kFeetFlat || k == kDofTarget) {
+          EXPECT_GE(in.terms[k], 0) << reward_term_name(k);
+        } else {
+          EXPECT_LE(in.terms[k], 0) << reward_term_name(k);
+        }
+      }
+      EXPECT_NEAR(o.rew[i], sum, 1e-4);
+      for (int k = 0; k < kObsSize; ++k) ASSERT_TRUE(std::isfinite(o.obs[i * kObsSize + k]));
+    }
+  }
+  // Magnitudes at one step, dt-scaled: the target term at most 10 x 0.012, the feet at most
+  // 0.3 x 2 x 0.012; the action terms non-zero with random actions.
+  const StepInfo& in = env.info(0);
+  EXPECT_LE(in.terms[kDofTarget], 10 * 0.012 + 1e-6);
+  EXPECT_GT(in.terms[kDofTarget], 0);
+  EXPECT_LE(in.terms[kFeetFlat], 0.3 * 2 * 0.012 + 1e-6);
+  EXPECT_LT(in.terms[kActionRate], 0);
+  EXPECT_LT(in.terms[kAction], 0);
+  EXPECT_LT(in.terms[kDofTorque], 0);
+  EXPECT_STREQ(reward_term_name(kUndesiredContacts), "undesired_contacts");
+}
+
+TEST(SimEnv, ZeroActionsFromCrouchLastTheWholeEpisode) {
+  VecEnv env(nao(), TargetSet::single(default_pose()), 1, 1);
+  Outputs o(1);
+  env.reset(5, o.obs.data());
+  std::vector<float> a(kActionSize, 0.0f);
+  float max_tilt = 0;
+  double total = 0;
+  for (int s = 1; s <= env.episode_steps(); ++s) {
+    env.step(a.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+    total += o.rew[0];
+    max_tilt = std::max(max_tilt, env.info(0).tilt);
+    EXPECT_EQ(env.info(0).undesired_contacts, 0);
+    if (s < env.episode_steps()) {
+      ASSERT_EQ(o.done[0], 0) << "terminated at step " << s;
+    }
+  }
+  EXPECT_EQ(o.done[0], 1);
+  EXPECT_EQ(o.timeout[0], 1);
+  EXPECT_FALSE(env.info(0).fallen);
+  EXPECT_LT(max_tilt, 5 * M_PI / 180);
+  EXPECT_LT(env.info(0).joint_error, 0.02);
+  EXPECT_GT(env.info(0).feet_flat, 1.5);
+  const auto eps = env.take_episodes();
+  ASSERT_EQ(eps.size(), 1u);
+  EXPECT_EQ(eps[0].steps, 1250);
+  EXPECT_TRUE(eps[0].timeout);
+  EXPECT_NEAR(eps[0].total, total, 1e-3 * std::abs(total) + 1e-3);
+  EXPECT_EQ(eps[0].sums[kTermination], 0);
+  std::printf("15 s of zero actions: return %.3f, max tilt %.2f deg, per term:", total,
+              max_tilt * 180 / M_PI);
+  for (int k = 0; k < kRewardTerms; ++k) std::printf(" %s %.4g", reward_term_name(k), eps[0].sums[k]);
+  std::printf("\n");
+  // After the automatic reset the observation is the crouch's again.
+  EXPECT_EQ(o.obs[ObsLayout::kLastAction], 0);
+  EXPECT_EQ(env.info(0).episode_step, 1250);
+}
+
+TEST(SimEnv, HipsPitchedFarForwardFallAndTerminate) {
+  std::vector<double> q = default_pose();
+  for (int k : {12, 17}) q[k] = -1.45;  // HipPitch
+  for (int k : {13, 18}) q[k] = 0;      // KneePitch
+  for (int k : {14, 19}) q[k] = -0.6;   // AnklePitch, shins forward
+  VecEnv env(nao(), TargetSet::single(q), 1, 1);
+  Outputs o(1);
+  env.reset(9);
+  int steps = 0;
+  for (; steps < 500; ++steps) {
+    env.step_open_loop(nullptr, o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+    if (o.done[0]) break;
+  }
+  ASSERT_EQ(o.done[0], 1) << "did not fall: tilt " << env.info(0).tilt << " pitch "
+                          << env.info(0).pitch << " z " << env.info(0).base_height;
+  EXPECT_EQ(o.timeout[0], 0);
+  EXPECT_TRUE(env.info(0).fallen);
+  EXPECT_GT(std::max(std::abs(env.info(0).roll), std::abs(env.info(0).pitch)), 60 * M_PI / 180);
+  EXPECT_NEAR(env.info(0).terms[kTermination], -200 * 0.012, 1e-5);
+  const auto eps = env.take_episodes();
+  ASSERT_EQ(eps.size(), 1u);
+  EXPECT_FALSE(eps[0].timeout);
+  EXPECT_NEAR(eps[0].sums[kTermination], -2.4, 1e-5);
+  std::printf("hips pitched forward: fell after %d steps (%.2f s)\n", steps + 1,
+              (steps + 1) * 0.012);
+}
+
+TEST(SimEnv, AStrongPushTopplesTheRobot) {
+  VecEnv env(nao(), TargetSet::single(default_pose()), 1, 1);
+  Outputs o(1);
+  env.reset(2);
+  std::vector<float> a(kActionSize, 0.0f);
+  env.push(0, 0, 1.5);  // sideways
+  int steps = 0;
+  for (; steps < 300 && !o.done[0]; ++steps)
+    env.step(a.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+  EXPECT_EQ(o.done[0], 1);
+  EXPECT_TRUE(env.info(0).fallen);
+  EXPECT_GT(std::abs(env.info(0).roll), 60 * M_PI / 180);
+}
+
+TEST(SimEnv, LyingOnTheFloorCountsUndesiredContacts) {
+  EnvOptions opt;
+  opt.max_tilt = 10;  // no tilt termination: let it land
+  VecEnv env(nao(), TargetSet::single(default_pose()), 1, 1, opt);
+  Outputs o(1);
+  env.reset(2);
+  std::vector<float> a(kActionSize, 0.0f);
+  env.push(0, 0, 1.5);
+  int most = 0;
+  float penalty = 0;
+  for (int s = 0; s < 200; ++s) {
+    env.step(a.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+    ASSERT_EQ(o.done[0], 0);
+    most = std::max(most, env.info(0).undesired_contacts);
+    penalty = std::min(penalty, env.info(0).terms[kUndesiredContacts]);
+  }
+  EXPECT_GE(most, 1);
+  EXPECT_NEAR(penalty, -1.0f * static_cast<float>(most) * 0.012f, 1e-6);
+  EXPECT_GT(env.info(0).tilt, 60 * M_PI / 180);
+  std::printf("lying after a 1.5 m/s push: up to %d bodies in contact above 10 N\n", most);
+}
+
+TEST(SimEnv, OpenLoopPlaybackTracksTheTarget) {
+  std::vector<double> q = default_pose();
+  q[0] = 0.5;  // LShoulderPitch
+  q[5] = 0.8;  // RShoulderPitch
+  VecEnv env(nao(), TargetSet::single(q), 1, 1);
+  env.reset(4);
+  Outputs o(1);
+  for (int s = 0; s < 100; ++s)
+    env.step_open_loop(nullptr, o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+  EXPECT_EQ(o.done[0], 0);
+  float qn[kActionSize];
+  env.joint_positions(0, qn);
+  EXPECT_NEAR(qn[0], 0.5, 0.03);
+  EXPECT_NEAR(qn[5], 0.8, 0.03);
+  EXPECT_LT(env.info(0).joint_error, 0.03);
+  // The action terms see a = (q_cmd - default) / 0.2.
+  EXPECT_NEAR(o.obs[ObsLayout::kLastAction + 0], (0.5 - default_pose()[0]) / 0.2, 1e-4);
+  // Explicit commands: the soft limits clip them.
+  std::vector<float> cmd(kActionSize);
+  for (int k = 0; k < kActionSize; ++k) cmd[k] = static_cast<float>(q[k]);
+  cmd[0] = 5;  // beyond the limit
+  for (int s = 0; s < 100; ++s)
+    env.step_open_loop(cmd.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+  env.joint_positions(0, qn);
+  const auto& jt = nao().joints()[nao().dof_joint(0)];
+  const double soft_hi = (jt.lower + jt.upper) / 2 + (jt.upper - jt.lower) / 2 * 0.95;
+  EXPECT_NEAR(qn[0], soft_hi, 0.05);
+}
+
+TEST(SimEnv, SequenceModePlaysTheClipAtItsFrameRate) {
+  std::vector<float> frames(3 * kActionSize);
+  for (int f = 0; f < 3; ++f)
+    for (int k = 0; k < kActionSize; ++k)
+      frames[f * kActionSize + k] = static_cast<float>(nao().default_pose()[k]) + (k == 2 ? 0.1f * static_cast<float>(f) : 0.0f);
+  TargetSet t;
+  t.add("seq", 3, frames.data(), 2.0);  // 0.5 s a frame
+  EnvOptions opt;
+  opt.target_mode = TargetMode::kSequence;
+  VecEnv env(nao(), std::move(t), 1, 1, opt);
+  Outputs o(1);
+  env.reset(1, o.obs.data());
+  EXPECT_FLOAT_EQ(o.obs[ObsLayout::kTargets + 2], frames[2]);
+  std::vector<float> a(kActionSize, 0.0f);
+  std::vector<float> seen;
+  for (int s = 1; s <= 200; ++s) {
+    env.step(a.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+    seen.push_back(o.obs[ObsLayout::kTargets + 2]);
+  }
+  // Step s observes the target at t = s x 12 ms: frame 1 from 0.5 s (step 42), frame 2 from 1 s.
+  EXPECT_FLOAT_EQ(seen[40], frames[2]);
+  EXPECT_FLOAT_EQ(seen[41], frames[kActionSize + 2]);
+  EXPECT_FLOAT_EQ(seen[83], frames[2 * kActionSize + 2]);
+  EXPECT_FLOAT_EQ(seen[199], frames[2 * kActionSize + 2]);  // the last frame held
+}
+
+TEST(SimEnv, FrameModeSamplesOneFramePerEpisode) {
+  VecEnv env(nao(), some_clips(), 16, 1);
+  env.reset(123);
+  std::set<std::pair<std::size_t, std::size_t>> drawn;
+  for (std::size_t i = 0; i < env.size(); ++i) {
+    const EnvParams& p = env.params(i);
+    ASSERT_LT(p.clip, 3u);
+    ASSERT_LT(p.frame, 5 + p.clip);
+    drawn.insert({p.clip, p.frame});
+  }
+  EXPECT_GT(drawn.size(), 5u);
+}
+
+TEST(SimEnv, RandomizationDrawsWithinItsRanges) {
+  EnvOptions opt;
+  opt.randomization.enabled = true;
+  VecEnv env(nao(), some_clips(), 8, 1, opt);
+  env.reset(77);
+  std::set<double> frictions;
+  for (std::size_t i = 0; i < env.size(); ++i) {
+    const EnvParams& p = env.params(i);
+    EXPECT_GE(p.static_friction, 0.3);
+    EXPECT_LE(p.static_friction, 1.1);
+    EXPECT_GE(p.dynamic_friction, 0.2);
+    EXPECT_LE(p.dynamic_friction, 0.7);
+    EXPECT_GE(p.base_mass_added, 0);
+    EXPECT_LE(p.base_mass_added, 0.2);
+    EXPECT_LE(p.left_hand_mass_added, 0.1);
+    EXPECT_LE(p.right_hand_mass_added, 0.1);
+    frictions.insert(p.static_friction);
+  }
+  EXPECT_EQ(frictions.size(), env.size());
+  // Pushes (every 4-6 s) leave the robot standing with zero actions over 7 s.
+  Outputs o(env.size());
+  std::vector<float> a(env.size() * kActionSize, 0.0f);
+  int falls = 0;
+  for (int s = 0; s < 600; ++s) {
+    env.step(a.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+    for (auto d : o.done) falls += d;
+  }
+  EXPECT_EQ(falls, 0);
+}
+
+TEST(SimVecEnv, SameSeedSameResultsOnOneAndTwoThreads) {
+  EnvOptions opt;
+  opt.randomization.enabled = true;
+  opt.episode_seconds = 1.2;  // 100 steps: resets happen inside the run
+  const std::size_t n = 5;
+  auto run = [&](int threads) {
+    VecEnv env(nao(), some_clips(), n, threads, opt);
+    EXPECT_EQ(env.threads(), threads);
+    Outputs o(n);
+    std::vector<float> all;
+    env.reset(2024, o.obs.data());
+    all.insert(all.end(), o.obs.begin(), o.obs.end());
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<float> u(-1, 1);
+    std::vector<float> a(n * kActionSize);
+    for (int s = 0; s < 250; ++s) {
+      for (float& v : a) v = u(rng);
+      env.step(a.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+      all.insert(all.end(), o.obs.begin(), o.obs.end());
+      all.insert(all.end(), o.rew.begin(), o.rew.end());
+      for (std::size_t i = 0; i < n; ++i) all.push_back(o.done[i] + 2.0f * o.timeout[i]);
+    }
+    EXPECT_FALSE(env.take_episodes().empty());
+    return all;
+  };
+  const auto one = run(1), two = run(2);
+  ASSERT_EQ(one.size(), two.size());
+  EXPECT_EQ(std::memcmp(one.data(), two.data(), one.size() * sizeof(float)), 0);
+  // Another seed differs.
+  VecEnv env(nao(), some_clips(), n, 1, opt);
+  std::vector<float> obs(n * kObsSize);
+  env.reset(2025, obs.data());
+  EXPECT_NE(std::memcmp(obs.data(), one.data(), obs.size() * sizeof(float)), 0);
+}
+
+TEST(SimEnv, TargetsLoadFromNpyFiles) {
+  const fs::path dir = fs::path(test::scratch_dir()) / "sim_targets";
+  fs::create_directories(dir);
+  std::vector<float> a(4 * kActionSize, 0.1f);
+  npy::save((dir / "a.npy").string(), {4, static_cast<std::size_t>(kActionSize)}, a.data());
+  npy::save((dir / "bad.npy").string(), {4, 20}, a.data());
+  const TargetSet t = TargetSet::from_npy_files({(dir / "a.npy").string()}, 30);
+  ASSERT_EQ(t.size(), 1u);
+  EXPECT_EQ(t.clip(0).frames, 4u);
+  EXPECT_EQ(t.clip(0).fps, 30);
+  try {
+    TargetSet::from_npy_files({(dir / "bad.npy").string()});
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("bad.npy"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("(4, 20)"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(VecEnv(nao(), TargetSet(), 1, 1), Error);
+  EXPECT_THROW(VecEnv(nao(), TargetSet::single(default_pose()), 0, 1), Error);
+}
