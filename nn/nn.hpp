@@ -28,6 +28,20 @@ class Rng {
   double uniform();  ///< [0, 1)
   double normal();   ///< N(0, 1)
 
+  /// @brief The complete generator state (for checkpoints): the counter and Box-Muller's spare.
+  struct State {
+    std::uint64_t counter = 0;
+    bool have_spare = false;
+    double spare = 0;
+  };
+  State state() const { return {state_, have_spare_, spare_}; }
+  /// @brief Restores a state() exactly: the numbers that follow are those that followed it.
+  void set_state(const State& s) {
+    state_ = s.counter;
+    have_spare_ = s.have_spare;
+    spare_ = s.spare;
+  }
+
  private:
   std::uint64_t state_;
   bool have_spare_ = false;
@@ -82,6 +96,10 @@ class Mlp {
   /// @brief Backward pass of the last forward(train = true): given dL/dY, accumulates parameter
   /// gradients (grad +=) and returns dL/dX.
   Mat<S> backward(const Mat<S>& dY);
+  /// @brief Inference of a batch X (inputs x batch) in eval mode (BatchNorm uses its running
+  /// statistics) without touching the caches: const, so several threads may call it at once.
+  /// Computes what forward(X, false) returns, with the same operations.
+  void predict(const Eigen::Ref<const Mat<S>>& X, Mat<S>& out) const;
 
   /// @brief Every parameter (weights, biases, BatchNorm affine) in a fixed order.
   std::vector<Param<S>*> params();
@@ -127,6 +145,8 @@ class Adam {
   double lr() const { return o_.lr; }
   void set_lr(double lr) { o_.lr = lr; }
   long steps() const { return t_; }
+  /// @brief Sets the step count (for resuming from a checkpoint: the bias corrections continue).
+  void set_steps(long t) { t_ = t; }
 
  private:
   AdamOptions o_;

@@ -157,6 +157,41 @@ const Mat<S>& Mlp<S>::forward(const Mat<S>& X, bool train) {
 }
 
 template <class S>
+void Mlp<S>::predict(const Eigen::Ref<const Mat<S>>& X, Mat<S>& out) const {
+  if (X.rows() != spec_.inputs)
+    throw Error("network input has " + std::to_string(X.rows()) + " features, expected " +
+                std::to_string(spec_.inputs));
+  const S eps = static_cast<S>(spec_.bn_eps);
+  Mat<S> a, z;
+  for (std::size_t i = 0; i < layers.size(); ++i) {
+    const Layer& l = layers[i];
+    if (i == 0)
+      z.noalias() = l.W.value * X;
+    else
+      z.noalias() = l.W.value * a;
+    z.colwise() += l.b.value.col(0);
+    if (l.bn) {
+      const Vec<S> inv_std = (l.running_var.array() + eps).rsqrt();
+      z = (((z.colwise() - l.running_mean).array().colwise() * inv_std.array()).colwise() *
+           l.gamma.value.col(0).array())
+              .colwise() +
+          l.beta.value.col(0).array();
+    }
+    if (!l.act) {
+      a.swap(z);
+    } else if (spec_.activation == Activation::kReLU) {
+      a = z.cwiseMax(S(0));
+    } else {
+      a = z.unaryExpr([](S y) { return y > S(0) ? y : static_cast<S>(std::expm1(y)); });
+    }
+  }
+  if (layers.empty())
+    out = X;
+  else
+    out.swap(a);
+}
+
+template <class S>
 Mat<S> Mlp<S>::backward(const Mat<S>& dY_out) {
   Mat<S> d = dY_out;  // gradient w.r.t. the current layer's output
   for (std::size_t i = layers.size(); i-- > 0;) {
