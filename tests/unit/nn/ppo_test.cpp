@@ -534,25 +534,30 @@ TEST(Ppo, TwoRanksEqualOneProcessWithTwoShards) {
 }
 
 TEST(Ppo, UpdateTimingSeedPolicy) {
-  // The seed's policy size: 66 obs -> 3 x 128 ELU -> 21, 64 envs x 24 steps, 5 x 4 minibatches.
+  // The seed's policy size: 66 obs -> 3 x 128 ELU -> 21, 64 envs x 24 steps, 5 x 4 minibatches;
+  // the second iteration is timed (the first one warms the allocations up).
   const int n = 64, n_obs = 66, n_act = 21;
   PpoOptions o;
   Ppo ppo(n_obs, n_act, n, o, 1);
   Rng rng(2);
   std::vector<float> obs(n * n_obs), act(n * n_act), rew(n);
   std::vector<std::uint8_t> done(n, 0);
-  double act_s = 0;
-  for (int s = 0; s < o.steps_per_env; ++s) {
-    for (float& f : obs) f = static_cast<float>(rng.normal());
+  double act_s = 0, up_s = 0;
+  PpoStats st;
+  for (int it = 0; it < 2; ++it) {
+    act_s = 0;
+    for (int s = 0; s < o.steps_per_env; ++s) {
+      for (float& f : obs) f = static_cast<float>(rng.normal());
+      const auto t0 = std::chrono::steady_clock::now();
+      ppo.act(obs.data(), act.data());
+      act_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      for (int e = 0; e < n; ++e) rew[e] = -std::fabs(act[e * n_act]);
+      ppo.record(rew.data(), done.data(), nullptr);
+    }
     const auto t0 = std::chrono::steady_clock::now();
-    ppo.act(obs.data(), act.data());
-    act_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    for (int e = 0; e < n; ++e) rew[e] = -std::fabs(act[e * n_act]);
-    ppo.record(rew.data(), done.data(), nullptr);
+    st = ppo.update(obs.data());
+    up_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
-  const auto t0 = std::chrono::steady_clock::now();
-  const PpoStats st = ppo.update(obs.data());
-  const double up_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::cout << "66->3x128->21, 64 envs x 24 steps: act " << 1e3 * act_s / o.steps_per_env
             << " ms per step (64 envs), update " << 1e3 * up_s << " ms (kl " << st.kl << ")\n";
   EXPECT_TRUE(std::isfinite(st.value_loss));
