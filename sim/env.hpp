@@ -41,8 +41,8 @@
 /// - targets: a TargetSet of clips (T x 21 angles). By default each episode samples one clip
 ///   uniformly, then one frame uniformly; TargetMode::kSequence plays the clip from its first frame
 ///   at its frame rate instead (holding the last frame). Targets are clipped to the soft limits.
-/// - determinism: environment i draws everything from its own stream, seeded from (seed, i) at
-///   reset(seed); results do not depend on the thread count.
+/// - determinism: environment i draws everything from its own stream, seeded from
+///   (seed, first_env_index + i) at reset(seed); results do not depend on the thread count.
 
 #include <array>
 #include <cstddef>
@@ -119,6 +119,10 @@ struct EnvOptions {
   Randomization randomization;
   RewardWeights weights;
   MjcfOptions mjcf;  ///< the model the environment builds (when not given an MJCF)
+  /// Global index of environment 0: environment i draws from the stream of (seed,
+  /// first_env_index + i), so that processes (MPI ranks) running N environments each with
+  /// first_env_index = rank x N draw disjoint streams from one seed.
+  std::size_t first_env_index = 0;
 };
 
 /// @brief Target clips: each T x 21 joint angles (rad, joint map order) with a frame rate.

@@ -415,7 +415,7 @@ void VecEnv::reset(std::uint64_t seed, float* obs) {
                       end = s.n * static_cast<std::size_t>(w + 1) / s.workers;
     for (std::size_t i = b; i < end; ++i) {
       EnvState& e = s.envs[i];
-      e.rng.s = stream_seed(seed, i);
+      e.rng.s = stream_seed(seed, s.opt.first_env_index + i);
       s.reset_env(i, e, s.models[w].get());
       mj_forward(s.models[w].get(), e.data.get());
       e.info = StepInfo();

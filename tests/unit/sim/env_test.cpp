@@ -354,6 +354,20 @@ TEST(SimVecEnv, SameSeedSameResultsOnOneAndTwoThreads) {
   EXPECT_NE(std::memcmp(obs.data(), one.data(), obs.size() * sizeof(float)), 0);
 }
 
+TEST(SimVecEnv, FirstEnvIndexSelectsTheGlobalStreams) {
+  // Environments 2..4 of a 5-environment run = a 3-environment run starting at index 2 (ranks).
+  EnvOptions opt;
+  opt.randomization.enabled = true;
+  VecEnv all(nao(), some_clips(), 5, 1, opt);
+  opt.first_env_index = 2;
+  VecEnv part(nao(), some_clips(), 3, 1, opt);
+  std::vector<float> oa(5 * kObsSize), op(3 * kObsSize);
+  all.reset(99, oa.data());
+  part.reset(99, op.data());
+  EXPECT_EQ(std::memcmp(oa.data() + 2 * kObsSize, op.data(), op.size() * sizeof(float)), 0);
+  EXPECT_EQ(all.params(3).static_friction, part.params(1).static_friction);
+}
+
 TEST(SimEnv, TargetsLoadFromNpyFiles) {
   const fs::path dir = fs::path(test::scratch_dir()) / "sim_targets";
   fs::create_directories(dir);
