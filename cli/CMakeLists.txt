@@ -11,12 +11,25 @@ target_link_libraries(h3d PRIVATE ${H3D_CLI_LIBS} CLI11::CLI11 nlohmann_json::nl
 if(TARGET h3d_mapper)
   target_compile_definitions(h3d PRIVATE H3D_WITH_MAPPER=1)
 endif()
+# h3d sim: the options here, the work in the module libh3d_sim.so (MuJoCo, ONNX, MPI).
+if(TARGET h3d_module_sim)
+  target_sources(h3d PRIVATE cmd_sim.cpp)
+  target_compile_definitions(h3d PRIVATE H3D_WITH_SIM=1)
+  target_link_libraries(h3d PRIVATE h3d_stamp_sim)
+  # The module takes the h3d:: functions of these libraries from the program: all of their objects
+  # are linked in, not only those the commands call (a function only the simulator uses would be
+  # missing at load time otherwise).
+  # (Options come before the objects and the libraries on the command line.)
+  target_link_options(h3d PRIVATE -Wl,--whole-archive $<TARGET_FILE:h3d_formats>
+    $<TARGET_FILE:h3d_converters> $<TARGET_FILE:h3d_mapper> $<TARGET_FILE:h3d_validate>
+    -Wl,--no-whole-archive)
+endif()
 # Only the shared libraries the program calls are recorded as needed: the heavy ones are the
 # modules' (formats/plugin.hpp), loaded on first use.
 target_link_options(h3d PRIVATE -Wl,--as-needed)
 # Building the program builds the modules it loads (a module left behind by its headers is refused
 # at load time: `--target h3d` must not leave one stale).
-foreach(m ceres draw_opencv assimp)
+foreach(m ceres draw_opencv assimp sim)
   if(TARGET h3d_module_${m})
     add_dependencies(h3d h3d_module_${m})
   endif()

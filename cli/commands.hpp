@@ -28,6 +28,9 @@ void add_report(CLI::App& app, Registry& reg);  // h3d report (cmd_report.cpp)
 void add_net(CLI::App& app, Registry& reg);   // h3d dataset, h3d train-net (cmd_net.cpp)
 void add_pipeline(CLI::App& app, Registry& reg);  // h3d pipeline (cmd_pipeline.cpp)
 #endif
+#ifdef H3D_WITH_SIM
+void add_sim(CLI::App& app, Registry& reg);  // h3d sim model|train|eval|bench (cmd_sim.cpp)
+#endif
 
 /// The command line as one string, for summaries.
 std::string joined_command_line();

@@ -37,6 +37,9 @@ int main(int argc, char** argv) {
   h3d::cli::add_net(app, reg);
   h3d::cli::add_pipeline(app, reg);
 #endif
+#ifdef H3D_WITH_SIM
+  h3d::cli::add_sim(app, reg);
+#endif
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -21,4 +21,5 @@ target_link_libraries(h3d_mapper
 # Programs that link the mapper export its symbols for the Ceres module.
 target_link_options(h3d_mapper INTERFACE
   $<$<STREQUAL:$<TARGET_PROPERTY:TYPE>,EXECUTABLE>:-Wl,--dynamic-list=${H3D_ROOT}/cmake/host_exports.list>)
+set_property(TARGET h3d_mapper APPEND PROPERTY INTERFACE_LINK_DEPENDS ${H3D_ROOT}/cmake/host_exports.list)
 h3d_add_module(ceres SOURCES src/ik_ceres.cpp LIBS Ceres::ceres Eigen3::Eigen)

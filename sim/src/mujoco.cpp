@@ -7,7 +7,25 @@
 
 namespace h3d::sim {
 
+namespace {
+
+// MuJoCo's warnings (an unstable simulation, contact buffers full) go to stdout and to
+// MUJOCO_LOG.TXT in the working folder by default. The environment reads the same warnings from
+// mjData::warning and ends such an episode as a fall; nothing is printed or written.
+void quiet_warning(const char*) {}
+
+void install_handlers() {
+  static const bool once = [] {
+    mju_user_warning = quiet_warning;
+    return true;
+  }();
+  (void)once;
+}
+
+}  // namespace
+
 MjModel MjModel::from_xml_string(const std::string& xml, const std::string& name) {
+  install_handlers();
   // mjVFS is about 2 MB: on the heap. The file name must be a plain name (no folder).
   auto vfs = std::make_unique<mjVFS>();
   mj_defaultVFS(vfs.get());
@@ -27,6 +45,7 @@ MjModel MjModel::from_xml_string(const std::string& xml, const std::string& name
 }
 
 MjModel MjModel::from_xml_file(const std::string& path) {
+  install_handlers();
   char err[1024] = "";
   mjModel* m = mj_loadXML(path.c_str(), nullptr, err, sizeof err);
   if (!m) throw Error(path, std::string("MuJoCo: ") + (err[0] ? err : "cannot load the model"));

@@ -1,0 +1,68 @@
+#pragma once
+/// @file
+/// @brief Playback of joint clips on the simulated NAO: each clip is played as a sequence of
+/// targets at its own rate (the environment of sim/env.hpp in TargetMode::kSequence, from the
+/// crouch, blended in from the crouch over EvalOptions::blend_s, the clip's last frame held for
+/// EvalOptions::hold_s), either open loop (the targets
+/// sent to the PD actuators, what a plain controller does) or tracked by a policy. Episodes of a
+/// clip run side by side, each with its own randomisation stream.
+///
+/// Per clip: episodes, falls (the base tilted beyond 60 degrees), joint_error_rad (mean |q -
+/// q_target| over the 21 joints and the steps the robot stood, all episodes), the undesired
+/// contacts (policy steps with a torso, thigh or forearm contact above 10 N, per second stood),
+/// feet_flat (the environment's feet-flat score averaged, 0..2, 2 = both feet flat), the time
+/// stood.
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "nn/ppo.hpp"
+#include "sim/env.hpp"
+
+namespace h3d::sim {
+
+struct EvalOptions {
+  int episodes = 1;
+  bool randomize = true;
+  std::uint64_t seed = 1;
+  int threads = 0;
+  double hold_s = 1.0;   ///< the last frame held this long after the clip
+  /// @brief s from the crouch to the clip's first frame before it plays (minimum jerk), as a
+  /// controller starts a clip (h3d export blends in the same way); 0: the first frame at once.
+  double blend_s = 1.0;
+  EnvOptions env;       ///< target_mode, episode length and randomisation are set per clip
+};
+
+struct ClipEval {
+  std::string name, source;
+  std::size_t frames = 0;
+  double fps = 20;
+  double seconds = 0;  ///< played per episode (the clip and the hold)
+  int episodes = 0, falls = 0;
+  double joint_error_rad = 0;
+  double undesired_contacts_per_s = 0;
+  double feet_flat = 0;
+  double stood_s = 0;  ///< mean over the episodes
+  double first_fall_s = -1;  ///< earliest fall over the episodes (-1: none)
+  /// @brief Per policy step of episode 0: joint error and tilt (for the page's figure).
+  std::vector<float> error_curve, tilt_curve;
+};
+
+/// @brief Plays one clip. policy == nullptr: open loop.
+ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
+                   const nn::ActorCritic* policy, const EvalOptions& opt);
+
+/// @brief Reads a clip file: (T, 21) joint angles at `fps`, or a controller clip of h3d export
+/// ((N, C) in the controller's joint order, C = robot.controller_size(), its rate from the
+/// NAME.npy.json sidecar's "rate_ms", else 12 ms). @throws h3d::Error naming the file.
+TargetSet::Clip read_clip(const mapper::RobotModel& robot, const std::string& path, double fps);
+
+/// @brief eval.json's text for the clips (and the policy's description).
+std::string eval_json(const std::vector<ClipEval>& clips, const std::string& policy,
+                      const EvalOptions& opt, const std::vector<std::string>& failures);
+/// @brief eval.html: a table per clip and each clip's error and tilt curves (inline PNGs).
+std::string eval_html(const std::vector<ClipEval>& clips, const std::string& policy,
+                      const EvalOptions& opt, const std::vector<std::string>& failures);
+
+}  // namespace h3d::sim

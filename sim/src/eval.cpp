@@ -1,0 +1,264 @@
+// Playback of joint clips on the simulated NAO (sim/eval.hpp).
+
+#include "sim/eval.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "formats/error.hpp"
+#include "formats/npy.hpp"
+
+namespace fs = std::filesystem;
+
+namespace h3d::sim {
+
+namespace {
+
+std::string html_escape(const std::string& s) {
+  std::string o;
+  for (char c : s) {
+    switch (c) {
+      case '<': o += "&lt;"; break;
+      case '>': o += "&gt;"; break;
+      case '&': o += "&amp;"; break;
+      case '"': o += "&quot;"; break;
+      default: o += c;
+    }
+  }
+  return o;
+}
+
+std::string num(double v, int digits = 4) {
+  if (!std::isfinite(v)) return "n/a";
+  std::ostringstream s;
+  s.precision(digits);
+  s << v;
+  return s.str();
+}
+
+}  // namespace
+
+TargetSet::Clip read_clip(const mapper::RobotModel& robot, const std::string& path, double fps) {
+  const npy::Array<float> a = npy::load<float>(path);
+  if (a.shape.size() != 2 || a.shape[0] == 0)
+    throw Error(path, "is not a clip: shape " + npy::shape_str(a.shape) + ", expected (T, " +
+                          std::to_string(robot.dof()) + ") joint angles or (N, " +
+                          std::to_string(robot.controller_size()) + ") controller rows");
+  TargetSet::Clip c;
+  c.name = fs::path(path).stem().string();
+  c.frames = a.shape[0];
+  const std::size_t dof = robot.dof(), W = a.shape[1];
+  if (W == dof) {
+    c.fps = fps;
+    c.angles = a.data;
+  } else if (W == robot.controller_size()) {
+    // A controller clip of h3d export: the controlled joints picked by name, its rate from the
+    // sidecar.
+    double rate_ms = 12;
+    std::ifstream side(path + ".json");
+    if (side) {
+      try {
+        const nlohmann::json j = nlohmann::json::parse(side);
+        rate_ms = j.value("rate_ms", rate_ms);
+      } catch (const nlohmann::json::exception& e) {
+        throw Error(path + ".json", std::string("is not JSON: ") + e.what());
+      }
+      if (!(rate_ms > 0) || !(rate_ms <= 1000))
+        throw Error(path + ".json", "has an invalid rate_ms " + std::to_string(rate_ms));
+    }
+    c.fps = 1000.0 / rate_ms;
+    const auto& names = robot.map().controller_joints;
+    std::vector<std::size_t> col(dof);
+    for (std::size_t i = 0; i < dof; ++i) {
+      const std::string& jn =
+          robot.joints()[static_cast<std::size_t>(robot.dof_joint(i))].name;
+      const auto it = std::find(names.begin(), names.end(), jn);
+      if (it == names.end()) throw Error(path, "the controller order has no joint " + jn);
+      col[i] = static_cast<std::size_t>(it - names.begin());
+    }
+    c.angles.resize(c.frames * dof);
+    for (std::size_t t = 0; t < c.frames; ++t)
+      for (std::size_t i = 0; i < dof; ++i) c.angles[t * dof + i] = a.data[t * W + col[i]];
+  } else {
+    throw Error(path, "is not a clip: shape " + npy::shape_str(a.shape) + ", expected (T, " +
+                          std::to_string(dof) + ") joint angles or (N, " +
+                          std::to_string(robot.controller_size()) + ") controller rows");
+  }
+  for (std::size_t k = 0; k < c.angles.size(); ++k)
+    if (!std::isfinite(c.angles[k]))
+      throw Error(path, "holds a non-finite angle at row " + std::to_string(k / dof));
+  return c;
+}
+
+ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
+                   const nn::ActorCritic* policy, const EvalOptions& opt) {
+  ClipEval r;
+  r.name = clip.name;
+  r.frames = clip.frames;
+  r.fps = clip.fps;
+  r.episodes = opt.episodes;
+  EnvOptions eo = opt.env;
+  eo.target_mode = TargetMode::kSequence;
+  eo.randomization.enabled = opt.randomize;
+  // The blend in: minimum jerk from the crouch to the first frame.
+  const std::size_t dof = robot.dof();
+  const std::size_t K = static_cast<std::size_t>(std::lround(std::max(0.0, opt.blend_s) * clip.fps));
+  std::vector<float> q((K + clip.frames) * dof);
+  for (std::size_t k = 0; k < K; ++k) {
+    const double u = static_cast<double>(k) / static_cast<double>(K);
+    const double w = u * u * u * (10 - 15 * u + 6 * u * u);
+    for (std::size_t i = 0; i < dof; ++i) {
+      const double d = robot.default_pose()[static_cast<Eigen::Index>(i)];
+      q[k * dof + i] = static_cast<float>(d + w * (clip.angles[i] - d));
+    }
+  }
+  std::copy(clip.angles.begin(), clip.angles.end(), q.begin() + static_cast<std::ptrdiff_t>(K * dof));
+  const std::size_t frames = K + clip.frames;
+  r.seconds = static_cast<double>(frames) / clip.fps + opt.hold_s;
+  eo.episode_seconds = r.seconds;
+  TargetSet ts;
+  ts.add(clip.name, frames, q.data(), clip.fps);
+  const std::size_t N = static_cast<std::size_t>(opt.episodes);
+  VecEnv env(robot, ts, N, opt.threads, eo);
+  std::vector<float> obs(N * kObsSize), act(N * kActionSize), rew(N);
+  std::vector<std::uint8_t> done(N), tout(N);
+  env.reset(opt.seed, obs.data());
+  const int steps = env.episode_steps();
+  std::vector<char> alive(N, 1);
+  double err_sum = 0, flat_sum = 0, contact_steps = 0, stood_steps = 0;
+  for (int s = 0; s < steps; ++s) {
+    if (policy) {
+      policy->mean_action(obs.data(), static_cast<int>(N), act.data());
+      env.step(act.data(), obs.data(), rew.data(), done.data(), tout.data());
+    } else {
+      env.step_open_loop(nullptr, obs.data(), rew.data(), done.data(), tout.data());
+    }
+    bool any = false;
+    for (std::size_t i = 0; i < N; ++i) {
+      if (!alive[i]) continue;
+      const StepInfo& in = env.info(i);
+      if (in.fallen) {
+        ++r.falls;
+        alive[i] = 0;
+        const double t = (s + 1) * env.dt();
+        if (r.first_fall_s < 0 || t < r.first_fall_s) r.first_fall_s = t;
+        continue;
+      }
+      any = true;
+      stood_steps += 1;
+      err_sum += in.joint_error;
+      flat_sum += in.feet_flat;
+      if (in.undesired_contacts > 0) contact_steps += 1;
+      if (i == 0) {
+        r.error_curve.push_back(in.joint_error);
+        r.tilt_curve.push_back(in.tilt);
+      }
+      if (done[i]) alive[i] = 0;  // the time limit: the episode is over
+    }
+    if (!any) break;
+  }
+  r.joint_error_rad = stood_steps > 0 ? err_sum / stood_steps : std::nan("");
+  r.feet_flat = stood_steps > 0 ? flat_sum / stood_steps : std::nan("");
+  const double stood_s = stood_steps * env.dt();
+  r.undesired_contacts_per_s = stood_s > 0 ? contact_steps / stood_s : 0;
+  r.stood_s = stood_s / static_cast<double>(N);
+  return r;
+}
+
+std::string eval_json(const std::vector<ClipEval>& clips, const std::string& policy,
+                      const EvalOptions& opt, const std::vector<std::string>& failures) {
+  nlohmann::ordered_json j;
+  j["policy"] = policy;
+  j["randomize"] = opt.randomize;
+  j["episodes_per_clip"] = opt.episodes;
+  j["seed"] = opt.seed;
+  j["hold_s"] = opt.hold_s;
+  j["blend_s"] = opt.blend_s;
+  int eps = 0, falls = 0;
+  double err = 0;
+  int with_err = 0;
+  nlohmann::ordered_json arr = nlohmann::ordered_json::array();
+  for (const ClipEval& c : clips) {
+    nlohmann::ordered_json e;
+    e["name"] = c.name;
+    e["source"] = c.source;
+    e["frames"] = c.frames;
+    e["fps"] = c.fps;
+    e["seconds"] = c.seconds;
+    e["episodes"] = c.episodes;
+    e["falls"] = c.falls;
+    e["joint_error_rad"] = std::isfinite(c.joint_error_rad) ? nlohmann::ordered_json(c.joint_error_rad)
+                                                            : nlohmann::ordered_json();
+    e["undesired_contacts_per_s"] = c.undesired_contacts_per_s;
+    e["feet_flat"] = std::isfinite(c.feet_flat) ? nlohmann::ordered_json(c.feet_flat)
+                                                : nlohmann::ordered_json();
+    e["stood_s"] = c.stood_s;
+    e["first_fall_s"] = c.first_fall_s >= 0 ? nlohmann::ordered_json(c.first_fall_s)
+                                            : nlohmann::ordered_json();
+    arr.push_back(e);
+    eps += c.episodes;
+    falls += c.falls;
+    if (std::isfinite(c.joint_error_rad)) {
+      err += c.joint_error_rad;
+      ++with_err;
+    }
+  }
+  nlohmann::ordered_json s;
+  s["clips"] = clips.size();
+  s["episodes"] = eps;
+  s["falls"] = falls;
+  s["no_fall_fraction"] = eps > 0 ? 1.0 - static_cast<double>(falls) / eps : 0.0;
+  s["mean_joint_error_rad"] = with_err > 0 ? nlohmann::ordered_json(err / with_err)
+                                           : nlohmann::ordered_json();
+  s["failed"] = failures.size();
+  j["summary"] = s;
+  j["clips"] = arr;
+  j["failures"] = failures;
+  return j.dump(1) + "\n";
+}
+
+std::string eval_html(const std::vector<ClipEval>& clips, const std::string& policy,
+                      const EvalOptions& opt, const std::vector<std::string>& failures) {
+  std::string h =
+      "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>h3d sim eval</title>\n"
+      "<style>body{font-family:DejaVu Sans,sans-serif;margin:24px;color:#222}"
+      "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}"
+      "th{background:#f0f0f0}td:first-child{text-align:left}.bad{color:#b00}.ok{color:#070}"
+      "img{max-width:900px;display:block;margin:8px 0 24px}</style></head><body>\n";
+  h += "<h1>Clips played on the simulated NAO</h1>\n<p>Policy: <b>" + html_escape(policy) +
+       "</b>; randomisation " + std::string(opt.randomize ? "on" : "off") + "; " +
+       std::to_string(opt.episodes) + " episode(s) per clip; seed " + std::to_string(opt.seed) +
+       ". Each clip is played from the crouch at its own rate, blended in over " + num(opt.blend_s) + " s, its last frame held " +
+       num(opt.hold_s) + " s. A fall: the base tilted beyond 60 degrees.</p>\n";
+  h += "<table><tr><th>clip</th><th>frames</th><th>s</th><th>episodes</th><th>falls</th>"
+       "<th>joint error (rad)</th><th>undesired contacts / s</th><th>feet flat (0..2)</th>"
+       "<th>stood (s)</th></tr>\n";
+  for (const ClipEval& c : clips) {
+    h += "<tr><td><a href=\"#" + html_escape(c.name) + "\">" + html_escape(c.name) + "</a></td><td>" +
+         std::to_string(c.frames) + "</td><td>" + num(c.seconds, 3) + "</td><td>" +
+         std::to_string(c.episodes) + "</td><td class=\"" + (c.falls ? "bad" : "ok") + "\">" +
+         std::to_string(c.falls) + "</td><td>" + num(c.joint_error_rad) + "</td><td>" +
+         num(c.undesired_contacts_per_s, 3) + "</td><td>" + num(c.feet_flat, 3) + "</td><td>" +
+         num(c.stood_s, 3) + "</td></tr>\n";
+  }
+  h += "</table>\n";
+  if (!failures.empty()) {
+    h += "<h2>Failed inputs</h2><ul>\n";
+    for (const std::string& f : failures) h += "<li class=\"bad\">" + html_escape(f) + "</li>\n";
+    h += "</ul>\n";
+  }
+  for (const ClipEval& c : clips) {
+    h += "<h2 id=\"" + html_escape(c.name) + "\">" + html_escape(c.name) + "</h2>\n";
+    h += "<img src=\"figures/" + html_escape(c.name) +
+         ".png\" alt=\"joint error and tilt of the first episode\">\n";
+  }
+  h += "</body></html>\n";
+  return h;
+}
+
+}  // namespace h3d::sim
