@@ -86,6 +86,14 @@ void add_sim(CLI::App& app, Registry& reg) {
                  "Iterations between checkpoints (default 50)")
       ->check(CLI::Range(1, 100000000));
   ct->add_flag("--sequence", t->sequence, "Targets: each clip played as a sequence");
+  ct->add_option("--action-base", t->action_base,
+                 "What the action (x 0.2 rad) is added to: default (the crouch, the seed's) or\n"
+                 "target (the episode's target: a = 0 plays it open loop)")
+      ->check(CLI::IsMember({"default", "target"}));
+  ct->add_option("--target-blend-s", t->target_blend_s,
+                 "Move each episode's target from the crouch to the sampled frame over this many\n"
+                 "seconds (minimum jerk); 0 (default): the seed's jump at the first step")
+      ->check(CLI::Range(0.0, 60.0));
   ct->add_flag("!--no-randomize", t->randomize, "No domain randomisation");
   ct->add_option("--episode-s", t->episode_s, "Episode length in seconds (default 15)")
       ->check(CLI::Range(0.1, 3600.0));

@@ -38,6 +38,10 @@ struct PpoOptions {
   std::vector<int> critic_hidden{128, 128, 128};  ///< critic MLP hidden widths (no BatchNorm)
   Activation activation = Activation::kELU;
   double init_std = 1.0;  ///< initial action std (the learned parameter is its log)
+  /// @brief The actor's output layer weights are scaled by this after the Xavier init, so that
+  /// the initial policy's mean is near 0 (the default pose, or the target with residual actions)
+  /// instead of O(1) (CleanRL's and Stable-Baselines' 0.01 policy-head gain; 1 = plain Xavier).
+  double actor_output_gain = 0.01;
 
   // Rollout and optimisation.
   int steps_per_env = 24;   ///< env steps per env and iteration
@@ -96,7 +100,7 @@ class ActorCritic {
   int n_obs() const { return n_obs_; }
   int n_act() const { return n_act_; }
   /// @brief Xavier-normal weights, zero biases, log_std = log(init_std); refreshes the float copy.
-  void init(Rng& rng, double init_std);
+  void init(Rng& rng, double init_std, double actor_output_gain = 1.0);
 
   /// @brief Normalised observations (no update of the statistics).
   void normalize(const float* obs, int n, float* obs_norm) const;

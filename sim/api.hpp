@@ -39,6 +39,8 @@ struct TrainArgs {
   std::string resume;              ///< checkpoint file, or RUN folder (its last checkpoint)
   int checkpoint_every = 50;       ///< iterations
   bool sequence = false;           ///< targets: the clip played as a sequence, not one frame
+  std::string action_base = "default";  ///< "default" (the seed's) or "target" (residual)
+  double target_blend_s = 0;       ///< the target blended in from the crouch (0: the seed's jump)
   bool randomize = true;           ///< domain randomisation
   double episode_s = 15;
   bool quiet = false;

@@ -107,6 +107,11 @@ enum class TargetMode {
   kSequence,  ///< the clip played from frame 0 at its frame rate, the last frame held
 };
 
+/// @brief What the policy's action is added to: the default pose (the seed's: q_cmd = default +
+/// 0.2 a) or the episode's current target (residual: q_cmd = q_target + 0.2 a, so that a = 0
+/// plays the target open loop and the policy learns the corrections; h3dkit's option).
+enum class ActionBase { kDefaultPose, kTarget };
+
 struct EnvOptions {
   int decimation = 3;           ///< physics steps per policy step (physics dt is the model's)
   double episode_seconds = 15;  ///< then a timeout
@@ -116,6 +121,12 @@ struct EnvOptions {
   double max_tilt = 1.0471975511965976;  ///< rad (60 deg) about x or y
   bool scale_by_dt = true;            ///< rewards x policy dt (IsaacLab)
   TargetMode target_mode = TargetMode::kFrame;
+  ActionBase action_base = ActionBase::kDefaultPose;
+  /// @brief s over which an episode's target moves from the crouch to the sampled frame (or to
+  /// the clip's first frame in sequence mode, whose clock starts after it), minimum jerk, as a
+  /// controller starts a clip; 0: the seed's jump to the target at the first step (which the
+  /// PD servos alone cannot follow without falling).
+  double target_blend_s = 0;
   Randomization randomization;
   RewardWeights weights;
   MjcfOptions mjcf;  ///< the model the environment builds (when not given an MJCF)

@@ -77,11 +77,19 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
 /// @brief The policy's mean path as the graph policy.onnx computes (normalisation inside).
 PolicyGraph policy_graph(const nn::ActorCritic& ac, const std::string& doc = "");
 
+/// @brief How a policy's actions become joint commands (stored with it).
+struct PolicyInfo {
+  ActionBase action_base = ActionBase::kDefaultPose;
+  double action_scale = 0.2;
+};
+
 /// @brief Saves / loads an actor-critic (float64 tensors, metadata "h3d_policy").
-void save_policy(const nn::ActorCritic& ac, const nn::PpoOptions& o, const std::string& path);
+void save_policy(const nn::ActorCritic& ac, const nn::PpoOptions& o, const PolicyInfo& info,
+                 const std::string& path);
 /// @brief Loads a policy file, a checkpoint, or a run folder (its policy.npz, else its last
 /// checkpoint). @throws h3d::Error naming the file.
-nn::ActorCritic load_policy(const std::string& path, std::string* resolved = nullptr);
+nn::ActorCritic load_policy(const std::string& path, std::string* resolved = nullptr,
+                            PolicyInfo* info = nullptr);
 
 /// @brief The last checkpoint_*.npz of a run folder ("" when it has none).
 std::string last_checkpoint(const std::string& run);

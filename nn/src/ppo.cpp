@@ -173,9 +173,10 @@ ActorCritic::ActorCritic(int n_obs, int n_act, const PpoOptions& o)
   sync();
 }
 
-void ActorCritic::init(Rng& rng, double init_std) {
+void ActorCritic::init(Rng& rng, double init_std, double actor_output_gain) {
   actor.init(rng);
   critic.init(rng);
+  actor.layers.back().W.value *= actor_output_gain;
   log_std.value.setConstant(std::log(init_std));
   sync();
 }
@@ -362,7 +363,7 @@ Ppo::Ppo(int n_obs, int n_act, int n_envs, const PpoOptions& o, std::uint64_t se
     throw Error("PPO: fewer samples per shard than minibatches");
   ac_ = ActorCritic(n_obs, n_act, o);
   Rng init(seed);
-  ac_.init(init, o.init_std);
+  ac_.init(init, o.init_std, o.actor_output_gain);
   AdamOptions ao;
   ao.lr = o.lr;
   ao.eps = o.adam_eps;

@@ -46,6 +46,7 @@ struct EnvState {
   MjData data;
   Rng rng;
   std::array<float, kA> target{}, last_action{};
+  std::array<float, kA> goal{};  // the sampled frame (frame mode) before the blend in
   int step = 0;  // policy steps done in the episode
   double next_push = 0;
   EnvParams params;
@@ -202,11 +203,24 @@ void VecEnv::Impl::apply_params(mjModel* m, const EnvParams& p) const {
 }
 
 void VecEnv::Impl::update_target(EnvState& e) {
-  if (opt.target_mode != TargetMode::kSequence || e.target_fixed) return;
-  const TargetSet::Clip& c = targets.clip(e.params.clip);
-  const auto f = std::min<std::size_t>(
-      c.frames - 1, static_cast<std::size_t>(std::floor(e.step * dt * c.fps + 1e-9)));
-  for (int k = 0; k < kA; ++k) e.target[k] = std::clamp(c.angles[f * kA + k], lo[k], hi[k]);
+  if (e.target_fixed) return;
+  const double t = e.step * dt, blend = opt.target_blend_s;
+  if (opt.target_mode == TargetMode::kSequence) {
+    const TargetSet::Clip& c = targets.clip(e.params.clip);
+    const double tc = std::max(0.0, t - blend);  // the clip's clock starts after the blend
+    const auto f = std::min<std::size_t>(
+        c.frames - 1, static_cast<std::size_t>(std::floor(tc * c.fps + 1e-9)));
+    for (int k = 0; k < kA; ++k) e.goal[k] = std::clamp(c.angles[f * kA + k], lo[k], hi[k]);
+  }
+  if (blend > 0 && t < blend) {
+    const double u = t / blend, w = u * u * u * (10 - 15 * u + 6 * u * u);
+    for (int k = 0; k < kA; ++k) {
+      const float d = std::clamp(q_default[k], lo[k], hi[k]);
+      e.target[k] = static_cast<float>(d + w * (e.goal[k] - d));
+    }
+  } else {
+    e.target = e.goal;
+  }
 }
 
 void VecEnv::Impl::reset_env(std::size_t, EnvState& e, const mjModel* m) {
@@ -226,10 +240,11 @@ void VecEnv::Impl::reset_env(std::size_t, EnvState& e, const mjModel* m) {
   p.clip = e.rng.below(targets.size());
   const TargetSet::Clip& c = targets.clip(p.clip);
   p.frame = opt.target_mode == TargetMode::kSequence ? 0 : e.rng.below(c.frames);
-  for (int k = 0; k < kA; ++k) e.target[k] = std::clamp(c.angles[p.frame * kA + k], lo[k], hi[k]);
+  for (int k = 0; k < kA; ++k) e.goal[k] = std::clamp(c.angles[p.frame * kA + k], lo[k], hi[k]);
   e.params = p;
   e.target_fixed = false;
   e.step = 0;
+  update_target(e);
   e.last_action.fill(0);
   e.sums.fill(0);
 }
@@ -271,7 +286,9 @@ void VecEnv::Impl::step_env(std::size_t i, EnvState& e, mjModel* m, const float*
       cmd[k] = v;
     } else {
       a[k] = std::clamp(v, -1e3f, 1e3f);
-      cmd[k] = static_cast<float>(q_default[k] + opt.action_scale * a[k]);
+      const double base = opt.action_base == ActionBase::kTarget ? static_cast<double>(e.target[k])
+                                                                 : q_default[k];
+      cmd[k] = static_cast<float>(base + opt.action_scale * a[k]);
     }
     d->ctrl[k] = std::clamp(cmd[k], lo[k], hi[k]);
   }

@@ -97,9 +97,11 @@ std::vector<nn::Tensor> load_tensors(const std::string& path, nlohmann::json* me
   return out;
 }
 
-nlohmann::json policy_meta(const nn::PpoOptions& o, const char* kind) {
+nlohmann::json policy_meta(const nn::PpoOptions& o, const PolicyInfo& info, const char* kind) {
   nlohmann::json m;
   m["h3d_policy"] = kind;
+  m["action_base"] = info.action_base == ActionBase::kTarget ? "target" : "default";
+  m["action_scale"] = info.action_scale;
   m["n_obs"] = kObsSize;
   m["n_act"] = kActionSize;
   m["ppo"] = ppo_json(o);
@@ -208,8 +210,9 @@ PolicyGraph policy_graph(const nn::ActorCritic& ac, const std::string& doc) {
   return g;
 }
 
-void save_policy(const nn::ActorCritic& ac, const nn::PpoOptions& o, const std::string& path) {
-  save_tensors(path, ac.state(), policy_meta(o, "policy"));
+void save_policy(const nn::ActorCritic& ac, const nn::PpoOptions& o, const PolicyInfo& info,
+                 const std::string& path) {
+  save_tensors(path, ac.state(), policy_meta(o, info, "policy"));
 }
 
 std::string last_checkpoint(const std::string& run) {
@@ -223,7 +226,7 @@ std::string last_checkpoint(const std::string& run) {
   return best;
 }
 
-nn::ActorCritic load_policy(const std::string& path, std::string* resolved) {
+nn::ActorCritic load_policy(const std::string& path, std::string* resolved, PolicyInfo* info) {
   std::string file = path;
   if (fs::is_directory(path)) {
     file = (fs::path(path) / "policy.npz").string();
@@ -233,6 +236,13 @@ nn::ActorCritic load_policy(const std::string& path, std::string* resolved) {
   nlohmann::json meta;
   const std::vector<nn::Tensor> t = load_tensors(file, &meta);
   if (resolved) *resolved = file;
+  if (info) {
+    const std::string b = meta.value("action_base", "default");
+    if (b != "default" && b != "target")
+      throw Error(file, "names an unknown action_base \"" + b + "\"");
+    info->action_base = b == "target" ? ActionBase::kTarget : ActionBase::kDefaultPose;
+    info->action_scale = meta.value("action_scale", 0.2);
+  }
   return policy_from(t, meta, file);
 }
 
@@ -326,7 +336,10 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
   const auto t0 = Clock::now();
   double env_steps = static_cast<double>(res.first_iteration) * opt.ppo.steps_per_env *
                      static_cast<double>(N) * R.size;
-  nlohmann::json meta = policy_meta(opt.ppo, "checkpoint");
+  PolicyInfo pinfo;
+  pinfo.action_base = opt.env.action_base;
+  pinfo.action_scale = opt.env.action_scale;
+  nlohmann::json meta = policy_meta(opt.ppo, pinfo, "checkpoint");
   meta["envs"] = opt.envs;
   meta["ranks"] = R.size;
   meta["seed"] = opt.seed;
@@ -397,10 +410,15 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
   if (writer) {
     if (checkpoint_it != ppo.iteration()) write_checkpoint(ppo.iteration());
     files::write_atomic((fs::path(opt.output) / "train.csv").string(), csv);
-    save_policy(res.model, opt.ppo, (fs::path(opt.output) / "policy.npz").string());
-    write_policy_onnx(policy_graph(res.model, "h3dkit NAO whole-body tracking policy, " +
-                                                  std::to_string(ppo.iteration()) +
-                                                  " PPO iterations"),
+    save_policy(res.model, opt.ppo, pinfo, (fs::path(opt.output) / "policy.npz").string());
+    write_policy_onnx(policy_graph(res.model,
+                                   "h3dkit NAO whole-body tracking policy, " +
+                                       std::to_string(ppo.iteration()) +
+                                       " PPO iterations. Joint command (rad, joint map order) = " +
+                                       (pinfo.action_base == ActionBase::kTarget
+                                            ? std::string("the target")
+                                            : std::string("the default pose")) +
+                                       " + " + std::to_string(pinfo.action_scale) + " x actions"),
                       (fs::path(opt.output) / "policy.onnx").string());
     write_curve((fs::path(opt.output) / "train.png").string(), history);
   }

@@ -171,6 +171,8 @@ int run_train(const TrainArgs& a) {
     o.ppo.init_std = a.init_std;
     o.env.target_mode = a.sequence ? TargetMode::kSequence : TargetMode::kFrame;
     o.env.randomization.enabled = a.randomize;
+    o.env.action_base = a.action_base == "target" ? ActionBase::kTarget : ActionBase::kDefaultPose;
+    o.env.target_blend_s = a.target_blend_s;
     o.env.episode_seconds = a.episode_s;
     o.command = a.command;
     o.ranks.rank = rank;
@@ -250,6 +252,7 @@ int run_train(const TrainArgs& a) {
 
 int run_eval(const EvalArgs& a) {
   try {
+    EnvOptions o_env;
     const mapper::RobotModel& robot = mapper::RobotModel::nao();
     std::unique_ptr<nn::ActorCritic> policy;
     std::string desc = "none (open loop: the targets sent to the PD actuators)";
@@ -259,8 +262,10 @@ int run_eval(const EvalArgs& a) {
         return fatal("eval", path + ": playing an .onnx file needs an ONNX runtime; give its run "
                                     "folder or policy.npz (the same network)");
       std::string resolved;
-      policy = std::make_unique<nn::ActorCritic>(load_policy(path, &resolved));
+      PolicyInfo info;
+      policy = std::make_unique<nn::ActorCritic>(load_policy(path, &resolved, &info));
       desc = resolved;
+      o_env.action_base = info.action_base;
     }
     const std::vector<std::string> files =
         clip_files(a.clips.empty() ? std::vector<std::string>{bundled_clips()} : a.clips);
@@ -269,6 +274,7 @@ int run_eval(const EvalArgs& a) {
     o.randomize = a.randomize;
     o.seed = a.seed;
     o.threads = threads_for(a.threads, 1);
+    o.env = o_env;
     std::vector<ClipEval> out;
     std::vector<std::string> failures;
     fs::create_directories(fs::path(a.output) / "figures");
