@@ -87,9 +87,10 @@ void add_sim(CLI::App& app, Registry& reg) {
       ->check(CLI::Range(1, 100000000));
   ct->add_flag("--sequence", t->sequence, "Targets: each clip played as a sequence");
   ct->add_option("--action-base", t->action_base,
-                 "What the action (x 0.2 rad) is added to: default (the crouch, the seed's) or\n"
-                 "target (the episode's target: a = 0 plays it open loop)")
-      ->check(CLI::IsMember({"default", "target"}));
+                 "What the action (x 0.2 rad) is added to: default (the crouch, the seed's),\n"
+                 "target (the episode's target: a = 0 plays it open loop) or arms (the target for\n"
+                 "the arms, the crouch for the legs)")
+      ->check(CLI::IsMember({"default", "target", "arms"}));
   ct->add_option("--target-blend-s", t->target_blend_s,
                  "Move each episode's target from the crouch to the sampled frame over this many\n"
                  "seconds (minimum jerk); 0 (default): the seed's jump at the first step")
@@ -113,7 +114,11 @@ void add_sim(CLI::App& app, Registry& reg) {
       "falls, joint_error_rad, undesired contacts, feet-flat score) and OUT/eval.html. Exit 0\n"
       "done, 1 some clips failed, 2 error.");
   ce->add_option("--policy", e->policy,
-                 "RUN folder, checkpoint .npz, policy .onnx, default (the bundled policy) or none");
+                 "RUN folder, checkpoint .npz, default (the bundled policy), none (open loop) or\n"
+                 "zero (zero actions: the baseline of --action-base)");
+  ce->add_option("--action-base", e->action_base,
+                 "With --policy zero: default (hold the crouch), target (= none) or arms")
+      ->check(CLI::IsMember({"default", "target", "arms"}));
   ce->add_option("--clips", e->clips, "Clips or folders (default: the bundled clips)");
   ce->add_option("-o,--output", e->output, "Output folder")->required();
   ce->add_option("--episodes", e->episodes, "Episodes per clip (default 1)")

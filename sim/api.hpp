@@ -50,7 +50,7 @@ struct TrainArgs {
 
 /// @brief `h3d sim eval`: plays clips on the simulated robot.
 struct EvalArgs {
-  std::string policy = "default";  ///< RUN folder, checkpoint, FILE.onnx, "default" or "none"
+  std::string policy = "default";  ///< RUN folder, checkpoint, FILE.onnx, "default", "none" or "zero"
   std::vector<std::string> clips;  ///< angle clips (T,21) .npy, controller clips, folders; empty: bundled
   std::string output;              ///< OUT folder: eval.json, eval.html
   int episodes = 1;                ///< per clip
@@ -59,6 +59,7 @@ struct EvalArgs {
   int threads = 0;
   double rate_hz = 20;             ///< frame rate of (T,21) angle clips
   bool animation = false;          ///< a PNG strip / animation per clip (headless)
+  std::string action_base = "default";  ///< for --policy zero: what the zero action holds
   bool quiet = false;
   std::string json;
 };

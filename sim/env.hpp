@@ -108,9 +108,16 @@ enum class TargetMode {
 };
 
 /// @brief What the policy's action is added to: the default pose (the seed's: q_cmd = default +
-/// 0.2 a) or the episode's current target (residual: q_cmd = q_target + 0.2 a, so that a = 0
-/// plays the target open loop and the policy learns the corrections; h3dkit's option).
-enum class ActionBase { kDefaultPose, kTarget };
+/// 0.2 a), the episode's current target (residual: q_cmd = q_target + 0.2 a, so that a = 0 plays
+/// the target open loop and the policy learns the corrections), or the target for the arm joints
+/// (Shoulder, Elbow, Wrist) and the default pose for the legs (a = 0 plays the arms and holds the
+/// legs crouched, where balance lives). The last two are h3dkit's options.
+enum class ActionBase { kDefaultPose, kTarget, kTargetArms };
+
+/// @brief "default", "target", "arms".
+const char* action_base_name(ActionBase b);
+/// @brief The inverse of action_base_name(); false for an unknown name.
+bool parse_action_base(const std::string& name, ActionBase* b);
 
 struct EnvOptions {
   int decimation = 3;           ///< physics steps per policy step (physics dt is the model's)

@@ -31,6 +31,7 @@ struct EvalOptions {
   /// @brief s from the crouch to the clip's first frame before it plays (minimum jerk), as a
   /// controller starts a clip (h3d export blends in the same way); 0: the first frame at once.
   double blend_s = 1.0;
+  bool zero_actions = false;  ///< without a policy: zero actions (env.action_base's baseline), not open loop
   EnvOptions env;       ///< target_mode, episode length and randomisation are set per clip
 };
 

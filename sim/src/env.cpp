@@ -59,6 +59,23 @@ struct EnvState {
 
 }  // namespace
 
+const char* action_base_name(ActionBase b) {
+  switch (b) {
+    case ActionBase::kTarget: return "target";
+    case ActionBase::kTargetArms: return "arms";
+    default: return "default";
+  }
+}
+
+bool parse_action_base(const std::string& name, ActionBase* b) {
+  for (ActionBase x : {ActionBase::kDefaultPose, ActionBase::kTarget, ActionBase::kTargetArms})
+    if (name == action_base_name(x)) {
+      *b = x;
+      return true;
+    }
+  return false;
+}
+
 const char* reward_term_name(int term) {
   return term >= 0 && term < kRewardTerms ? kTermNames[term] : "?";
 }
@@ -115,6 +132,7 @@ struct VecEnv::Impl {
   int workers = 1, key = -1, episode_steps = 0, ntouch = 0;
   double dt = 0;
   std::array<float, kA> q_default{}, lo{}, hi{};
+  std::array<bool, kA> arm{};  // Shoulder, Elbow, Wrist joints (ActionBase::kTargetArms)
   std::array<int, kA> qadr{}, vadr{};
   std::vector<int> ankle_dofs, touch_adr, held_actuators;
   int torso = -1, lfoot_site = -1, rfoot_site = -1, lhand = -1, rhand = -1;
@@ -157,6 +175,8 @@ void VecEnv::Impl::init(const mapper::RobotModel& robot, std::size_t count, int 
     qadr[i] = m->jnt_qposadr[j];
     vadr[i] = m->jnt_dofadr[j];
     q_default[i] = static_cast<float>(robot.default_pose()[i]);
+    arm[i] = jt.name.find("Shoulder") != std::string::npos ||
+             jt.name.find("Elbow") != std::string::npos || jt.name.find("Wrist") != std::string::npos;
     lo[i] = static_cast<float>(m->actuator_ctrlrange[2 * i]);
     hi[i] = static_cast<float>(m->actuator_ctrlrange[2 * i + 1]);
     if (jt.name.find("Ankle") != std::string::npos) ankle_dofs.push_back(i);
@@ -286,8 +306,9 @@ void VecEnv::Impl::step_env(std::size_t i, EnvState& e, mjModel* m, const float*
       cmd[k] = v;
     } else {
       a[k] = std::clamp(v, -1e3f, 1e3f);
-      const double base = opt.action_base == ActionBase::kTarget ? static_cast<double>(e.target[k])
-                                                                 : q_default[k];
+      const bool on_target = opt.action_base == ActionBase::kTarget ||
+                             (opt.action_base == ActionBase::kTargetArms && arm[k]);
+      const double base = on_target ? static_cast<double>(e.target[k]) : q_default[k];
       cmd[k] = static_cast<float>(base + opt.action_scale * a[k]);
     }
     d->ctrl[k] = std::clamp(cmd[k], lo[k], hi[k]);

@@ -132,8 +132,8 @@ ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
   std::vector<char> alive(N, 1);
   double err_sum = 0, flat_sum = 0, contact_steps = 0, stood_steps = 0;
   for (int s = 0; s < steps; ++s) {
-    if (policy) {
-      policy->mean_action(obs.data(), static_cast<int>(N), act.data());
+    if (policy || opt.zero_actions) {
+      if (policy) policy->mean_action(obs.data(), static_cast<int>(N), act.data());
       env.step(act.data(), obs.data(), rew.data(), done.data(), tout.data());
     } else {
       env.step_open_loop(nullptr, obs.data(), rew.data(), done.data(), tout.data());

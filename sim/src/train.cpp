@@ -100,7 +100,7 @@ std::vector<nn::Tensor> load_tensors(const std::string& path, nlohmann::json* me
 nlohmann::json policy_meta(const nn::PpoOptions& o, const PolicyInfo& info, const char* kind) {
   nlohmann::json m;
   m["h3d_policy"] = kind;
-  m["action_base"] = info.action_base == ActionBase::kTarget ? "target" : "default";
+  m["action_base"] = action_base_name(info.action_base);
   m["action_scale"] = info.action_scale;
   m["n_obs"] = kObsSize;
   m["n_act"] = kActionSize;
@@ -238,9 +238,8 @@ nn::ActorCritic load_policy(const std::string& path, std::string* resolved, Poli
   if (resolved) *resolved = file;
   if (info) {
     const std::string b = meta.value("action_base", "default");
-    if (b != "default" && b != "target")
+    if (!parse_action_base(b, &info->action_base))
       throw Error(file, "names an unknown action_base \"" + b + "\"");
-    info->action_base = b == "target" ? ActionBase::kTarget : ActionBase::kDefaultPose;
     info->action_scale = meta.value("action_scale", 0.2);
   }
   return policy_from(t, meta, file);
@@ -417,6 +416,8 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
                                        " PPO iterations. Joint command (rad, joint map order) = " +
                                        (pinfo.action_base == ActionBase::kTarget
                                             ? std::string("the target")
+                                        : pinfo.action_base == ActionBase::kTargetArms
+                                            ? std::string("the target (arms) / the default pose (legs)")
                                             : std::string("the default pose")) +
                                        " + " + std::to_string(pinfo.action_scale) + " x actions"),
                       (fs::path(opt.output) / "policy.onnx").string());

@@ -171,7 +171,8 @@ int run_train(const TrainArgs& a) {
     o.ppo.init_std = a.init_std;
     o.env.target_mode = a.sequence ? TargetMode::kSequence : TargetMode::kFrame;
     o.env.randomization.enabled = a.randomize;
-    o.env.action_base = a.action_base == "target" ? ActionBase::kTarget : ActionBase::kDefaultPose;
+    if (!parse_action_base(a.action_base, &o.env.action_base))
+      return fatal("train", "unknown --action-base " + a.action_base);
     o.env.target_blend_s = a.target_blend_s;
     o.env.episode_seconds = a.episode_s;
     o.command = a.command;
@@ -256,7 +257,13 @@ int run_eval(const EvalArgs& a) {
     const mapper::RobotModel& robot = mapper::RobotModel::nao();
     std::unique_ptr<nn::ActorCritic> policy;
     std::string desc = "none (open loop: the targets sent to the PD actuators)";
-    if (a.policy != "none") {
+    bool zero = false;
+    if (a.policy == "zero") {
+      zero = true;
+      if (!parse_action_base(a.action_base, &o_env.action_base))
+        return fatal("eval", "unknown --action-base " + a.action_base);
+      desc = std::string("zero actions (action base ") + action_base_name(o_env.action_base) + ")";
+    } else if (a.policy != "none") {
       const std::string path = a.policy == "default" ? bundled_policy() : a.policy;
       if (fs::path(path).extension() == ".onnx")
         return fatal("eval", path + ": playing an .onnx file needs an ONNX runtime; give its run "
@@ -275,6 +282,7 @@ int run_eval(const EvalArgs& a) {
     o.seed = a.seed;
     o.threads = threads_for(a.threads, 1);
     o.env = o_env;
+    o.zero_actions = zero;
     std::vector<ClipEval> out;
     std::vector<std::string> failures;
     fs::create_directories(fs::path(a.output) / "figures");
