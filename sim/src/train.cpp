@@ -133,9 +133,9 @@ std::string fmt(double v) {
 }
 
 void write_curve(const std::string& path, const std::vector<IterationLog>& all) {
-  validate::Series ret{"mean episode return", {}, {}, {31, 119, 180}, false};
-  validate::Series len{"mean episode length (s)", {}, {}, {214, 39, 40}, false};
-  validate::Series rew{"mean reward per step x 100", {}, {}, {44, 160, 44}, false};
+  validate::Series ret{"episode return", {}, {}, {31, 119, 180}, false};
+  validate::Series len{"episode s", {}, {}, {214, 39, 40}, false};
+  validate::Series rew{"reward x100", {}, {}, {44, 160, 44}, false};
   for (const IterationLog& l : all) {
     const double x = static_cast<double>(l.iteration);
     if (std::isfinite(l.mean_return)) {

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The heavy libraries stay out of the h3d program's start-up (formats/plugin.hpp):
 
-- `readelf -d` of h3d lists no NEEDED entry for OpenCV, Ceres, glog, gflags, SuiteSparse, BLAS/LAPACK
+- `readelf -d` of h3d lists no NEEDED entry for OpenCV, Ceres, glog, gflags, SuiteSparse, BLAS/LAPACK, MuJoCo, ONNX, protobuf, MPI
   or assimp, and every built module (libh3d_*.so) exports exactly one symbol, the entry;
 - a module that cannot be loaded is a clear error from the program, naming the module, the file
   and dlerror()'s reason (a damaged libh3d_assimp.so, or libh3d_draw_opencv.so, in $H3D_PLUGIN_DIR);
@@ -29,7 +29,7 @@ if not READELF:
     sys.exit(77)
 TMP = scratch("modules_cli")
 MODULES = os.environ.get("H3D_MODULE_DIR", "")
-HEAVY = re.compile(r"opencv|ceres|glog|gflags|cholmod|spqr|cxsparse|suitesparse|lapack|blas|atlas|assimp")
+HEAVY = re.compile(r"opencv|ceres|glog|gflags|cholmod|spqr|cxsparse|suitesparse|lapack|blas|atlas|assimp|mujoco|onnx|protobuf|mpi")
 
 
 def run(*args, env=None):
