@@ -16,6 +16,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "cli/commands.hpp"
 #include "cli/human_clip.hpp"
 #include "converters/convert_job.hpp"
@@ -51,6 +53,8 @@ struct PipelineArgs {
   int max_iterations = 200, jobs = 0, refine = 0;
   bool quiet = false, restart = false, sync = false, no_figures = false, animation = false,
        no_joints = false, per_frame = false;
+  std::string sim;       ///< --sim[=POLICY]: play the clips on the simulated NAO
+  int sim_episodes = 1;
 };
 
 // A clip of the run: where it is read from, and its name (the output paths derive from it).
@@ -389,6 +393,43 @@ int run_pipeline(const PipelineArgs& a) {
                                                     : std::string("not run (interrupted)"));
   }
   int rc = 0;
+#ifdef H3D_WITH_SIM
+  if (!a.sim.empty() && a.shard.empty()) {
+    // The clips played on the simulated NAO (h3d sim eval), its figures as columns of the page.
+    sim::EvalArgs ea;
+    ea.policy = a.sim;
+    ea.clips = {(fs::path(a.output) / kAnglesDir).string()};
+    ea.output = (fs::path(a.output) / "sim").string();
+    ea.episodes = a.sim_episodes;
+    ea.threads = a.jobs;
+    ea.quiet = a.quiet;
+    if (run_sim_eval(ea) != 2) {
+      try {
+        const std::string text = files::read_text((fs::path(ea.output) / "eval.json").string());
+        const nlohmann::json j = nlohmann::json::parse(text);
+        ro.extra_headers = {"sim falls", "sim joint error (rad)", "sim stood (s)"};
+        for (const auto& c : j.at("clips")) {
+          const auto jerr = c.at("joint_error_rad");
+          char err[32] = "", stood[32];
+          if (jerr.is_number()) std::snprintf(err, sizeof err, "%.4f", jerr.get<double>());
+          std::snprintf(stood, sizeof stood, "%.2f", c.at("stood_s").get<double>());
+          ro.extra_cells[c.at("name").get<std::string>()] = {
+              std::to_string(c.at("falls").get<int>()) + "/" +
+                  std::to_string(c.at("episodes").get<int>()),
+              err, stood};
+        }
+        ro.extra_note = "The sim columns: each clip played on the simulated NAO (policy " +
+                        validate::html_escape(j.value("policy", a.sim)) +
+                        ", randomisation on); details in <a href=\"../sim/eval.html\">sim/eval.html</a>.";
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "h3d pipeline: --sim: %s\n", e.what());
+        rc = 1;
+      }
+    } else {
+      rc = 1;
+    }
+  }
+#endif
   validate::CorpusMetrics totals;
   if (a.shard.empty()) {
     try {
@@ -493,6 +534,14 @@ void add_pipeline(CLI::App& app, Registry& reg) {
                 "need it)")
       ->check(CLI::NonNegativeNumber);
   c->add_flag("--no-figures", a->no_figures, "No PNG figures in the report");
+#ifdef H3D_WITH_SIM
+  c->add_flag("--sim{default}", a->sim,
+              "Also play every clip on the simulated NAO (h3d sim eval: OUT/sim/) and add its\n"
+              "falls and joint error to the report; --sim=POLICY for another policy (a run,\n"
+              "a policy file, none for open loop)");
+  c->add_option("--sim-episodes", a->sim_episodes, "Episodes per clip with --sim (default 1)")
+      ->check(CLI::Range(1, 1000));
+#endif
   c->add_flag("--animation", a->animation, "Also an animated GIF per clip");
   c->add_flag("--per-frame", a->per_frame,
               "Each clip's report metrics.json with its per-frame series (angles, velocities, "

@@ -19,6 +19,8 @@ const sim::Api& api() { return plugin::load_api<sim::Api>("sim", H3D_STAMP_SIM);
 
 }  // namespace
 
+int run_sim_eval(const sim::EvalArgs& args) { return api().eval(args); }
+
 void add_sim(CLI::App& app, Registry& reg) {
   CLI::App* s = app.add_subcommand(
       "sim",
@@ -130,7 +132,9 @@ void add_sim(CLI::App& app, Registry& reg) {
       ->check(CLI::NonNegativeNumber);
   ce->add_option("--fps", e->rate_hz, "Frame rate of (T,21) angle clips (default 20)")
       ->check(CLI::Range(1.0, 1000.0));
-  ce->add_flag("--animation", e->animation, "Also draw each clip's first episode (PNG strip)");
+  ce->add_flag("--animation", e->animation,
+               "Also draw the simulated robot of each clip's first episode: 12 side views in\n"
+               "OUT/figures/NAME_robot.png (headless)");
   ce->add_flag("-q,--quiet", e->quiet, "No progress display");
   ce->add_option("--json", e->json, "Write the JSON summary here too (- for stdout)");
   reg.push_back({ce, [e]() { return api().eval(*e); }});

@@ -8,6 +8,10 @@
 
 #include <CLI/CLI.hpp>
 
+#ifdef H3D_WITH_SIM
+#include "sim/api.hpp"
+#endif
+
 namespace h3d::cli {
 
 struct Command {
@@ -30,6 +34,8 @@ void add_pipeline(CLI::App& app, Registry& reg);  // h3d pipeline (cmd_pipeline.
 #endif
 #ifdef H3D_WITH_SIM
 void add_sim(CLI::App& app, Registry& reg);  // h3d sim model|train|eval|bench (cmd_sim.cpp)
+/// h3d sim eval's work (the module), for h3d pipeline --sim.
+int run_sim_eval(const sim::EvalArgs& args);
 #endif
 
 /// The command line as one string, for summaries.

@@ -247,6 +247,9 @@ class VecEnv {
   std::vector<EpisodeRecord> take_episodes();
   /// @brief Joint positions (21, rad) of environment i, no noise.
   void joint_positions(std::size_t i, float* q21) const;
+  /// @brief World positions (m, x y z) of the robot's bodies in environment i (MuJoCo's body
+  /// order without the world body), and each one's parent in the same list (-1: the root).
+  void body_positions(std::size_t i, std::vector<float>* xyz, std::vector<int>* parents) const;
   /// @brief The MJCF the environments run.
   const std::string& mjcf() const;
 

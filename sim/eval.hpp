@@ -31,6 +31,7 @@ struct EvalOptions {
   /// @brief s from the crouch to the clip's first frame before it plays (minimum jerk), as a
   /// controller starts a clip (h3d export blends in the same way); 0: the first frame at once.
   double blend_s = 1.0;
+  int snapshots = 0;     ///< body positions of episode 0 at this many evenly spaced times
   bool zero_actions = false;  ///< without a policy: zero actions (env.action_base's baseline), not open loop
   EnvOptions env;       ///< target_mode, episode length and randomisation are set per clip
 };
@@ -48,6 +49,9 @@ struct ClipEval {
   double first_fall_s = -1;  ///< earliest fall over the episodes (-1: none)
   /// @brief Per policy step of episode 0: joint error and tilt (for the page's figure).
   std::vector<float> error_curve, tilt_curve;
+  /// @brief EvalOptions::snapshots of episode 0: time (s) and the bodies' world positions.
+  std::vector<std::pair<double, std::vector<float>>> snapshots;
+  std::vector<int> body_parents;
 };
 
 /// @brief Plays one clip. policy == nullptr: open loop.
@@ -58,6 +62,10 @@ ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
 /// ((N, C) in the controller's joint order, C = robot.controller_size(), its rate from the
 /// NAME.npy.json sidecar's "rate_ms", else 12 ms). @throws h3d::Error naming the file.
 TargetSet::Clip read_clip(const mapper::RobotModel& robot, const std::string& path, double fps);
+
+/// @brief A strip of side views (x forward, z up) of the robot's bodies at the clip's snapshots:
+/// PNG bytes (validate's plots). Empty when the clip has no snapshots.
+std::string snapshot_strip_png(const ClipEval& c);
 
 /// @brief eval.json's text for the clips (and the policy's description).
 std::string eval_json(const std::vector<ClipEval>& clips, const std::string& policy,

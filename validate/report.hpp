@@ -18,6 +18,7 @@
 /// yourself (as `h3d report` does through batch::run).
 
 #include <cstddef>
+#include <map>
 #include <string>
 #include <utility>
 #include <vector>
@@ -36,6 +37,12 @@ struct ReportOptions {
   bool animation = false;                  ///< also an animated GIF of the stick figures
   std::size_t animation_max_frames = 200;  ///< GIF frames at most (every k-th frame beyond)
   bool per_frame_json = true;              ///< per-frame series in the clip's metrics.json
+  /// @brief Extra columns of the corpus page's clip table, after the report's own (e.g. h3d
+  /// pipeline --sim's playback figures): their headers, and per clip name its cells (text;
+  /// cells that read as numbers sort as numbers; a clip without cells gets empty ones).
+  std::vector<std::string> extra_headers;
+  std::map<std::string, std::vector<std::string>> extra_cells;
+  std::string extra_note;  ///< HTML above the clip table (e.g. where the extra columns come from)
 };
 
 /// @brief A clip's report files in memory, paths relative to the report root.
@@ -92,5 +99,11 @@ CorpusMetrics write_report(const std::string& dir, const std::vector<ClipInput>&
 
 /// @brief Escapes text for HTML (& < > " ').
 std::string html_escape(const std::string& s);
+
+/// @brief The report's page head (doctype, title, the report's style sheet, `<body>`) and tail
+/// (the table-sorting script for `class="sortable"` tables, `</body></html>`), for other pages in
+/// the report's style (h3d sim eval's).
+std::string report_page_head(const std::string& title);
+std::string report_page_tail();
 
 }  // namespace h3d::validate

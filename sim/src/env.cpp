@@ -503,6 +503,22 @@ void VecEnv::joint_positions(std::size_t i, float* q21) const {
   for (int k = 0; k < kA; ++k) q21[k] = static_cast<float>(d->qpos[impl_->qadr[k]]);
 }
 
+void VecEnv::body_positions(std::size_t i, std::vector<float>* xyz,
+                            std::vector<int>* parents) const {
+  const mjModel* m = impl_->base.get();
+  const mjData* d = impl_->envs.at(i).data.get();
+  xyz->resize(3 * static_cast<std::size_t>(m->nbody - 1));
+  for (int b = 1; b < m->nbody; ++b)
+    for (int k = 0; k < 3; ++k)
+      (*xyz)[3 * static_cast<std::size_t>(b - 1) + static_cast<std::size_t>(k)] =
+          static_cast<float>(d->xpos[3 * b + k]);
+  if (parents) {
+    parents->resize(static_cast<std::size_t>(m->nbody - 1));
+    for (int b = 1; b < m->nbody; ++b)
+      (*parents)[static_cast<std::size_t>(b - 1)] = m->body_parentid[b] - 1;
+  }
+}
+
 const std::string& VecEnv::mjcf() const { return impl_->xml; }
 
 }  // namespace h3d::sim

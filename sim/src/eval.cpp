@@ -12,6 +12,8 @@
 
 #include "formats/error.hpp"
 #include "formats/npy.hpp"
+#include "validate/plot.hpp"
+#include "validate/report.hpp"
 
 namespace fs = std::filesystem;
 
@@ -19,19 +21,7 @@ namespace h3d::sim {
 
 namespace {
 
-std::string html_escape(const std::string& s) {
-  std::string o;
-  for (char c : s) {
-    switch (c) {
-      case '<': o += "&lt;"; break;
-      case '>': o += "&gt;"; break;
-      case '&': o += "&amp;"; break;
-      case '"': o += "&quot;"; break;
-      default: o += c;
-    }
-  }
-  return o;
-}
+using validate::html_escape;
 
 std::string num(double v, int digits = 4) {
   if (!std::isfinite(v)) return "n/a";
@@ -130,6 +120,16 @@ ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
   env.reset(opt.seed, obs.data());
   const int steps = env.episode_steps();
   std::vector<char> alive(N, 1);
+  std::vector<int> snap_steps;
+  for (int k = 0; k < opt.snapshots; ++k)
+    snap_steps.push_back(opt.snapshots == 1 ? steps - 1 : k * (steps - 1) / (opt.snapshots - 1));
+  auto snapshot = [&](int s) {
+    if (std::find(snap_steps.begin(), snap_steps.end(), s) == snap_steps.end()) return;
+    std::vector<float> xyz;
+    env.body_positions(0, &xyz, r.body_parents.empty() ? &r.body_parents : nullptr);
+    r.snapshots.emplace_back(s * env.dt(), std::move(xyz));
+  };
+  snapshot(0);
   double err_sum = 0, flat_sum = 0, contact_steps = 0, stood_steps = 0;
   for (int s = 0; s < steps; ++s) {
     if (policy || opt.zero_actions) {
@@ -157,6 +157,7 @@ ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
       if (i == 0) {
         r.error_curve.push_back(in.joint_error);
         r.tilt_curve.push_back(in.tilt);
+        if (!done[i] && s + 1 < steps) snapshot(s + 1);
       }
       if (done[i]) alive[i] = 0;  // the time limit: the episode is over
     }
@@ -168,6 +169,43 @@ ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
   r.undesired_contacts_per_s = stood_s > 0 ? contact_steps / stood_s : 0;
   r.stood_s = stood_s / static_cast<double>(N);
   return r;
+}
+
+std::string snapshot_strip_png(const ClipEval& c) {
+  if (c.snapshots.empty()) return "";
+  // One range for every panel, so that the views compare: the bodies' extent over the snapshots.
+  double x0 = 1e9, x1 = -1e9, z1 = 0;
+  for (const auto& [t, p] : c.snapshots)
+    for (std::size_t b = 0; b + 2 < p.size(); b += 3) {
+      x0 = std::min(x0, static_cast<double>(p[b]));
+      x1 = std::max(x1, static_cast<double>(p[b]));
+      z1 = std::max(z1, static_cast<double>(p[b + 2]));
+    }
+  const double pad = 0.1, w = std::max(x1 - x0, 0.5);
+  std::vector<validate::Panel> panels;
+  for (const auto& [t, p] : c.snapshots) {
+    validate::Panel panel;
+    validate::Series frame{"", {x0 - pad, x0 - pad + w + 2 * pad}, {-0.02, z1 + pad},
+                           {255, 255, 255}, false};
+    panel.series.push_back(frame);  // invisible: fixes the axes
+    for (std::size_t b = 0; b < c.body_parents.size(); ++b) {
+      const int q = c.body_parents[b];
+      if (q < 0 || 3 * b + 2 >= p.size()) continue;
+      const auto qb = static_cast<std::size_t>(q);
+      validate::Series bone{"", {p[3 * qb], p[3 * b]}, {p[3 * qb + 2], p[3 * b + 2]},
+                            {31, 119, 180}, false};
+      panel.series.push_back(bone);
+    }
+    panel.options.title = "t = " + num(t, 3) + " s";
+    panel.options.x_label = "x (m)";
+    panel.options.width = 260;
+    panel.options.height = 300;
+    panel.options.legend = false;
+    panel.options.hlines.push_back({0.0, {120, 120, 120}, false});
+    panels.push_back(std::move(panel));
+  }
+  return validate::grid_plot_png_bytes(panels, static_cast<int>(std::min<std::size_t>(panels.size(), 6)),
+                                       c.name + ", side view");
 }
 
 std::string eval_json(const std::vector<ClipEval>& clips, const std::string& policy,
@@ -224,40 +262,38 @@ std::string eval_json(const std::vector<ClipEval>& clips, const std::string& pol
 
 std::string eval_html(const std::vector<ClipEval>& clips, const std::string& policy,
                       const EvalOptions& opt, const std::vector<std::string>& failures) {
-  std::string h =
-      "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>h3d sim eval</title>\n"
-      "<style>body{font-family:DejaVu Sans,sans-serif;margin:24px;color:#222}"
-      "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}"
-      "th{background:#f0f0f0}td:first-child{text-align:left}.bad{color:#b00}.ok{color:#070}"
-      "img{max-width:900px;display:block;margin:8px 0 24px}</style></head><body>\n";
+  std::string h = validate::report_page_head("h3d sim eval");
   h += "<h1>Clips played on the simulated NAO</h1>\n<p>Policy: <b>" + html_escape(policy) +
        "</b>; randomisation " + std::string(opt.randomize ? "on" : "off") + "; " +
        std::to_string(opt.episodes) + " episode(s) per clip; seed " + std::to_string(opt.seed) +
        ". Each clip is played from the crouch at its own rate, blended in over " + num(opt.blend_s) + " s, its last frame held " +
        num(opt.hold_s) + " s. A fall: the base tilted beyond 60 degrees.</p>\n";
-  h += "<table><tr><th>clip</th><th>frames</th><th>s</th><th>episodes</th><th>falls</th>"
-       "<th>joint error (rad)</th><th>undesired contacts / s</th><th>feet flat (0..2)</th>"
-       "<th>stood (s)</th></tr>\n";
+  h += "<table id=\"clips\" class=\"sortable\"><thead><tr><th>clip</th><th>frames</th><th>s</th>"
+       "<th>episodes</th><th>falls</th><th>joint error (rad)</th><th>undesired contacts / s</th>"
+       "<th>feet flat (0..2)</th><th>stood (s)</th></tr></thead><tbody>\n";
   for (const ClipEval& c : clips) {
     h += "<tr><td><a href=\"#" + html_escape(c.name) + "\">" + html_escape(c.name) + "</a></td><td>" +
          std::to_string(c.frames) + "</td><td>" + num(c.seconds, 3) + "</td><td>" +
-         std::to_string(c.episodes) + "</td><td class=\"" + (c.falls ? "bad" : "ok") + "\">" +
+         std::to_string(c.episodes) + "</td><td class=\"" + (c.falls ? "err" : "") + "\">" +
          std::to_string(c.falls) + "</td><td>" + num(c.joint_error_rad) + "</td><td>" +
          num(c.undesired_contacts_per_s, 3) + "</td><td>" + num(c.feet_flat, 3) + "</td><td>" +
          num(c.stood_s, 3) + "</td></tr>\n";
   }
-  h += "</table>\n";
+  h += "</tbody></table>\n";
   if (!failures.empty()) {
     h += "<h2>Failed inputs</h2><ul>\n";
-    for (const std::string& f : failures) h += "<li class=\"bad\">" + html_escape(f) + "</li>\n";
+    for (const std::string& f : failures) h += "<li class=\"err\">" + html_escape(f) + "</li>\n";
     h += "</ul>\n";
   }
   for (const ClipEval& c : clips) {
     h += "<h2 id=\"" + html_escape(c.name) + "\">" + html_escape(c.name) + "</h2>\n";
     h += "<img src=\"figures/" + html_escape(c.name) +
          ".png\" alt=\"joint error and tilt of the first episode\">\n";
+    if (!c.snapshots.empty())
+      h += "<img src=\"figures/" + html_escape(c.name) +
+           "_robot.png\" alt=\"side views of the simulated robot\">\n";
   }
-  h += "</body></html>\n";
+  h += validate::report_page_tail();
   return h;
 }
 

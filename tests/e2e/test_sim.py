@@ -139,10 +139,26 @@ for k in ("name", "episodes", "falls", "joint_error_rad", "undesired_contacts_pe
 check(len(e["failures"]) == 1, f"one failure listed: {e['failures']}")
 check(os.path.exists(os.path.join(ev, "eval.html")), "eval.html")
 r = h3d("sim", "eval", "--policy", run, "--clips", os.path.join(clips, "hold_default.npy"), "-o",
-        os.path.join(TMP, "eval2"), "-q")
+        os.path.join(TMP, "eval2"), "-q", "--animation")
 check(r.returncode == 0, f"eval with the trained run: {r.stderr}")
+strip = os.path.join(TMP, "eval2", "figures", "hold_default_robot.png")
+check(os.path.exists(strip) and open(strip, "rb").read(8) == b"\x89PNG\r\n\x1a\n",
+      "--animation draws the simulated robot")
 r = h3d("sim", "eval", "--policy", os.path.join(TMP, "nothing"), "-o", os.path.join(TMP, "eval3"), "-q")
 check(r.returncode == 2 and "nothing" in r.stderr, f"a missing policy is an error: {r.stderr}")
+
+# --- h3d pipeline --sim: the playback figures as columns of the mapping report ---------------------
+r = h3d("synth", "-o", os.path.join(TMP, "motions"))
+check(r.returncode == 0, f"h3d synth: {r.stderr}")
+po = os.path.join(TMP, "pipeline")
+r = h3d("pipeline", os.path.join(TMP, "motions", "new_joints"), "-o", po, "--sim", "--no-figures", "-q")
+check(r.returncode == 0, f"h3d pipeline --sim: {r.stderr}")
+ps = json.load(open(os.path.join(po, "sim", "eval.json")))
+check(len(ps["clips"]) == 6, f"every bundled motion played: {len(ps['clips'])}")
+page = open(os.path.join(po, "report", "index.html")).read()
+check("sim falls" in page and "sim/eval.html" in page, "the report has the sim columns and links the playback page")
+for c in ps["clips"]:
+    check(f"{c['falls']}/{c['episodes']}" in page, f"the report shows {c['name']}'s falls")
 
 # --- bench ------------------------------------------------------------------------------------------------
 r = h3d("sim", "bench", "--envs", "8", "-j1", "--seconds", "0.3", "--json", "-", "-q")

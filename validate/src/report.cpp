@@ -425,13 +425,30 @@ std::string render_corpus_page(const std::vector<ClipEntry>& entries, const Corp
                 "Mean NPR of every measured clip, worst first.");
   h << "<h2>Clips</h2>\n<p class=\"muted\">Worst first (failed clips, then by mean NPR); click a "
        "column to sort.</p>\n";
+  if (!opt.extra_note.empty()) h << "<p>" << opt.extra_note << "</p>\n";
+  std::string extra_head;
+  for (const std::string& x : opt.extra_headers) extra_head += "<th>" + html_escape(x) + "</th>";
+  auto extra = [&](const std::string& name) {
+    const auto it = opt.extra_cells.find(name);
+    std::string cells;
+    for (std::size_t k = 0; k < opt.extra_headers.size(); ++k) {
+      const std::string v = it != opt.extra_cells.end() && k < it->second.size() ? it->second[k] : "";
+      char* end = nullptr;
+      const double d = v.empty() ? 0 : std::strtod(v.c_str(), &end);
+      if (!v.empty() && end && *end == '\0' && std::isfinite(d))
+        cells += "<td class=\"n\" data-v=\"" + v + "\">" + html_escape(v) + "</td>";
+      else
+        cells += "<td>" + html_escape(v) + "</td>";
+    }
+    return cells;
+  };
   h << "<div class=\"wide\"><table id=\"clips\" "
        "class=\"sortable\"><thead><tr><th>#</th><th>clip</th><th>status</th>"
        "<th>frames</th><th>NPR</th><th>L_trans</th><th>L_quat (deg)</th><th>pos LA</th><th>pos "
        "RA</th><th>pos LL</th><th>pos RL</th><th>rot LA</th><th>rot RA</th><th>rot LL</th><th>rot "
        "RL</th><th>limit frames</th><th>velocity frames</th><th>peak v / limit</th><th>collision "
-       "frames</th><th>depth (mm)</th><th>foot sliding (m/s)</th><th>bone CV</th><th>error</th>"
-       "</tr></thead><tbody>\n";
+       "frames</th><th>depth (mm)</th><th>foot sliding (m/s)</th><th>bone CV</th>"
+    << extra_head << "<th>error</th></tr></thead><tbody>\n";
   std::size_t rank = 0;
   for (std::size_t i : worst_first(entries)) {
     const ClipEntry& e = entries[i];
@@ -445,7 +462,7 @@ std::string render_corpus_page(const std::vector<ClipEntry>& entries, const Corp
         << "<td class=\"n\" data-v=\"0\"></td>"
         << "<td class=\"n\" data-v=\"1e308\">-</td>";
       for (int k = 0; k < 17; ++k) h << "<td class=\"n\" data-v=\"-1\"></td>";
-      h << "<td class=\"err\">" << html_escape(e.error) << "</td></tr>\n";
+      h << extra(e.name) << "<td class=\"err\">" << html_escape(e.error) << "</td></tr>\n";
       continue;
     }
     const ClipSummary& s = e.summary;
@@ -464,7 +481,8 @@ std::string render_corpus_page(const std::vector<ClipEntry>& entries, const Corp
       h << td(cf > 0 ? slide / cf : 0.0, "%.4f") << td(s.human.max_cv, "%.3g");
     else
       h << "<td class=\"n\" data-v=\"-1\">-</td><td class=\"n\" data-v=\"-1\">-</td>";
-    h << td(s.warnings.empty() ? std::string() : std::to_string(s.warnings.size()) + " warning(s)")
+    h << extra(e.name)
+      << td(s.warnings.empty() ? std::string() : std::to_string(s.warnings.size()) + " warning(s)")
       << "</tr>\n";
   }
   h << "</tbody></table></div>\n<h2>Definitions</h2>\n" << kDefinitions;
@@ -521,6 +539,12 @@ CorpusMetrics write_report(const std::string& dir, const std::vector<ClipInput>&
   for (const ClipInput& c : clips) entries.push_back(report_clip(dir, c, mo, ro));
   entries.insert(entries.end(), failures.begin(), failures.end());
   return write_corpus_report(dir, entries, ro);
+}
+
+std::string report_page_head(const std::string& title) { return page_head(title); }
+
+std::string report_page_tail() {
+  return std::string("<script>") + kSortScript + "</script>\n</body>\n</html>\n";
 }
 
 }  // namespace h3d::validate

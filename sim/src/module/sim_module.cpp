@@ -283,6 +283,7 @@ int run_eval(const EvalArgs& a) {
     o.threads = threads_for(a.threads, 1);
     o.env = o_env;
     o.zero_actions = zero;
+    o.snapshots = a.animation ? 12 : 0;
     std::vector<ClipEval> out;
     std::vector<std::string> failures;
     fs::create_directories(fs::path(a.output) / "figures");
@@ -305,6 +306,10 @@ int run_eval(const EvalArgs& a) {
         if (!er.x.empty())
           validate::line_plot_png((fs::path(a.output) / "figures" / (r.name + ".png")).string(),
                                   {er, ti}, po);
+        if (a.animation)
+          files::write_atomic(
+              (fs::path(a.output) / "figures" / (r.name + "_robot.png")).string(),
+              snapshot_strip_png(r));
         if (!a.quiet)
           std::fprintf(stderr, "[%zu/%zu] %s: %d/%d falls, joint error %.4f rad\n", k + 1,
                        files.size(), r.name.c_str(), r.falls, r.episodes, r.joint_error_rad);
