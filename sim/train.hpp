@@ -6,7 +6,9 @@
 /// (the module runs it on Open MPI; one process without).
 ///
 /// A run folder holds: checkpoint_NNNNNN.npz (float64 tensors of Ppo::checkpoint() and the run's
-/// options as metadata; the last one is what --resume of the folder continues), policy.npz (the
+/// options as metadata; the last one is what --resume of the folder continues: the policy, the
+/// optimiser, the normaliser and the random streams of PPO exactly, the environments with fresh
+/// episodes; the same --envs, ranks and action base are required), policy.npz (the
 /// actor-critic alone), policy.onnx (sim/onnx_export.hpp), train.csv (one row per iteration),
 /// train.png (mean episode return and length) and train.json (summary). Only rank 0 writes.
 

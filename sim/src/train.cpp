@@ -276,6 +276,11 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
       throw Error(file, "was written by a run with " + std::to_string(meta.value("envs", 0)) +
                             " environments on " + std::to_string(meta.value("ranks", 0)) +
                             " processes; resume it with the same --envs and ranks");
+    const std::string base = meta.value("action_base", "default");
+    if (base != action_base_name(opt.env.action_base))
+      throw Error(file, std::string("was trained with --action-base ") + base +
+                            "; resume it with the same (not " +
+                            action_base_name(opt.env.action_base) + ")");
     ppo.restore(t, file);
     res.first_iteration = ppo.iteration();
   }

@@ -122,6 +122,9 @@ check(any(not np.array_equal(p4[k], p6[k]) for k in p4), "the resumed run traine
 r = h3d("sim", "train", *small, "-o", os.path.join(TMP, "c"), "--iterations", "6", "--resume",
         os.path.join(a, "policy.npz"))
 check(r.returncode == 2 and "checkpoint" in r.stderr, f"resuming from a policy file is refused: {r.stderr}")
+r = h3d("sim", "train", *small, "-o", os.path.join(TMP, "d"), "--iterations", "8", "--resume", a,
+        "--action-base", "target")
+check(r.returncode == 2 and "action-base" in r.stderr, f"resuming with another action base is refused: {r.stderr}")
 
 # --- open-loop playback ----------------------------------------------------------------------------------
 ev = os.path.join(TMP, "eval")

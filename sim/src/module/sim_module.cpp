@@ -369,7 +369,7 @@ int run_bench(const BenchArgs& a) {
     j["envs"] = r.envs;
     j["threads"] = r.threads;
     j["env_steps_per_s"] = r.env_steps_per_s;
-    j["physics_steps_per_env_step"] = r.env_physics_per_s / std::max(1e-12, r.env_steps_per_s);
+    j["physics_steps_per_env_step"] = o.env.decimation;  // physics steps per policy step
     j["env_physics_steps_per_s"] = r.env_physics_per_s;
     j["bare_mj_step_per_s"] = r.mj_step_per_s_threads;
     j["bare_mj_step_per_s_one_thread"] = r.mj_step_per_s;
