@@ -92,6 +92,8 @@ std::vector<nn::Tensor> load_tensors(const std::string& path, nlohmann::json* me
   for (const std::string& n : a.names()) {
     if (n == "h3d_metadata") continue;
     const auto v = a.get<double>(n);
+    for (double x : v.data)
+      if (!std::isfinite(x)) throw Error(path, "tensor '" + n + "' holds a non-finite value");
     out.push_back({n, v.shape, v.data});
   }
   return out;

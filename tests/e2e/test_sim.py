@@ -147,6 +147,17 @@ check(r.returncode == 0, f"eval with the trained run: {r.stderr}")
 strip = os.path.join(TMP, "eval2", "figures", "hold_default_robot.png")
 check(os.path.exists(strip) and open(strip, "rb").read(8) == b"\x89PNG\r\n\x1a\n",
       "--animation draws the simulated robot")
+pol = dict(np.load(os.path.join(run, "policy.npz")))
+pol["actor.network.0.weight"] = np.full(pol["actor.network.0.weight"].shape, np.nan)
+np.savez(os.path.join(TMP, "nan_policy.npz"), **pol)
+r = h3d("sim", "eval", "--policy", os.path.join(TMP, "nan_policy.npz"), "-o", os.path.join(TMP, "eval4"), "-q")
+check(r.returncode == 2 and "non-finite" in r.stderr, f"a policy with NaN weights is refused: {r.stderr}")
+with open(os.path.join(TMP, "garbage.npz"), "wb") as f:
+    f.write(b"PK\x03\x04 not really a zip")
+r = h3d("sim", "train", *small, "-o", os.path.join(TMP, "e"), "--iterations", "2", "--resume",
+        os.path.join(TMP, "garbage.npz"))
+check(r.returncode == 2 and "garbage.npz" in r.stderr and not os.path.exists(os.path.join(TMP, "e")),
+      f"a damaged checkpoint is refused, nothing written: {r.stderr}")
 r = h3d("sim", "eval", "--policy", os.path.join(TMP, "nothing"), "-o", os.path.join(TMP, "eval3"), "-q")
 check(r.returncode == 2 and "nothing" in r.stderr, f"a missing policy is an error: {r.stderr}")
 
