@@ -174,6 +174,19 @@ check("sim falls" in page and "sim/eval.html" in page, "the report has the sim c
 for c in ps["clips"]:
     check(f"{c['falls']}/{c['episodes']}" in page, f"the report shows {c['name']}'s falls")
 
+# --- controller clips of h3d export play at their own rate -----------------------------------------
+ex = os.path.join(TMP, "exported")
+r = h3d("export", os.path.join(po, "nao_angles"), "-o", ex, "-q")
+check(r.returncode == 0, f"h3d export: {r.stderr}")
+r = h3d("sim", "eval", "--policy", "none", "--clips", ex, "-o", os.path.join(TMP, "eval_exported"), "-q",
+        "--randomize", "off")
+check(r.returncode == 0, f"eval of controller clips: {r.stderr}")
+ee = json.load(open(os.path.join(TMP, "eval_exported", "eval.json")))
+for c in ee["clips"]:
+    rows = np.load(os.path.join(ex, c["name"] + ".npy")).shape[0]
+    check(c["frames"] == rows and abs(c["fps"] - 1000 / 12) < 1e-9,
+          f"{c['name']}: {c['frames']} rows at {c['fps']} fps (the clip: {rows} rows, 12 ms)")
+
 # --- bench ------------------------------------------------------------------------------------------------
 r = h3d("sim", "bench", "--envs", "8", "-j1", "--seconds", "0.3", "--json", "-", "-q")
 check(r.returncode == 0, f"h3d sim bench: {r.stderr}")
