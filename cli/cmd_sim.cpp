@@ -116,8 +116,8 @@ void add_sim(CLI::App& app, Registry& reg) {
       "falls, joint_error_rad, undesired contacts, feet-flat score) and OUT/eval.html. Exit 0\n"
       "done, 1 some clips failed, 2 error.");
   ce->add_option("--policy", e->policy,
-                 "RUN folder, checkpoint .npz, default (the bundled policy), none (open loop) or\n"
-                 "zero (zero actions: the baseline of --action-base)");
+                 "RUN folder, checkpoint .npz, policy .onnx (run by OpenCV's dnn), default (the\n"
+                 "bundled policy), none (open loop) or zero (zero actions of --action-base)");
   ce->add_option("--action-base", e->action_base,
                  "With --policy zero: default (hold the crouch), target (= none) or arms")
       ->check(CLI::IsMember({"default", "target", "arms"}));

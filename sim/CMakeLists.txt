@@ -14,13 +14,16 @@ find_package(mujoco REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(ONNX REQUIRED)
 find_package(MPI COMPONENTS CXX)
+find_package(OpenCV REQUIRED COMPONENTS core dnn)  # h3d sim eval --policy FILE.onnx
 file(GLOB H3D_SIM_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
-list(APPEND H3D_SIM_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/onnx/onnx_export.cpp)
+list(APPEND H3D_SIM_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/onnx/onnx_export.cpp
+     ${CMAKE_CURRENT_SOURCE_DIR}/src/onnx/onnx_policy.cpp)
 
 add_library(h3d_sim_objects OBJECT ${H3D_SIM_SOURCES})
 set_target_properties(h3d_sim_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_include_directories(h3d_sim_objects PUBLIC ${H3D_ROOT})
 # Usage requirements only (an object library links nothing).
+target_include_directories(h3d_sim_objects SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(h3d_sim_objects PRIVATE h3d_warnings mujoco::mujoco onnx onnx_proto
                       nlohmann_json::nlohmann_json h3d::validate h3d::mapper h3d::nn h3d::formats
                       Eigen3::Eigen)
@@ -30,14 +33,15 @@ add_library(h3d::sim ALIAS h3d_sim)
 target_include_directories(h3d_sim PUBLIC ${H3D_ROOT})
 target_link_libraries(h3d_sim
   PUBLIC h3d::validate h3d::mapper h3d::nn h3d::formats Threads::Threads
-  PRIVATE mujoco::mujoco onnx onnx_proto)
+  PRIVATE mujoco::mujoco onnx onnx_proto opencv_core opencv_dnn)
 
 # The module's interface stamp: every header whose types cross between the program and it.
 file(GLOB H3D_SIM_STAMP_HEADERS CONFIGURE_DEPENDS ${H3D_ROOT}/formats/*.hpp ${H3D_ROOT}/nn/*.hpp
      ${H3D_ROOT}/converters/*.hpp ${H3D_ROOT}/mapper/*.hpp ${H3D_ROOT}/validate/*.hpp
      ${CMAKE_CURRENT_SOURCE_DIR}/*.hpp)
 h3d_module_stamp(sim ${H3D_SIM_STAMP_HEADERS})
-set(H3D_SIM_MODULE_LIBS mujoco::mujoco onnx onnx_proto Threads::Threads nlohmann_json::nlohmann_json
+set(H3D_SIM_MODULE_LIBS mujoco::mujoco onnx onnx_proto opencv_core opencv_dnn Threads::Threads
+    nlohmann_json::nlohmann_json
     Eigen3::Eigen $<TARGET_FILE:h3d_nn>)
 if(MPI_CXX_FOUND)
   list(APPEND H3D_SIM_MODULE_LIBS MPI::MPI_CXX)

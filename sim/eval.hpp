@@ -14,6 +14,7 @@
 /// stood.
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -54,9 +55,12 @@ struct ClipEval {
   std::vector<int> body_parents;
 };
 
-/// @brief Plays one clip. policy == nullptr: open loop.
+/// @brief A policy for playback: actions (n rows of 21) for n raw observations (rows of 66).
+using PolicyFn = std::function<void(const float* obs, int n, float* actions)>;
+
+/// @brief Plays one clip. policy == nullptr: open loop (or zero actions, EvalOptions).
 ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
-                   const nn::ActorCritic* policy, const EvalOptions& opt);
+                   const PolicyFn* policy, const EvalOptions& opt);
 
 /// @brief Reads a clip file: (T, 21) joint angles at `fps`, or a controller clip of h3d export
 /// ((N, C) in the controller's joint order, C = robot.controller_size(), its rate from the

@@ -11,6 +11,7 @@
 /// (deterministic), in the policy's units (the environment scales them).
 
 #include <Eigen/Core>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -25,6 +26,9 @@ struct PolicyGraph {
   float elu_alpha = 1;                ///< activation of every layer but the last
   std::string producer = "h3dkit";    ///< producer_name of the model
   std::string doc;                    ///< doc_string (e.g. where the policy comes from)
+  /// @brief The model's metadata_props: h3dkit writes "h3d_action_base" and "h3d_action_scale"
+  /// (how the actions become joint commands), which `h3d sim eval --policy FILE.onnx` reads.
+  std::vector<std::pair<std::string, std::string>> metadata;
 
   int inputs() const { return static_cast<int>(obs_mean.size()); }
   int outputs() const { return W.empty() ? 0 : static_cast<int>(W.back().rows()); }
@@ -44,5 +48,27 @@ void write_policy_onnx(const PolicyGraph& g, const std::string& path);
 
 /// @brief Runs ONNX's checker on a file. @return "" when it passes, else the checker's message.
 std::string check_onnx_file(const std::string& path);
+
+/// @brief The metadata_props of an ONNX file. @throws h3d::Error naming the file when it cannot
+/// be read or parsed.
+std::vector<std::pair<std::string, std::string>> onnx_metadata(const std::string& path);
+
+/// @brief A policy.onnx run by OpenCV's dnn module (4.6), as a robot stack would run it: raw
+/// observations in, actions out, row by row. Not thread-safe (one per thread).
+class OnnxPolicy {
+ public:
+  /// @throws h3d::Error naming the file: unreadable, refused by OpenCV, or not [1, n_obs] ->
+  /// [1, n_act] with the given sizes.
+  OnnxPolicy(const std::string& path, int n_obs, int n_act);
+  ~OnnxPolicy();
+  OnnxPolicy(OnnxPolicy&&) noexcept;
+  OnnxPolicy& operator=(OnnxPolicy&&) noexcept;
+  /// @brief Actions (n rows of n_act) for n raw observations (rows of n_obs).
+  void act(const float* obs, int n, float* actions);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 }  // namespace h3d::sim

@@ -86,7 +86,7 @@ TargetSet::Clip read_clip(const mapper::RobotModel& robot, const std::string& pa
 }
 
 ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
-                   const nn::ActorCritic* policy, const EvalOptions& opt) {
+                   const PolicyFn* policy, const EvalOptions& opt) {
   ClipEval r;
   r.name = clip.name;
   r.frames = clip.frames;
@@ -133,7 +133,7 @@ ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
   double err_sum = 0, flat_sum = 0, contact_steps = 0, stood_steps = 0;
   for (int s = 0; s < steps; ++s) {
     if (policy || opt.zero_actions) {
-      if (policy) policy->mean_action(obs.data(), static_cast<int>(N), act.data());
+      if (policy) (*policy)(obs.data(), static_cast<int>(N), act.data());
       env.step(act.data(), obs.data(), rew.data(), done.data(), tout.data());
     } else {
       env.step_open_loop(nullptr, obs.data(), rew.data(), done.data(), tout.data());

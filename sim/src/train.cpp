@@ -417,7 +417,7 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
     if (checkpoint_it != ppo.iteration()) write_checkpoint(ppo.iteration());
     files::write_atomic((fs::path(opt.output) / "train.csv").string(), csv);
     save_policy(res.model, opt.ppo, pinfo, (fs::path(opt.output) / "policy.npz").string());
-    write_policy_onnx(policy_graph(res.model,
+    PolicyGraph graph = policy_graph(res.model,
                                    "h3dkit NAO whole-body tracking policy, " +
                                        std::to_string(ppo.iteration()) +
                                        " PPO iterations. Joint command (rad, joint map order) = " +
@@ -426,8 +426,10 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
                                         : pinfo.action_base == ActionBase::kTargetArms
                                             ? std::string("the target (arms) / the default pose (legs)")
                                             : std::string("the default pose")) +
-                                       " + " + std::to_string(pinfo.action_scale) + " x actions"),
-                      (fs::path(opt.output) / "policy.onnx").string());
+                                       " + " + std::to_string(pinfo.action_scale) + " x actions");
+    graph.metadata = {{"h3d_action_base", action_base_name(pinfo.action_base)},
+                      {"h3d_action_scale", std::to_string(pinfo.action_scale)}};
+    write_policy_onnx(graph, (fs::path(opt.output) / "policy.onnx").string());
     write_curve((fs::path(opt.output) / "train.png").string(), history);
   }
   return res;

@@ -147,6 +147,17 @@ check(r.returncode == 0, f"eval with the trained run: {r.stderr}")
 strip = os.path.join(TMP, "eval2", "figures", "hold_default_robot.png")
 check(os.path.exists(strip) and open(strip, "rb").read(8) == b"\x89PNG\r\n\x1a\n",
       "--animation draws the simulated robot")
+# policy.onnx run by OpenCV's dnn plays as the C++ policy does.
+en, eo = os.path.join(TMP, "eval_npz"), os.path.join(TMP, "eval_onnx")
+r1 = h3d("sim", "eval", "--policy", os.path.join(run, "policy.npz"), "--clips", clips, "-o", en, "-q", "--episodes", "2")
+r2 = h3d("sim", "eval", "--policy", onnx_path, "--clips", clips, "-o", eo, "-q", "--episodes", "2")
+check(r1.returncode == r2.returncode == 1, f"eval with policy.npz and policy.onnx: {r1.stderr} {r2.stderr}")
+cn = {c["name"]: c for c in json.load(open(os.path.join(en, "eval.json")))["clips"]}
+co = {c["name"]: c for c in json.load(open(os.path.join(eo, "eval.json")))["clips"]}
+check(cn.keys() == co.keys(), "the same clips")
+for k in cn:
+    check(cn[k]["falls"] == co[k]["falls"] and abs(cn[k]["joint_error_rad"] - co[k]["joint_error_rad"]) < 1e-5,
+          f"{k}: policy.onnx in OpenCV plays as the C++ policy: {cn[k]} vs {co[k]}")
 pol = dict(np.load(os.path.join(run, "policy.npz")))
 pol["actor.network.0.weight"] = np.full(pol["actor.network.0.weight"].shape, np.nan)
 np.savez(os.path.join(TMP, "nan_policy.npz"), **pol)

@@ -26,6 +26,7 @@
 #include "sim/bench.hpp"
 #include "sim/eval.hpp"
 #include "sim/mjcf.hpp"
+#include "sim/onnx_export.hpp"
 #include "sim/train.hpp"
 #include "validate/plot.hpp"
 
@@ -256,6 +257,7 @@ int run_eval(const EvalArgs& a) {
     EnvOptions o_env;
     const mapper::RobotModel& robot = mapper::RobotModel::nao();
     std::unique_ptr<nn::ActorCritic> policy;
+    PolicyFn policy_fn;
     std::string desc = "none (open loop: the targets sent to the PD actuators)";
     bool zero = false;
     if (a.policy == "zero") {
@@ -265,14 +267,25 @@ int run_eval(const EvalArgs& a) {
       desc = std::string("zero actions (action base ") + action_base_name(o_env.action_base) + ")";
     } else if (a.policy != "none") {
       const std::string path = a.policy == "default" ? bundled_policy() : a.policy;
-      if (fs::path(path).extension() == ".onnx")
-        return fatal("eval", path + ": playing an .onnx file needs an ONNX runtime; give its run "
-                                    "folder or policy.npz (the same network)");
-      std::string resolved;
-      PolicyInfo info;
-      policy = std::make_unique<nn::ActorCritic>(load_policy(path, &resolved, &info));
-      desc = resolved;
-      o_env.action_base = info.action_base;
+      if (fs::path(path).extension() == ".onnx") {
+        // Run by OpenCV's dnn, as on the robot; the action base from the file's metadata.
+        auto net = std::make_shared<OnnxPolicy>(path, kObsSize, kActionSize);
+        std::string base = "default";
+        for (const auto& [k, v] : onnx_metadata(path))
+          if (k == "h3d_action_base") base = v;
+        if (!parse_action_base(base, &o_env.action_base))
+          return fatal("eval", path + ": unknown h3d_action_base \"" + base + "\"");
+        policy_fn = [net](const float* obs, int n, float* act) { net->act(obs, n, act); };
+        desc = path + " (OpenCV dnn)";
+      } else {
+        std::string resolved;
+        PolicyInfo info;
+        policy = std::make_unique<nn::ActorCritic>(load_policy(path, &resolved, &info));
+        desc = resolved;
+        o_env.action_base = info.action_base;
+        const nn::ActorCritic* ac = policy.get();
+        policy_fn = [ac](const float* obs, int n, float* act) { ac->mean_action(obs, n, act); };
+      }
     }
     const std::vector<std::string> files =
         clip_files(a.clips.empty() ? std::vector<std::string>{bundled_clips()} : a.clips);
@@ -290,7 +303,7 @@ int run_eval(const EvalArgs& a) {
     for (std::size_t k = 0; k < files.size(); ++k) {
       try {
         const TargetSet::Clip c = read_clip(robot, files[k], a.rate_hz);
-        ClipEval r = eval_clip(robot, c, policy.get(), o);
+        ClipEval r = eval_clip(robot, c, policy_fn ? &policy_fn : nullptr, o);
         r.source = files[k];
         validate::Series er{"joint error (rad), episode 0", {}, {}, {31, 119, 180}, false};
         validate::Series ti{"base tilt (rad), episode 0", {}, {}, {214, 39, 40}, false};

@@ -91,6 +91,11 @@ std::string policy_onnx_bytes(const PolicyGraph& pg) {
   m.set_producer_name(pg.producer);
   m.set_producer_version("0.1.0");
   m.set_doc_string(pg.doc);
+  for (const auto& [k, v] : pg.metadata) {
+    onnx::StringStringEntryProto* e = m.add_metadata_props();
+    e->set_key(k);
+    e->set_value(v);
+  }
   onnx::OperatorSetIdProto* op = m.add_opset_import();
   op->set_domain("");
   op->set_version(kOpset);
@@ -171,6 +176,18 @@ std::string check_onnx_file(const std::string& path) {
     return path + ": " + e.what();
   }
   return "";
+}
+
+std::vector<std::pair<std::string, std::string>> onnx_metadata(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(path, "cannot be read");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  onnx::ModelProto m;
+  if (!m.ParseFromString(ss.str())) throw Error(path, "is not an ONNX model (protobuf parse failed)");
+  std::vector<std::pair<std::string, std::string>> out;
+  for (const auto& e : m.metadata_props()) out.emplace_back(e.key(), e.value());
+  return out;
 }
 
 }  // namespace h3d::sim
