@@ -19,7 +19,9 @@
 /// and the GEMMs do not split the batch dimension; to rounding otherwise). A shard mode process
 /// computes every reduced quantity (observation moments, advantage moments, gradients and loss
 /// terms, episode counters) per block, sums the blocks in order and scales by 1 / S, as the hook
-/// would: the observation count is therefore per block (per process).
+/// would: the observation count is therefore per block (per process). The blocks' minibatch
+/// losses and gradients are computed side by side (update_threads), each from zero on its own
+/// copy of the networks, and summed in block order, as MPI_Allreduce sums ranks' buffers.
 
 #include <cstdint>
 #include <functional>
@@ -68,6 +70,9 @@ struct PpoOptions {
 
   // Scale-out.
   int shards = 1;       ///< contiguous env blocks of this process, each one random stream
+  /// @brief Threads computing the blocks' losses and gradients side by side (0: the cores; the
+  /// results do not depend on it).
+  int update_threads = 0;
   int shard_index = 0;  ///< stream of this process's first block: rank * shards in an R-rank run
 
   bool IsValid(std::string* why) const;
@@ -227,6 +232,7 @@ class Ppo {
   ActorCritic ac_;
   Adam<double> adam_;
   std::vector<Rng> streams_;  // one per block
+  std::vector<ActorCritic> workers_;  // shards > 1: the networks of each block's minibatch pass
   std::function<void(double*, std::size_t)> allreduce_;
   long iteration_ = 0;
   int step_ = 0;

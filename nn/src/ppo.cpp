@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <thread>
 
 #include "formats/error.hpp"
 
@@ -496,13 +497,27 @@ PpoStats Ppo::update(const float* last_obs) {
 
   const std::size_t piece = per_block / M;
   std::vector<std::vector<std::size_t>> perm(S, std::vector<std::size_t>(per_block));
-  PpoBatch b;
-  b.obs.resize(n_obs_, static_cast<Eigen::Index>(piece));
-  b.actions.resize(n_act_, static_cast<Eigen::Index>(piece));
-  b.old_mean.resize(n_act_, static_cast<Eigen::Index>(piece));
-  b.old_log_std = old_log_std_;
-  for (Vec<double>* v : {&b.old_log_prob, &b.old_value, &b.advantage, &b.ret})
-    v->resize(static_cast<Eigen::Index>(piece));
+  // One batch buffer per block; with several blocks each has its own copy of the networks (their
+  // forward caches), so that the blocks' losses and gradients are computed side by side on
+  // threads, each from zero, and summed in block order: the sum an all-reduce over that many
+  // processes computes, whatever the thread count.
+  std::vector<PpoBatch> batches(static_cast<std::size_t>(S));
+  for (PpoBatch& b : batches) {
+    b.obs.resize(n_obs_, static_cast<Eigen::Index>(piece));
+    b.actions.resize(n_act_, static_cast<Eigen::Index>(piece));
+    b.old_mean.resize(n_act_, static_cast<Eigen::Index>(piece));
+    b.old_log_std = old_log_std_;
+    for (Vec<double>* v : {&b.old_log_prob, &b.old_value, &b.advantage, &b.ret})
+      v->resize(static_cast<Eigen::Index>(piece));
+  }
+  if (S > 1 && workers_.size() != static_cast<std::size_t>(S))
+    workers_.assign(static_cast<std::size_t>(S), ac_);
+  const int n_threads =
+      S > 1 ? std::max(1, std::min<int>(S, o_.update_threads > 0
+                                                ? o_.update_threads
+                                                : static_cast<int>(std::thread::hardware_concurrency())))
+            : 1;
+  std::vector<PpoLoss> losses(static_cast<std::size_t>(S));
 
   PpoStats st;
   double sum_gn = 0;
@@ -516,8 +531,8 @@ PpoStats Ppo::update(const float* last_obs) {
     }
     for (int mb = 0; mb < M; ++mb) {
       for (Param<double>* p : params) p->grad.setZero();
-      double terms[kTerms] = {0, 0, 0, 0, 0};
-      for (int k = 0; k < S; ++k) {
+      auto fill = [&](int k) {
+        PpoBatch& b = batches[static_cast<std::size_t>(k)];
         for (std::size_t c = 0; c < piece; ++c) {
           const std::size_t i = sample(k, perm[k][mb * piece + c]);
           const auto col = static_cast<Eigen::Index>(c);
@@ -531,7 +546,36 @@ PpoStats Ppo::update(const float* last_obs) {
           b.advantage[col] = adv[i];
           b.ret[col] = ret[i];
         }
-        const PpoLoss L = ppo_loss(ac_, b, o_, true);
+      };
+      if (S == 1) {
+        fill(0);
+        losses[0] = ppo_loss(ac_, batches[0], o_, true);
+      } else {
+        for (ActorCritic& w : workers_) {
+          std::vector<Param<double>*> wp = w.params();
+          for (std::size_t q = 0; q < wp.size(); ++q) {
+            wp[q]->value = params[q]->value;
+            wp[q]->grad.setZero();
+          }
+        }
+        auto run = [&](int tid) {
+          for (int k = tid; k < S; k += n_threads) {
+            fill(k);
+            losses[static_cast<std::size_t>(k)] =
+                ppo_loss(workers_[static_cast<std::size_t>(k)], batches[static_cast<std::size_t>(k)], o_, true);
+          }
+        };
+        std::vector<std::thread> pool;
+        for (int tid = 1; tid < n_threads; ++tid) pool.emplace_back(run, tid);
+        run(0);
+        for (std::thread& t : pool) t.join();
+        for (ActorCritic& w : workers_) {  // in block order
+          std::vector<Param<double>*> wp = w.params();
+          for (std::size_t q = 0; q < wp.size(); ++q) params[q]->grad += wp[q]->grad;
+        }
+      }
+      double terms[kTerms] = {0, 0, 0, 0, 0};
+      for (const PpoLoss& L : losses) {
         terms[0] += L.kl;
         terms[1] += L.surrogate;
         terms[2] += L.value;

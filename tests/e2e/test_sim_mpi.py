@@ -3,8 +3,8 @@
 """Data-parallel PPO on Open MPI: `mpirun -n 2 h3d sim train` completes and writes one policy; the
 two ranks hold the same parameters (train.json's rank_parameter_max_deviation, measured with
 MPI_Allreduce after the run, is 0); and the run equals one process with twice the environments
-split into 2 shards (--shards 2) in what must match: every parameter after an update within 1e-12
-(rounding of the reduction order), the rollout's mean reward exactly. Longer runs drift apart by
+split into 2 shards (--shards 2) in what must match: every parameter after an update (bit for bit, checked
+to 1e-12), the rollout's mean reward exactly. Longer runs drift apart by
 rounding only, amplified by the dynamics: not compared.
 Skipped (exit 77) where mpirun is absent or h3d was built without MPI.
 """
