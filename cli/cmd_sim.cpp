@@ -134,8 +134,9 @@ void add_sim(CLI::App& app, Registry& reg) {
   ce->add_option("--fps", e->rate_hz, "Frame rate of (T,21) angle clips (default 20)")
       ->check(CLI::Range(1.0, 1000.0));
   ce->add_flag("--animation", e->animation,
-               "Also draw the simulated robot of each clip's first episode: 12 side views in\n"
-               "OUT/figures/NAME_robot.png (headless)");
+               "Also draw the simulated robot of each clip's first episode (headless): an\n"
+               "animation OUT/figures/NAME.gif (side and front view) and 12 side views in\n"
+               "OUT/figures/NAME_robot.png");
   ce->add_flag("-q,--quiet", e->quiet, "No progress display");
   ce->add_option("--json", e->json, "Write the JSON summary here too (- for stdout)");
   reg.push_back({ce, [e]() { return api().eval(*e); }});

@@ -33,6 +33,7 @@ struct EvalOptions {
   /// controller starts a clip (h3d export blends in the same way); 0: the first frame at once.
   double blend_s = 1.0;
   int snapshots = 0;     ///< body positions of episode 0 at this many evenly spaced times
+  int animation_every = 0;  ///< body positions of episode 0 every this many policy steps (0: none)
   bool zero_actions = false;  ///< without a policy: zero actions (env.action_base's baseline), not open loop
   EnvOptions env;       ///< target_mode, episode length and randomisation are set per clip
 };
@@ -53,6 +54,9 @@ struct ClipEval {
   /// @brief EvalOptions::snapshots of episode 0: time (s) and the bodies' world positions.
   std::vector<std::pair<double, std::vector<float>>> snapshots;
   std::vector<int> body_parents;
+  /// @brief EvalOptions::animation_every: the bodies' world positions of episode 0, in order.
+  std::vector<std::vector<float>> animation;
+  double animation_dt = 0;  ///< s between animation frames
 };
 
 /// @brief A policy for playback: actions (n rows of 21) for n raw observations (rows of 66).
@@ -70,6 +74,11 @@ TargetSet::Clip read_clip(const mapper::RobotModel& robot, const std::string& pa
 /// @brief A strip of side views (x forward, z up) of the robot's bodies at the clip's snapshots:
 /// PNG bytes (validate's plots). Empty when the clip has no snapshots.
 std::string snapshot_strip_png(const ClipEval& c);
+
+/// @brief The clip's animation (ClipEval::animation) as an animated GIF: side view (x forward, z
+/// up) and front view (y, z) of the robot's links, the floor line, at the simulated rate; drawn
+/// by h3dkit's own rasteriser, encoded by validate's GIF encoder. Empty without frames.
+std::string animation_gif(const ClipEval& c);
 
 /// @brief eval.json's text for the clips (and the policy's description).
 std::string eval_json(const std::vector<ClipEval>& clips, const std::string& policy,

@@ -3,6 +3,7 @@
 #include "sim/eval.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -14,6 +15,7 @@
 #include "formats/npy.hpp"
 #include "validate/plot.hpp"
 #include "validate/report.hpp"
+#include "validate/report_figures.hpp"
 
 namespace fs = std::filesystem;
 
@@ -130,6 +132,14 @@ ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
     r.snapshots.emplace_back(s * env.dt(), std::move(xyz));
   };
   snapshot(0);
+  auto animate = [&](int s) {
+    if (opt.animation_every <= 0 || s % opt.animation_every != 0) return;
+    std::vector<float> xyz;
+    env.body_positions(0, &xyz, r.body_parents.empty() ? &r.body_parents : nullptr);
+    r.animation.push_back(std::move(xyz));
+  };
+  r.animation_dt = opt.animation_every * env.dt();
+  animate(0);
   double err_sum = 0, flat_sum = 0, contact_steps = 0, stood_steps = 0;
   for (int s = 0; s < steps; ++s) {
     if (policy || opt.zero_actions) {
@@ -157,7 +167,10 @@ ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
       if (i == 0) {
         r.error_curve.push_back(in.joint_error);
         r.tilt_curve.push_back(in.tilt);
-        if (!done[i] && s + 1 < steps) snapshot(s + 1);
+        if (!done[i] && s + 1 < steps) {
+          snapshot(s + 1);
+          animate(s + 1);
+        }
       }
       if (done[i]) alive[i] = 0;  // the time limit: the episode is over
     }
@@ -206,6 +219,69 @@ std::string snapshot_strip_png(const ClipEval& c) {
   }
   return validate::grid_plot_png_bytes(panels, static_cast<int>(std::min<std::size_t>(panels.size(), 6)),
                                        c.name + ", side view");
+}
+
+namespace {
+
+// A thick line by Bresenham on an RGB image (h3dkit's own: no drawing library needed here).
+void draw_line(validate::RgbImage& im, double x0, double y0, double x1, double y1,
+               std::array<std::uint8_t, 3> c, int half) {
+  const int steps = static_cast<int>(std::ceil(std::max(std::abs(x1 - x0), std::abs(y1 - y0)))) + 1;
+  for (int k = 0; k <= steps; ++k) {
+    const double u = static_cast<double>(k) / steps;
+    const int cx = static_cast<int>(std::lround(x0 + u * (x1 - x0)));
+    const int cy = static_cast<int>(std::lround(y0 + u * (y1 - y0)));
+    for (int dy = -half; dy <= half; ++dy)
+      for (int dx = -half; dx <= half; ++dx) {
+        const int x = cx + dx, y = cy + dy;
+        if (x < 0 || y < 0 || x >= im.width || y >= im.height) continue;
+        std::uint8_t* p = &im.rgb[3 * (static_cast<std::size_t>(y) * im.width + x)];
+        p[0] = c[0], p[1] = c[1], p[2] = c[2];
+      }
+  }
+}
+
+}  // namespace
+
+std::string animation_gif(const ClipEval& c) {
+  if (c.animation.empty()) return "";
+  // One scale for the whole clip: the bodies' extent over every frame, around the base's path.
+  double lo[3] = {1e9, 1e9, 0}, hi[3] = {-1e9, -1e9, -1e9};
+  for (const auto& p : c.animation)
+    for (std::size_t b = 0; b + 2 < p.size(); b += 3)
+      for (int k = 0; k < 3; ++k) {
+        lo[k] = std::min(lo[k], static_cast<double>(p[b + static_cast<std::size_t>(k)]));
+        hi[k] = std::max(hi[k], static_cast<double>(p[b + static_cast<std::size_t>(k)]));
+      }
+  const int W = 240, H = 240, margin = 12;
+  double span = 0.3;
+  for (int k = 0; k < 3; ++k) span = std::max(span, hi[k] - lo[k]);
+  const double scale = (H - 2 * margin) / (span + 0.05);
+  std::vector<validate::RgbImage> frames;
+  for (const auto& p : c.animation) {
+    validate::RgbImage im;
+    im.width = 2 * W;
+    im.height = H;
+    im.rgb.assign(static_cast<std::size_t>(im.width) * H * 3, 255);
+    const double floor_y = H - margin;
+    for (int view = 0; view < 2; ++view) {  // 0: side (x, z), 1: front (y, z)
+      const int axis = view == 0 ? 0 : 1;
+      const double ox = view * W + W / 2.0, mid = 0.5 * (lo[axis] + hi[axis]);
+      auto px = [&](std::size_t b) { return ox + (p[3 * b + static_cast<std::size_t>(axis)] - mid) * (view == 0 ? 1 : -1) * scale; };
+      auto py = [&](std::size_t b) { return floor_y - p[3 * b + 2] * scale; };
+      draw_line(im, view * W + 4, floor_y + 2, view * W + W - 4, floor_y + 2, {150, 150, 150}, 0);
+      for (std::size_t b = 0; b < c.body_parents.size(); ++b) {
+        const int q = c.body_parents[b];
+        if (q < 0 || 3 * b + 2 >= p.size()) continue;
+        draw_line(im, px(static_cast<std::size_t>(q)), py(static_cast<std::size_t>(q)), px(b), py(b),
+                  {31, 119, 180}, 1);
+      }
+    }
+    draw_line(im, W, 0, W, H - 1, {220, 220, 220}, 0);  // between the views
+    frames.push_back(std::move(im));
+  }
+  const int delay = std::max(2, static_cast<int>(std::lround(100 * c.animation_dt)));
+  return validate::encode_gif(frames, delay);
 }
 
 std::string eval_json(const std::vector<ClipEval>& clips, const std::string& policy,
@@ -292,6 +368,9 @@ std::string eval_html(const std::vector<ClipEval>& clips, const std::string& pol
     if (!c.snapshots.empty())
       h += "<img src=\"figures/" + html_escape(c.name) +
            "_robot.png\" alt=\"side views of the simulated robot\">\n";
+    if (!c.animation.empty())
+      h += "<img src=\"figures/" + html_escape(c.name) +
+           ".gif\" alt=\"the simulated robot, side and front view (animated)\">\n";
   }
   h += validate::report_page_tail();
   return h;

@@ -147,6 +147,8 @@ check(r.returncode == 0, f"eval with the trained run: {r.stderr}")
 strip = os.path.join(TMP, "eval2", "figures", "hold_default_robot.png")
 check(os.path.exists(strip) and open(strip, "rb").read(8) == b"\x89PNG\r\n\x1a\n",
       "--animation draws the simulated robot")
+gif = os.path.join(TMP, "eval2", "figures", "hold_default.gif")
+check(os.path.exists(gif) and open(gif, "rb").read(6) == b"GIF89a", "--animation writes an animated GIF")
 # policy.onnx run by OpenCV's dnn plays as the C++ policy does.
 en, eo = os.path.join(TMP, "eval_npz"), os.path.join(TMP, "eval_onnx")
 r1 = h3d("sim", "eval", "--policy", os.path.join(run, "policy.npz"), "--clips", clips, "-o", en, "-q", "--episodes", "2")

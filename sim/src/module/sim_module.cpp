@@ -297,6 +297,7 @@ int run_eval(const EvalArgs& a) {
     o.env = o_env;
     o.zero_actions = zero;
     o.snapshots = a.animation ? 12 : 0;
+    o.animation_every = a.animation ? 4 : 0;  // 48 ms: about 21 frames a second
     std::vector<ClipEval> out;
     std::vector<std::string> failures;
     fs::create_directories(fs::path(a.output) / "figures");
@@ -319,10 +320,13 @@ int run_eval(const EvalArgs& a) {
         if (!er.x.empty())
           validate::line_plot_png((fs::path(a.output) / "figures" / (r.name + ".png")).string(),
                                   {er, ti}, po);
-        if (a.animation)
+        if (a.animation) {
           files::write_atomic(
               (fs::path(a.output) / "figures" / (r.name + "_robot.png")).string(),
               snapshot_strip_png(r));
+          files::write_atomic((fs::path(a.output) / "figures" / (r.name + ".gif")).string(),
+                              animation_gif(r));
+        }
         if (!a.quiet)
           std::fprintf(stderr, "[%zu/%zu] %s: %d/%d falls, joint error %.4f rad\n", k + 1,
                        files.size(), r.name.c_str(), r.falls, r.episodes, r.joint_error_rad);
