@@ -27,7 +27,9 @@ if not MPIRUN:
     sys.exit(77)
 TMP = scratch("e2e_sim_mpi")
 env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-           OMPI_MCA_rmaps_base_oversubscribe="1")
+           OMPI_MCA_rmaps_base_oversubscribe="1",
+           # containers without ptrace: no cross-memory attach between the ranks
+           OMPI_MCA_btl_vader_single_copy_mechanism="none")
 
 DATA = os.environ.get("H3D_DATA", os.path.join(os.path.dirname(__file__), "..", "..", "data"))
 jm = json.load(open(os.path.join(DATA, "nao", "joint_map.json")))
