@@ -5,7 +5,7 @@
 # on), written to data/sim/policy_eval.json. Re-run when the clips, the model or the environment
 # change, and re-measure the README's figures (docs/sim.md#the-bundled-policy).
 #
-#   bash scripts/train_sim_policy.sh            # ITERATIONS=650, about 12 minutes on 2 cores
+#   bash scripts/train_sim_policy.sh            # ITERATIONS=650, about 9 minutes on 2 cores (535 s)
 #
 # The recipe (docs/sim.md): residual actions (--action-base target: zero actions play the target
 # open loop, the policy learns the corrections), targets blended in from the crouch over 1 s, initial

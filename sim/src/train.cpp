@@ -260,6 +260,15 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
   // a one-process run with ranks x envs environments.
   opt.env.first_env_index = static_cast<std::size_t>(R.rank) * static_cast<std::size_t>(opt.envs);
 
+  if (writer && opt.resume.empty() && fs::is_directory(opt.output)) {
+    // A new run must not mix its checkpoints with an earlier run's (--resume of the folder would
+    // pick the other run's last one).
+    const std::string old = last_checkpoint(opt.output);
+    if (!old.empty())
+      throw Error(opt.output, "already holds a training run (" + fs::path(old).filename().string() +
+                                  "): continue it with --resume " + opt.output +
+                                  ", or write the new run to another folder");
+  }
   nn::Ppo ppo(kObsSize, kActionSize, opt.envs, opt.ppo, opt.seed);
   if (R.allreduce_mean) ppo.set_allreduce_mean(R.allreduce_mean);
   TrainResult res;

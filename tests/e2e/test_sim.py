@@ -112,6 +112,10 @@ r2 = h3d("sim", "train", *small, "-o", b, "--iterations", "4", "--resume", os.pa
 pb = np.load(os.path.join(b, "policy.npz"))
 check(r1.returncode == 0 and r2.returncode == 0, f"the resume runs: {r1.stderr} {r2.stderr}")
 check(all(np.array_equal(p4[k], pb[k]) for k in p4), "a checkpoint restores the policy bit for bit")
+r = h3d("sim", "train", *small, "-o", a, "--iterations", "2")
+check(r.returncode == 2 and "--resume" in r.stderr, f"a new run into a run folder is refused: {r.stderr}")
+check(np.array_equal(np.load(os.path.join(a, "policy.npz"))["log_std"], p4["log_std"]),
+      "the refused run changed nothing")
 r3 = h3d("sim", "train", *small, "-o", a, "--iterations", "6", "--resume", a)
 check(r3.returncode == 0, f"resume from the run folder: {r3.stderr}")
 ja = json.load(open(os.path.join(a, "train.json")))
