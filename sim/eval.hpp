@@ -45,6 +45,7 @@ struct ClipEval {
   double seconds = 0;  ///< played per episode (the clip and the hold)
   int episodes = 0, falls = 0;
   double joint_error_rad = 0;
+  long undesired_contacts = 0;  ///< policy steps (all episodes, while standing) with an undesired contact
   double undesired_contacts_per_s = 0;
   double feet_flat = 0;
   double stood_s = 0;  ///< mean over the episodes

@@ -179,6 +179,7 @@ ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
   r.joint_error_rad = stood_steps > 0 ? err_sum / stood_steps : std::nan("");
   r.feet_flat = stood_steps > 0 ? flat_sum / stood_steps : std::nan("");
   const double stood_s = stood_steps * env.dt();
+  r.undesired_contacts = static_cast<long>(contact_steps);
   r.undesired_contacts_per_s = stood_s > 0 ? contact_steps / stood_s : 0;
   r.stood_s = stood_s / static_cast<double>(N);
   return r;
@@ -308,6 +309,7 @@ std::string eval_json(const std::vector<ClipEval>& clips, const std::string& pol
     e["falls"] = c.falls;
     e["joint_error_rad"] = std::isfinite(c.joint_error_rad) ? nlohmann::ordered_json(c.joint_error_rad)
                                                             : nlohmann::ordered_json();
+    e["undesired_contacts"] = c.undesired_contacts;
     e["undesired_contacts_per_s"] = c.undesired_contacts_per_s;
     e["feet_flat"] = std::isfinite(c.feet_flat) ? nlohmann::ordered_json(c.feet_flat)
                                                 : nlohmann::ordered_json();

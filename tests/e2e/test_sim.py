@@ -141,7 +141,8 @@ check(set(by) == {"hold_default", "lean"}, f"the two good clips evaluated: {sort
 check(by["hold_default"]["falls"] == 0, f"holding the default pose never falls: {by['hold_default']}")
 check(by["lean"]["falls"] == by["lean"]["episodes"] == 4, f"the leaning clip always falls: {by['lean']}")
 check(by["hold_default"]["joint_error_rad"] < 0.02, f"joint error holding still: {by['hold_default']}")
-for k in ("name", "episodes", "falls", "joint_error_rad", "undesired_contacts_per_s", "feet_flat"):
+for k in ("name", "episodes", "falls", "joint_error_rad", "undesired_contacts", "undesired_contacts_per_s",
+          "feet_flat"):
     check(k in by["lean"], f"eval.json clip entries have {k}")
 check(len(e["failures"]) == 1, f"one failure listed: {e['failures']}")
 check(os.path.exists(os.path.join(ev, "eval.html")), "eval.html")
