@@ -154,9 +154,15 @@ class TargetSet {
   };
   /// @brief Adds a clip. @throws h3d::Error when `frames` is 0 or `fps` not positive.
   void add(std::string name, std::size_t frames, const float* angles, double fps = 20);
-  /// @brief Loads (T, 21) .npy files (any float or integer dtype) as clips at `fps`.
-  /// @throws h3d::Error naming a file that is unreadable or not (T, 21).
-  static TargetSet from_npy_files(const std::vector<std::string>& paths, double fps = 20);
+  /// @brief Reads a clip file: (T, 21) joint angles at `fps` (any float or integer dtype), or a
+  /// controller clip of h3d export ((N, C) in the controller's joint order, C =
+  /// robot.controller_size(), its rate from the NAME.npy.json sidecar's "rate_ms", else 12 ms);
+  /// named by the file's stem. @throws h3d::Error naming the file: unreadable, another shape,
+  /// empty, a non-finite angle, a damaged sidecar.
+  static Clip read(const mapper::RobotModel& robot, const std::string& path, double fps = 20);
+  /// @brief read() of every file, as clips of one set. @throws h3d::Error as read().
+  static TargetSet from_npy_files(const mapper::RobotModel& robot,
+                                  const std::vector<std::string>& paths, double fps = 20);
   /// @brief One clip of one frame: `pose` (21 values).
   static TargetSet single(const std::vector<double>& pose);
   std::size_t size() const { return clips_.size(); }

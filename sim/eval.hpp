@@ -67,11 +67,6 @@ using PolicyFn = std::function<void(const float* obs, int n, float* actions)>;
 ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
                    const PolicyFn* policy, const EvalOptions& opt);
 
-/// @brief Reads a clip file: (T, 21) joint angles at `fps`, or a controller clip of h3d export
-/// ((N, C) in the controller's joint order, C = robot.controller_size(), its rate from the
-/// NAME.npy.json sidecar's "rate_ms", else 12 ms). @throws h3d::Error naming the file.
-TargetSet::Clip read_clip(const mapper::RobotModel& robot, const std::string& path, double fps);
-
 /// @brief A strip of side views (x forward, z up) of the robot's bodies at the clip's snapshots:
 /// PNG bytes (validate's plots). Empty when the clip has no snapshots.
 std::string snapshot_strip_png(const ClipEval& c);

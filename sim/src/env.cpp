@@ -4,8 +4,11 @@
 #include <cmath>
 #include <cstring>
 
+#include <nlohmann/json.hpp>
+
 #include "formats/batch.hpp"
 #include "formats/error.hpp"
+#include "formats/files.hpp"
 #include "formats/npy.hpp"
 #include "sim/mujoco.hpp"
 #include "sim/src/pool.hpp"
@@ -93,19 +96,64 @@ void TargetSet::add(std::string name, std::size_t frames, const float* angles, d
   clips_.push_back(std::move(c));
 }
 
-TargetSet TargetSet::from_npy_files(const std::vector<std::string>& paths, double fps) {
-  TargetSet t;
-  std::vector<char> scratch;
-  for (const std::string& p : paths) {
-    npy::Array<float> a;
-    npy::load(p, a, scratch);
-    if (a.rank() != 2 || a.dim(1) != static_cast<std::size_t>(kA))
-      throw Error(p, "target clips must be (T, 21) joint angles, not " + npy::shape_str(a.shape));
-    try {
-      t.add(p, a.dim(0), a.data.data(), fps);
-    } catch (const Error& e) {
-      throw Error(p, e.problem());
+TargetSet::Clip TargetSet::read(const mapper::RobotModel& robot, const std::string& path,
+                                double fps) {
+  const npy::Array<float> a = npy::load<float>(path);
+  if (a.shape.size() != 2 || a.shape[0] == 0)
+    throw Error(path, "is not a clip: shape " + npy::shape_str(a.shape) + ", expected (T, " +
+                          std::to_string(robot.dof()) + ") joint angles or (N, " +
+                          std::to_string(robot.controller_size()) + ") controller rows");
+  TargetSet::Clip c;
+  c.name = files::stem(path);
+  c.frames = a.shape[0];
+  const std::size_t dof = robot.dof(), W = a.shape[1];
+  if (W == dof) {
+    c.fps = fps;
+    c.angles = a.data;
+  } else if (W == robot.controller_size()) {
+    // A controller clip of h3d export: the controlled joints picked by name, its rate from the
+    // sidecar.
+    double rate_ms = 12;
+    if (files::exists(path + ".json")) {
+      try {
+        const nlohmann::json j = nlohmann::json::parse(files::read_text(path + ".json"));
+        rate_ms = j.value("rate_ms", rate_ms);
+      } catch (const nlohmann::json::exception& e) {
+        throw Error(path + ".json", std::string("is not JSON: ") + e.what());
+      }
+      if (!(rate_ms > 0) || !(rate_ms <= 1000))
+        throw Error(path + ".json", "has an invalid rate_ms " + std::to_string(rate_ms));
     }
+    c.fps = 1000.0 / rate_ms;
+    const auto& names = robot.map().controller_joints;
+    std::vector<std::size_t> col(dof);
+    for (std::size_t i = 0; i < dof; ++i) {
+      const std::string& jn =
+          robot.joints()[static_cast<std::size_t>(robot.dof_joint(i))].name;
+      const auto it = std::find(names.begin(), names.end(), jn);
+      if (it == names.end()) throw Error(path, "the controller order has no joint " + jn);
+      col[i] = static_cast<std::size_t>(it - names.begin());
+    }
+    c.angles.resize(c.frames * dof);
+    for (std::size_t t = 0; t < c.frames; ++t)
+      for (std::size_t i = 0; i < dof; ++i) c.angles[t * dof + i] = a.data[t * W + col[i]];
+  } else {
+    throw Error(path, "is not a clip: shape " + npy::shape_str(a.shape) + ", expected (T, " +
+                          std::to_string(dof) + ") joint angles or (N, " +
+                          std::to_string(robot.controller_size()) + ") controller rows");
+  }
+  for (std::size_t k = 0; k < c.angles.size(); ++k)
+    if (!std::isfinite(c.angles[k]))
+      throw Error(path, "holds a non-finite angle at row " + std::to_string(k / dof));
+  return c;
+}
+
+TargetSet TargetSet::from_npy_files(const mapper::RobotModel& robot,
+                                    const std::vector<std::string>& paths, double fps) {
+  TargetSet t;
+  for (const std::string& p : paths) {
+    Clip c = read(robot, p, fps);
+    t.add(std::move(c.name), c.frames, c.angles.data(), c.fps);
   }
   return t;
 }
@@ -308,8 +356,8 @@ void VecEnv::Impl::step_env(std::size_t i, EnvState& e, mjModel* m, const float*
       a[k] = std::clamp(v, -1e3f, 1e3f);
       const bool on_target = opt.action_base == ActionBase::kTarget ||
                              (opt.action_base == ActionBase::kTargetArms && arm[k]);
-      const double base = on_target ? static_cast<double>(e.target[k]) : q_default[k];
-      cmd[k] = static_cast<float>(base + opt.action_scale * a[k]);
+      const double origin = on_target ? static_cast<double>(e.target[k]) : q_default[k];
+      cmd[k] = static_cast<float>(origin + opt.action_scale * a[k]);
     }
     d->ctrl[k] = std::clamp(cmd[k], lo[k], hi[k]);
   }

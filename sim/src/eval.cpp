@@ -5,19 +5,14 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <filesystem>
-#include <fstream>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
 
 #include "formats/error.hpp"
-#include "formats/npy.hpp"
 #include "validate/plot.hpp"
 #include "validate/report.hpp"
 #include "validate/report_figures.hpp"
-
-namespace fs = std::filesystem;
 
 namespace h3d::sim {
 
@@ -34,58 +29,6 @@ std::string num(double v, int digits = 4) {
 }
 
 }  // namespace
-
-TargetSet::Clip read_clip(const mapper::RobotModel& robot, const std::string& path, double fps) {
-  const npy::Array<float> a = npy::load<float>(path);
-  if (a.shape.size() != 2 || a.shape[0] == 0)
-    throw Error(path, "is not a clip: shape " + npy::shape_str(a.shape) + ", expected (T, " +
-                          std::to_string(robot.dof()) + ") joint angles or (N, " +
-                          std::to_string(robot.controller_size()) + ") controller rows");
-  TargetSet::Clip c;
-  c.name = fs::path(path).stem().string();
-  c.frames = a.shape[0];
-  const std::size_t dof = robot.dof(), W = a.shape[1];
-  if (W == dof) {
-    c.fps = fps;
-    c.angles = a.data;
-  } else if (W == robot.controller_size()) {
-    // A controller clip of h3d export: the controlled joints picked by name, its rate from the
-    // sidecar.
-    double rate_ms = 12;
-    std::ifstream side(path + ".json");
-    if (side) {
-      try {
-        const nlohmann::json j = nlohmann::json::parse(side);
-        rate_ms = j.value("rate_ms", rate_ms);
-      } catch (const nlohmann::json::exception& e) {
-        throw Error(path + ".json", std::string("is not JSON: ") + e.what());
-      }
-      if (!(rate_ms > 0) || !(rate_ms <= 1000))
-        throw Error(path + ".json", "has an invalid rate_ms " + std::to_string(rate_ms));
-    }
-    c.fps = 1000.0 / rate_ms;
-    const auto& names = robot.map().controller_joints;
-    std::vector<std::size_t> col(dof);
-    for (std::size_t i = 0; i < dof; ++i) {
-      const std::string& jn =
-          robot.joints()[static_cast<std::size_t>(robot.dof_joint(i))].name;
-      const auto it = std::find(names.begin(), names.end(), jn);
-      if (it == names.end()) throw Error(path, "the controller order has no joint " + jn);
-      col[i] = static_cast<std::size_t>(it - names.begin());
-    }
-    c.angles.resize(c.frames * dof);
-    for (std::size_t t = 0; t < c.frames; ++t)
-      for (std::size_t i = 0; i < dof; ++i) c.angles[t * dof + i] = a.data[t * W + col[i]];
-  } else {
-    throw Error(path, "is not a clip: shape " + npy::shape_str(a.shape) + ", expected (T, " +
-                          std::to_string(dof) + ") joint angles or (N, " +
-                          std::to_string(robot.controller_size()) + ") controller rows");
-  }
-  for (std::size_t k = 0; k < c.angles.size(); ++k)
-    if (!std::isfinite(c.angles[k]))
-      throw Error(path, "holds a non-finite angle at row " + std::to_string(k / dof));
-  return c;
-}
 
 ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
                    const PolicyFn* policy, const EvalOptions& opt) {

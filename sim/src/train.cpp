@@ -127,6 +127,14 @@ nn::ActorCritic policy_from(const std::vector<nn::Tensor>& t, const nlohmann::js
   return ac;
 }
 
+std::vector<std::string> split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::size_t a = 0;
+  for (std::size_t b; (b = s.find(sep, a)) != std::string::npos; a = b + 1) out.push_back(s.substr(a, b - a));
+  out.push_back(s.substr(a));
+  return out;
+}
+
 std::string fmt(double v) {
   if (!std::isfinite(v)) return "nan";
   char b[40];
@@ -308,42 +316,36 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
   std::string csv = train_csv_header();
   if (writer) {
     fs::create_directories(opt.output);
-    if (res.first_iteration > 0) {
-      // Keep the rows of the iterations before the checkpoint.
-      std::FILE* f = std::fopen((fs::path(opt.output) / "train.csv").c_str(), "rb");
-      if (f) {
-        std::string old;
-        char buf[65536];
-        std::size_t n;
-        while ((n = std::fread(buf, 1, sizeof buf, f)) > 0) old.append(buf, n);
-        std::fclose(f);
-        std::size_t pos = old.find('\n');
-        while (pos != std::string::npos && pos + 1 < old.size()) {
-          const std::size_t e = old.find('\n', pos + 1);
-          const std::string line = old.substr(pos + 1, e - pos - 1);
-          if (line.empty()) break;
-          const long it = std::strtol(line.c_str(), nullptr, 10);
-          if (it > res.first_iteration) break;
-          csv += line + "\n";
-          IterationLog l;
-          l.iteration = it;
-          // The curve needs return, length and reward: columns 5, 6 and 8.
-          std::vector<double> cols;
-          std::size_t s = 0;
-          while (s <= line.size()) {
-            const std::size_t c = line.find(',', s);
-            cols.push_back(std::strtod(line.substr(s, c - s).c_str(), nullptr));
-            if (c == std::string::npos) break;
-            s = c + 1;
-          }
-          if (cols.size() > 8) {
-            l.mean_return = cols[5];
-            l.mean_length_s = cols[6];
-            l.ppo.mean_reward = cols[8];
-          }
-          history.push_back(l);
-          pos = e;
-        }
+    const std::string old_csv = (fs::path(opt.output) / "train.csv").string();
+    if (res.first_iteration > 0 && files::exists(old_csv)) {
+      // Keep the rows of the iterations before the checkpoint; the curve continues from them.
+      const std::string old = files::read_text(old_csv);
+      const std::vector<std::string> head = split(old.substr(0, old.find('\n')), ',');
+      auto column = [&](const char* name) {
+        return static_cast<std::size_t>(std::find(head.begin(), head.end(), name) - head.begin());
+      };
+      const std::size_t c_ret = column("mean_return"), c_len = column("mean_length_s"),
+                        c_rew = column("mean_reward");
+      std::size_t pos = old.find('\n');
+      while (pos != std::string::npos && pos + 1 < old.size()) {
+        const std::size_t e = old.find('\n', pos + 1);
+        const std::string line = old.substr(pos + 1, e - pos - 1);
+        pos = e;
+        if (line.empty()) break;
+        const std::vector<std::string> cols = split(line, ',');
+        const long it = std::strtol(cols[0].c_str(), nullptr, 10);
+        if (it > res.first_iteration) break;
+        csv += line + "\n";
+        IterationLog l;
+        l.iteration = it;
+        auto value = [&](std::size_t c) {
+          return c < cols.size() ? std::strtod(cols[c].c_str(), nullptr)
+                                 : std::numeric_limits<double>::quiet_NaN();
+        };
+        l.mean_return = value(c_ret);
+        l.mean_length_s = value(c_len);
+        l.ppo.mean_reward = value(c_rew);
+        history.push_back(l);
       }
     }
   }

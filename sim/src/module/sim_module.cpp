@@ -58,18 +58,13 @@ std::string bundled_clips() { return files::data_dir() + "/sim/clips"; }
 std::vector<std::string> clip_files(const std::vector<std::string>& inputs) {
   std::vector<std::string> out;
   for (const std::string& in : inputs) {
-    if (fs::is_directory(in)) {
-      std::vector<std::string> v;
-      for (const auto& e : fs::recursive_directory_iterator(in))
-        if (e.is_regular_file() && e.path().extension() == ".npy" &&
-            !files::is_temporary_name(e.path().filename().string()))
-          v.push_back(e.path().string());
-      std::sort(v.begin(), v.end());
-      if (v.empty()) throw Error(in, "holds no .npy clips");
-      out.insert(out.end(), v.begin(), v.end());
-    } else {
+    if (!files::is_directory(in)) {
       out.push_back(in);
+      continue;
     }
+    const std::vector<std::string> v = files::find_below(in, ".npy");
+    if (v.empty()) throw Error(in, "holds no .npy clips");
+    out.insert(out.end(), v.begin(), v.end());
   }
   return out;
 }
@@ -145,7 +140,7 @@ int run_train(const TrainArgs& a) {
     std::vector<std::string> failures;
     for (const std::string& f : files) {
       try {
-        const TargetSet::Clip c = read_clip(robot, f, 20);
+        const TargetSet::Clip c = TargetSet::read(robot, f, 20);
         targets.add(c.name, c.frames, c.angles.data(), c.fps);
       } catch (const Error& e) {
         failures.push_back(e.what());
@@ -303,7 +298,7 @@ int run_eval(const EvalArgs& a) {
     fs::create_directories(fs::path(a.output) / "figures");
     for (std::size_t k = 0; k < files.size(); ++k) {
       try {
-        const TargetSet::Clip c = read_clip(robot, files[k], a.rate_hz);
+        const TargetSet::Clip c = TargetSet::read(robot, files[k], a.rate_hz);
         ClipEval r = eval_clip(robot, c, policy_fn ? &policy_fn : nullptr, o);
         r.source = files[k];
         validate::Series er{"joint error (rad), episode 0", {}, {}, {31, 119, 180}, false};

@@ -374,12 +374,12 @@ TEST(SimEnv, TargetsLoadFromNpyFiles) {
   std::vector<float> a(4 * kActionSize, 0.1f);
   npy::save((dir / "a.npy").string(), {4, static_cast<std::size_t>(kActionSize)}, a.data());
   npy::save((dir / "bad.npy").string(), {4, 20}, a.data());
-  const TargetSet t = TargetSet::from_npy_files({(dir / "a.npy").string()}, 30);
+  const TargetSet t = TargetSet::from_npy_files(nao(), {(dir / "a.npy").string()}, 30);
   ASSERT_EQ(t.size(), 1u);
   EXPECT_EQ(t.clip(0).frames, 4u);
   EXPECT_EQ(t.clip(0).fps, 30);
   try {
-    TargetSet::from_npy_files({(dir / "bad.npy").string()});
+    TargetSet::from_npy_files(nao(), {(dir / "bad.npy").string()});
     FAIL();
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("bad.npy"), std::string::npos);
