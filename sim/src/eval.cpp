@@ -40,24 +40,13 @@ ClipEval eval_clip(const mapper::RobotModel& robot, const TargetSet::Clip& clip,
   EnvOptions eo = opt.env;
   eo.target_mode = TargetMode::kSequence;
   eo.randomization.enabled = opt.randomize;
-  // The blend in: minimum jerk from the crouch to the first frame.
-  const std::size_t dof = robot.dof();
-  const std::size_t K = static_cast<std::size_t>(std::lround(std::max(0.0, opt.blend_s) * clip.fps));
-  std::vector<float> q((K + clip.frames) * dof);
-  for (std::size_t k = 0; k < K; ++k) {
-    const double u = static_cast<double>(k) / static_cast<double>(K);
-    const double w = u * u * u * (10 - 15 * u + 6 * u * u);
-    for (std::size_t i = 0; i < dof; ++i) {
-      const double d = robot.default_pose()[static_cast<Eigen::Index>(i)];
-      q[k * dof + i] = static_cast<float>(d + w * (clip.angles[i] - d));
-    }
-  }
-  std::copy(clip.angles.begin(), clip.angles.end(), q.begin() + static_cast<std::ptrdiff_t>(K * dof));
-  const std::size_t frames = K + clip.frames;
-  r.seconds = static_cast<double>(frames) / clip.fps + opt.hold_s;
+  // The blend in from the crouch to the first frame is the environment's (minimum jerk; the
+  // clip's clock starts after it).
+  eo.target_blend_s = std::max(0.0, opt.blend_s);
+  r.seconds = eo.target_blend_s + static_cast<double>(clip.frames) / clip.fps + opt.hold_s;
   eo.episode_seconds = r.seconds;
   TargetSet ts;
-  ts.add(clip.name, frames, q.data(), clip.fps);
+  ts.add(clip.name, clip.frames, clip.angles.data(), clip.fps);
   const std::size_t N = static_cast<std::size_t>(opt.episodes);
   VecEnv env(robot, ts, N, opt.threads, eo);
   std::vector<float> obs(N * kObsSize), act(N * kActionSize), rew(N);
