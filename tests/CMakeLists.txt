@@ -85,6 +85,7 @@ if(TARGET h3d_mapper)
   h3d_gtest(h3d_mapper_tests unit/mapper h3d::mapper)
   h3d_gtest(h3d_validate_tests unit/validate h3d::validate)
   h3d_gtest(h3d_sim_tests unit/sim h3d::sim)
+  h3d_gtest(h3d_diffusion_tests unit/diffusion h3d::diffusion)
   # onnx_test.cpp runs policy.onnx in OpenCV's dnn module.
   find_package(OpenCV REQUIRED COMPONENTS core dnn)
   find_package(Protobuf REQUIRED)
