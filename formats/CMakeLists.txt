@@ -8,6 +8,7 @@ add_library(h3d_formats
   src/npz.cpp
   src/png.cpp
   src/plugin.cpp
+  src/pickle.cpp
 )
 add_library(h3d::formats ALIAS h3d_formats)
 target_include_directories(h3d_formats PUBLIC ${H3D_ROOT})
