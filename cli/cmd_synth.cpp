@@ -37,7 +37,7 @@ void add_synth(CLI::App& app, Registry& reg) {
                    }
                    const auto ids = converters::write_synth_corpus(motions, a->output);
                    for (std::size_t i = 0; i < ids.size(); ++i)
-                     std::printf("%s  %s\n", ids[i].c_str(), motions[i].caption.text.c_str());
+                     std::printf("%s  %s\n", ids[i].c_str(), motions[i].caption().text.c_str());
                    std::printf("%zu motions written to %s\n", ids.size(), a->output.c_str());
                    return 0;
                  }});

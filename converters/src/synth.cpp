@@ -93,7 +93,8 @@ std::array<V3, 22> rest_offsets() {
 }
 
 // Forward kinematics: the bone ending at joint c turns with its parent's global rotation.
-void fk(const std::array<Q, 22>& local, V3 root, double yaw_deg, double* out) {
+// Every frame is put on the floor (lowest joint at y = lift).
+void fk(const std::array<Q, 22>& local, V3 root, double yaw_deg, double* out, double lift = 0) {
   const Skeleton& sk = Skeleton::humanml3d();
   static const std::array<V3, 22> off = rest_offsets();
   std::array<Q, 22> g{};
@@ -107,6 +108,7 @@ void fk(const std::array<Q, 22>& local, V3 root, double yaw_deg, double* out) {
   }
   double min_y = p[0].y;
   for (const V3& v : p) min_y = std::min(min_y, v.y);
+  min_y -= lift;
   for (std::size_t j = 0; j < 22; ++j)
     detail::store3(out + 3 * j, V3{p[j].x, p[j].y - min_y, p[j].z});
 }
@@ -118,6 +120,26 @@ std::array<double, 3> vec3(const nlohmann::json& j, const std::string& name,
   return {j[0].get<double>(), j[1].get<double>(), j[2].get<double>()};
 }
 
+// One caption of a motion file: HumanML3D's `text#tokens#0.0#0.0` with every token a word/POS pair.
+corpus::Caption make_caption(const nlohmann::json& text, const nlohmann::json& tokens,
+                             const std::string& name, const std::string& where) {
+  if (!text.is_string() || !tokens.is_string())
+    throw Error(name, where + ": the text and the tokens must be strings");
+  const std::string t = text.get<std::string>(), k = tokens.get<std::string>();
+  if (t.find_first_of("\r\n") != std::string::npos || k.find_first_of("#\r\n") != std::string::npos)
+    throw Error(name, where + ": line breaks (or '#' in the tokens) are not allowed");
+  if (t.find_first_not_of(" \t") == std::string::npos)
+    throw Error(name, where + ": the text is empty");
+  const std::vector<corpus::Caption> c = corpus::parse_captions(t + "#" + k + "#0.0#0.0", name);
+  if (c.size() != 1) throw Error(name, where + ": the text is empty");
+  if (c[0].tokens.empty()) throw Error(name, where + ": no tokens");
+  for (const corpus::Token& tok : c[0].tokens)
+    if (tok.word.empty() || tok.pos.empty() || tok.word.find('/') != std::string::npos)
+      throw Error(name, where + ": token '" + tok.word + (tok.pos.empty() ? "" : "/" + tok.pos) +
+                            "' is not a word/POS pair");
+  return c[0];
+}
+
 }  // namespace
 
 SynthMotion parse_motion(const std::string& text, const std::string& name) {
@@ -125,13 +147,31 @@ SynthMotion parse_motion(const std::string& text, const std::string& name) {
   SynthMotion m;
   try {
     const auto j = nlohmann::json::parse(text);
+    if (!j.is_object()) throw Error(name, "not a motion file: expected a JSON object");
     m.id = j.at("id").get<std::string>();
     if (m.id.empty() || m.id.find_first_of("/\\ ") != std::string::npos)
       throw Error(name, "id '" + m.id + "' is not a clip id");
-    m.caption = corpus::parse_captions(j.at("caption").get<std::string>() + "#" +
-                                           j.at("tokens").get<std::string>() + "#0.0#0.0",
-                                       name)
-                    .at(0);
+    const bool one = j.contains("caption") || j.contains("tokens"), many = j.contains("captions");
+    if (one && many)
+      throw Error(name, "has both 'caption'/'tokens' and 'captions'; use one of the two forms");
+    if (!one && !many)
+      throw Error(name, "has no caption: give 'captions' (a list of {text, tokens}) or "
+                        "'caption' and 'tokens'");
+    if (one) {
+      if (!j.contains("caption") || !j.contains("tokens"))
+        throw Error(name, "'caption' and 'tokens' go together");
+      m.captions.push_back(make_caption(j["caption"], j["tokens"], name, "caption"));
+    } else {
+      const auto& cs = j["captions"];
+      if (!cs.is_array() || cs.empty())
+        throw Error(name, "'captions' must be a non-empty list of {\"text\", \"tokens\"}");
+      for (std::size_t i = 0; i < cs.size(); ++i) {
+        const std::string where = "caption " + std::to_string(i + 1);
+        if (!cs[i].is_object() || !cs[i].contains("text") || !cs[i].contains("tokens"))
+          throw Error(name, where + ": expected {\"text\": ..., \"tokens\": ...}");
+        m.captions.push_back(make_caption(cs[i]["text"], cs[i]["tokens"], name, where));
+      }
+    }
     m.fps = j.value("fps", 20.0);
     m.duration = j.at("duration").get<double>();
     if (!(m.fps > 0) || !(m.duration > 0)) throw Error(name, "fps and duration must be > 0");
@@ -153,6 +193,9 @@ SynthMotion parse_motion(const std::string& text, const std::string& name) {
         const auto& r = k["root"];
         if (r.contains("offset")) key.root_offset = vec3(r["offset"], name, "root offset");
         key.root_yaw = r.value("yaw", 0.0);
+        key.root_lift = r.value("lift", 0.0);
+        if (!std::isfinite(key.root_lift) || key.root_lift < 0 || key.root_lift > 1.5)
+          throw Error(name, "root lift must lie in [0, 1.5] m");
       }
       m.keys.push_back(std::move(key));
     }
@@ -160,8 +203,6 @@ SynthMotion parse_motion(const std::string& text, const std::string& name) {
       throw Error(name, "the first key must be at t = 0");
   } catch (const nlohmann::json::exception& e) {
     throw Error(name, std::string("not a motion file: ") + e.what());
-  } catch (const std::out_of_range&) {
-    throw Error(name, "the caption does not parse");
   }
   return m;
 }
@@ -209,7 +250,8 @@ std::vector<double> synthesize(const SynthMotion& m, std::size_t& frames) {
     const V3 root{a[0] + s * (b[0] - a[0]), 1.0 + a[1] + s * (b[1] - a[1]),
                   a[2] + s * (b[2] - a[2])};
     const double yaw = m.keys[k].root_yaw + s * (m.keys[k1].root_yaw - m.keys[k].root_yaw);
-    fk(local, root, yaw, out.data() + t * 66);
+    const double lift = m.keys[k].root_lift + s * (m.keys[k1].root_lift - m.keys[k].root_lift);
+    fk(local, root, yaw, out.data() + t * 66, lift);
   }
   return out;
 }
@@ -224,8 +266,9 @@ std::vector<std::string> write_synth_corpus(const std::vector<SynthMotion>& moti
     const std::vector<float> f(pos.begin(), pos.end());
     npy::save((fs::path(dir) / corpus::kJointDir / (m.id + ".npy")).string(), {frames, 22, 3},
               f.data());
-    files::write_atomic((fs::path(dir) / corpus::kTextDir / (m.id + ".txt")).string(),
-                        corpus::format_caption(m.caption) + "\n");
+    std::string lines;
+    for (const corpus::Caption& c : m.captions) lines += corpus::format_caption(c) + "\n";
+    files::write_atomic((fs::path(dir) / corpus::kTextDir / (m.id + ".txt")).string(), lines);
     ids.push_back(m.id);
     all += m.id + "\n";
   }

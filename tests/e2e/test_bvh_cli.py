@@ -100,7 +100,9 @@ def bundled_round_trip():
         r = h3d("bvh", "export", path("synth"), "-o", out, "--units", units, "--order", order, "-q")
         check(r.returncode == 0, f"export --units {units}: rc {r.returncode} {r.stderr}")
         bvhs = sorted(f for f in os.listdir(out) if f.endswith(".bvh"))
-        check(len(bvhs) == 6, f"export wrote {bvhs}")
+        motions = sorted(f[:-4] for f in os.listdir(path("synth", "new_joints")) if f.endswith(".npy"))
+        check(len(motions) >= 32 and [f[:-4] for f in bvhs] == motions,
+              f"export wrote one BVH per bundled motion: {bvhs}")
         back = path(f"back_{units}")
         r = h3d("bvh", "import", out, "-o", back, "-q")
         check(r.returncode == 0, f"import of exported BVH: rc {r.returncode} {r.stderr}")
@@ -119,7 +121,8 @@ def features_and_corpus_check():
     r = h3d("bvh", "import", path("bvh_cm"), "-o", out, "--to", "features", "-q")
     check(r.returncode == 0, f"import --to features: {r.stderr}")
     v, j = npys(os.path.join(out, "new_joint_vecs")), npys(os.path.join(out, "new_joints"))
-    check(len(v) == 6 and sorted(v) == sorted(j), f"features and joints pairs: {sorted(v)} {sorted(j)}")
+    n = len([f for f in os.listdir(path("bvh_cm")) if f.endswith(".bvh")])
+    check(len(v) == n and sorted(v) == sorted(j), f"features and joints pairs: {sorted(v)} {sorted(j)}")
     for k in v:
         f, g = np.load(v[k]), np.load(j[k])
         check(f.shape[1] == 263 and g.shape == (f.shape[0], 22, 3), f"{k}: {f.shape} {g.shape}")

@@ -109,8 +109,9 @@ r = h3d("map", S, "-o", M, "-q")
 check(r.returncode == 0, f"h3d map: {r.stderr}")
 angles_dir = os.path.join(M, "nao_angles")
 good = sorted(f[:-4] for f in os.listdir(angles_dir) if f.endswith(".npy"))
-check(len(good) == 6, f"6 mapped clips, got {good}")
-if len(good) != 6:
+n_motions = len([f for f in os.listdir(os.path.join(S, "new_joints")) if f.endswith(".npy")])
+check(n_motions >= 32 and len(good) == n_motions, f"{n_motions} mapped clips, got {good}")
+if len(good) != n_motions:
     sys.exit(1)
 # Bad inputs among the good ones: a truncated angle file, a damaged human file (with an angle file),
 # and a human clip that was never mapped.
@@ -135,8 +136,8 @@ check(os.path.isfile(index), "index.html written")
 with open(os.path.join(R, "metrics.json")) as f:
     metrics = json.load(f)
 clips = {c["name"]: c for c in metrics["clips"]}
-check(len(clips) == 8, f"8 clips in metrics.json, got {sorted(clips)}")
-check(metrics["corpus"]["ok"] == 5 and metrics["corpus"]["failed"] == 3, f"corpus totals {metrics['corpus']}")
+check(len(clips) == n_motions + 2, f"{n_motions + 2} clips in metrics.json, got {sorted(clips)}")
+check(metrics["corpus"]["ok"] == n_motions - 1 and metrics["corpus"]["failed"] == 3, f"corpus totals {metrics['corpus']}")
 check([c["status"] for c in metrics["clips"][:3]] == ["failed"] * 3, "failed clips first")
 npr_order = [c["npr"]["total"] for c in metrics["clips"][3:]]
 check(npr_order == sorted(npr_order, reverse=True), "worst first by mean NPR")
@@ -149,7 +150,7 @@ check("new_joints/h3d_badhuman.npy" in clips.get("h3d_badhuman", {}).get("error"
 check("no joint angles" in clips.get("h3d_unmapped", {}).get("error", ""), "the unmapped clip's reason")
 with open(summary_path) as f:
     summ = json.load(f)
-check(summ["failed"] == 3 and summ["ok"] == 5, f"summary ok/failed: {summ['ok']}/{summ['failed']}")
+check(summ["failed"] == 3 and summ["ok"] == n_motions - 1, f"summary ok/failed: {summ['ok']}/{summ['failed']}")
 errors = " ".join(x.get("error", "") for x in summ["results"])
 check(all(b in errors for b in BAD), "the summary names every failure")
 with open(index) as f:
@@ -283,7 +284,8 @@ for label, path in pages:
     check(not bad_imgs, f"{label}: every image loads: {bad_imgs}")
     ids = {t["id"]: t["rows"] for t in found["tables"]}
     if label == "index.html":
-        check(ids.get("clips") == 9, f"index.html: clip table with 8 rows + header: {ids}")
+        check(ids.get("clips") == n_motions + 3,
+              f"index.html: clip table with {n_motions + 2} rows + header: {ids}")
         check("totals" in ids, "index.html: totals table")
         check(len(found["images"]) >= 1, "index.html: the corpus figure")
         s = found["sorted"]

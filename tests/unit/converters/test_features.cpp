@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <random>
+#include <set>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -13,6 +14,8 @@
 #include "converters/plausibility.hpp"
 #include "converters/synth.hpp"
 #include "formats/error.hpp"
+#include "formats/files.hpp"
+#include "tests/support/test_support.hpp"
 
 using namespace h3d;
 using namespace h3d::converters;
@@ -345,7 +348,7 @@ TEST(Synth, RestPoseAndMotionsAreOnTheTargetSkeleton) {
     EXPECT_NEAR(len, sk().target_lengths[j], 1e-12) << sk().names[j];
   }
   const auto motions = load_motions(default_motion_dir());
-  EXPECT_GE(motions.size(), 5u);
+  EXPECT_GE(motions.size(), 32u);
   for (const auto& m : motions) {
     std::size_t T = 0;
     const std::vector<double> j = synthesize(m, T);
@@ -371,4 +374,121 @@ TEST(Synth, ParseErrorsNameTheFile) {
   const std::string order =
       R"({"id":"x","caption":"c","tokens":"c/NOUN","duration":2,"keys":[{"t":0},{"t":1.5},{"t":1.0}]})";
   EXPECT_THROW(parse_motion(order, "m.json"), Error);
+}
+
+namespace {
+// The error a motion file's text raises (empty when it parses).
+std::string motion_error(const std::string& text) {
+  try {
+    parse_motion(text, "m.json");
+  } catch (const Error& e) {
+    EXPECT_EQ(e.file(), "m.json");
+    return e.what();
+  }
+  return "";
+}
+const char* kKeys = R"("duration":1,"keys":[{"t":0}])";
+}  // namespace
+
+TEST(Synth, SeveralCaptionsAreWrittenInOrder) {
+  const std::string text =
+      std::string(R"({"id":"x","captions":[)") +
+      R"({"text":"a person walks forward","tokens":"a/DET person/NOUN walk/VERB forward/ADV"},)" +
+      R"({"text":"someone takes a few steps.","tokens":"someone/PRON take/VERB a/DET few/ADJ step/NOUN"},)" +
+      R"({"text":"the man walks","tokens":"the/DET man/NOUN walk/VERB"}],)" + kKeys + "}";
+  const SynthMotion m = parse_motion(text, "m.json");
+  ASSERT_EQ(m.captions.size(), 3u);
+  EXPECT_EQ(m.caption().text, "a person walks forward");
+  EXPECT_EQ(m.captions[1].text, "someone takes a few steps.");
+  ASSERT_EQ(m.captions[1].tokens.size(), 5u);
+  EXPECT_EQ(m.captions[1].tokens[4].word, "step");
+  EXPECT_EQ(m.captions[1].tokens[4].pos, "NOUN");
+  const std::string dir = test::scratch_dir();
+  EXPECT_EQ(write_synth_corpus({m}, dir), std::vector<std::string>{"x"});
+  EXPECT_EQ(files::read_text(dir + "/texts/x.txt"),
+            "a person walks forward#a/DET person/NOUN walk/VERB forward/ADV#0.0#0.0\n"
+            "someone takes a few steps.#someone/PRON take/VERB a/DET few/ADJ step/NOUN#0.0#0.0\n"
+            "the man walks#the/DET man/NOUN walk/VERB#0.0#0.0\n");
+  const auto back = corpus::read_captions(dir + "/texts/x.txt");
+  ASSERT_EQ(back.size(), 3u);
+  for (std::size_t i = 0; i < 3; ++i) EXPECT_EQ(back[i].text, m.captions[i].text);
+  // The single caption form still reads, as one caption.
+  const SynthMotion one = parse_motion(
+      std::string(R"({"id":"y","caption":"a man bows","tokens":"a/DET man/NOUN bow/VERB",)") +
+          kKeys + "}",
+      "m.json");
+  ASSERT_EQ(one.captions.size(), 1u);
+  EXPECT_EQ(one.caption().text, "a man bows");
+}
+
+TEST(Synth, CaptionErrorsNameTheFile) {
+  auto has = [](const std::string& text, const std::string& what) {
+    const std::string e = motion_error(text);
+    EXPECT_NE(e.find(what), std::string::npos) << "'" << e << "' lacks '" << what << "'";
+  };
+  const std::string head = R"({"id":"x",)";
+  has(head + kKeys + "}", "has no caption");
+  has(head + R"("caption":"a man bows","tokens":"a/DET man/NOUN bow/VERB",)" +
+          R"("captions":[{"text":"a man bows","tokens":"a/DET man/NOUN bow/VERB"}],)" + kKeys + "}",
+      "has both");
+  has(head + R"("captions":[],)" + kKeys + "}", "non-empty list");
+  has(head + R"("captions":"a man bows",)" + kKeys + "}", "non-empty list");
+  has(head + R"("captions":[{"text":"a man bows"}],)" + kKeys + "}", "caption 1");
+  has(head + R"("captions":[{"text":"a man bows","tokens":"a/DET man/NOUN bow/VERB"},)" +
+          R"({"text":"a man bows","tokens":"a/DET man bow/VERB"}],)" + kKeys + "}",
+      "caption 2: token 'man' is not a word/POS pair");
+  has(head + R"("captions":[{"text":"","tokens":"a/DET"}],)" + kKeys + "}", "caption 1");
+  has(head + R"("captions":[{"text":"a man\nbows","tokens":"a/DET man/NOUN bow/VERB"}],)" + kKeys +
+          "}",
+      "line breaks");
+  has(head + R"("captions":[{"text":"a man bows","tokens":""}],)" + kKeys + "}", "no tokens");
+  has(head + R"("caption":"a man bows",)" + kKeys + "}", "go together");
+  has(head + R"("caption":"a man bows","tokens":"a/DET man/ bow/VERB",)" + kKeys + "}",
+      "not a word/POS pair");
+}
+
+TEST(Synth, LiftRaisesTheBodyOffTheFloor) {
+  const SynthMotion m = parse_motion(
+      std::string(R"({"id":"j","caption":"a man jumps","tokens":"a/DET man/NOUN jump/VERB",)") +
+          R"("duration":1,"keys":[{"t":0},{"t":0.5,"root":{"lift":0.3}},{"t":1}]})",
+      "m.json");
+  std::size_t T = 0;
+  const std::vector<double> j = synthesize(m, T);
+  ASSERT_EQ(T, 21u);
+  auto min_y = [&](std::size_t t) {
+    double y = 1e9;
+    for (std::size_t k = 0; k < 22; ++k) y = std::min(y, j[t * 66 + 3 * k + 1]);
+    return y;
+  };
+  EXPECT_NEAR(min_y(0), 0.0, 1e-12);
+  EXPECT_NEAR(min_y(10), 0.3, 1e-12);
+  EXPECT_NEAR(min_y(20), 0.0, 1e-12);
+  EXPECT_NE(motion_error(R"({"id":"j","caption":"a","tokens":"a/DET","duration":1,)"
+                         R"("keys":[{"t":0,"root":{"lift":-1}}]})")
+                .find("lift"),
+            std::string::npos);
+}
+
+TEST(Synth, BundledMotionsHaveSeveralHumanMl3dCaptions) {
+  const auto motions = load_motions(default_motion_dir());
+  std::set<std::string> ids;
+  for (const auto& m : motions) {
+    EXPECT_TRUE(ids.insert(m.id).second) << m.id << " twice";
+    EXPECT_GE(m.captions.size(), 3u) << m.id;
+    EXPECT_GE(m.duration, 3.0) << m.id;
+    EXPECT_LE(m.duration, 8.0) << m.id;
+    std::set<std::string> texts;
+    for (const auto& c : m.captions) {
+      EXPECT_TRUE(texts.insert(c.text).second) << m.id << ": '" << c.text << "' twice";
+      for (char ch : c.text)
+        EXPECT_FALSE(ch >= 'A' && ch <= 'Z') << m.id << ": '" << c.text << "' is not lower case";
+      ASSERT_FALSE(c.tokens.empty()) << m.id;
+      for (const auto& t : c.tokens) {
+        EXPECT_FALSE(t.word.empty()) << m.id << ": " << c.text;
+        for (char ch : t.word) EXPECT_TRUE(ch >= 'a' && ch <= 'z') << m.id << ": " << t.word;
+        EXPECT_FALSE(t.pos.empty()) << m.id << ": " << t.word;
+        for (char ch : t.pos) EXPECT_TRUE(ch >= 'A' && ch <= 'Z') << m.id << ": " << t.pos;
+      }
+    }
+  }
 }

@@ -34,7 +34,9 @@ TEST(Dataset, SplitsByClipAndKeepsMirrorsBesideTheirOriginals) {
   opt.random_poses = 40;
   const LimbDataset d = build_dataset({motions_folder()}, opt);
   EXPECT_TRUE(d.failures.empty());
-  ASSERT_EQ(d.clip_names.size(), 6u * 2 + 40);  // 6 motions, their mirrors, 40 poses
+  const std::size_t motions = converters::load_motions(converters::default_motion_dir()).size();
+  ASSERT_GE(motions, 32u);
+  ASSERT_EQ(d.clip_names.size(), motions * 2 + 40);  // the motions, their mirrors, 40 poses
   for (std::size_t c = 0; c < d.clip_names.size(); ++c) {
     const std::string& n = d.clip_names[c];
     if (!is_mirror_id(n)) continue;
