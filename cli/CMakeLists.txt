@@ -1,10 +1,11 @@
 # The h3d program: a thin layer of subcommands over the libraries. The core-only (sanitizer) build has
 # the commands of the core modules only.
-set(H3D_CLI_SOURCES main.cpp cmd_convert.cpp cmd_corpus.cpp cmd_synth.cpp cmd_bvh.cpp)
+set(H3D_CLI_SOURCES main.cpp cmd_convert.cpp cmd_corpus.cpp cmd_synth.cpp cmd_bvh.cpp cmd_import.cpp)
 set(H3D_CLI_LIBS h3d::converters h3d::formats)
 if(TARGET h3d_mapper)
-  list(APPEND H3D_CLI_SOURCES cmd_spec.cpp cmd_map.cpp cmd_export.cpp cmd_report.cpp cmd_net.cpp cmd_pipeline.cpp)
-  list(APPEND H3D_CLI_LIBS h3d::mapper h3d::validate)
+  list(APPEND H3D_CLI_SOURCES cmd_spec.cpp cmd_map.cpp cmd_export.cpp cmd_report.cpp cmd_net.cpp cmd_pipeline.cpp
+       cmd_gen.cpp)
+  list(APPEND H3D_CLI_LIBS h3d::mapper h3d::validate h3d::diffusion)
 endif()
 add_executable(h3d ${H3D_CLI_SOURCES})
 target_link_libraries(h3d PRIVATE ${H3D_CLI_LIBS} CLI11::CLI11 nlohmann_json::nlohmann_json h3d_warnings)

@@ -29,6 +29,7 @@ int main(int argc, char** argv) {
   h3d::cli::add_corpus(app, reg);
   h3d::cli::add_synth(app, reg);
   h3d::cli::add_bvh(app, reg);
+  h3d::cli::add_import(app, reg);
 #ifdef H3D_WITH_MAPPER
   h3d::cli::add_spec(app, reg);
   h3d::cli::add_map(app, reg);
@@ -36,6 +37,7 @@ int main(int argc, char** argv) {
   h3d::cli::add_report(app, reg);
   h3d::cli::add_net(app, reg);
   h3d::cli::add_pipeline(app, reg);
+  h3d::cli::add_gen(app, reg);
 #endif
 #ifdef H3D_WITH_SIM
   h3d::cli::add_sim(app, reg);

@@ -28,7 +28,7 @@ struct MotionClip {
 
 struct MotionSetOptions {
   bool mirror = true;             ///< add the mirror of every clip (captions' sides swapped)
-  double validation = 0.1;        ///< fraction of clips (with their mirrors) held out, by id hash
+  double validation = 0.1;  ///< fraction of clips (with their mirrors) held out, by a hash of the id (not of the root)
   std::size_t min_frames = 16;    ///< shorter clips are skipped (with a warning)
   std::size_t max_frames = kMaxFrames;  ///< longer clips are cut into pieces of at most this
 };

@@ -25,7 +25,7 @@ using Mat = nn::Mat<S>;
 /// @brief A data-prediction model: writes into x0 (resized by the callee to x's shape) the
 /// estimate of the clean samples for the noisy batch x at time t (one t for every column).
 template <class S>
-using Denoiser = std::function<void(const Mat<S>& x, double t, Mat<S>& x0)>;
+using Predictor = std::function<void(const Mat<S>& x, double t, Mat<S>& x0)>;
 
 enum class Solver {
   kDdim,         ///< first order, exact in the linear part (= DPM-Solver++ 1)
@@ -47,7 +47,7 @@ struct OdeOptions {
 /// and x_{t_min} on return. Returns the number of model evaluations.
 /// @throws h3d::Error for steps < 1.
 template <class S>
-int solve_ode(const Schedule& sch, const Denoiser<S>& model, Mat<S>& x, const OdeOptions& opt);
+int solve_ode(const Schedule& sch, const Predictor<S>& model, Mat<S>& x, const OdeOptions& opt);
 
 /// @brief The times of multistep consistency sampling: `steps` times from t_max down, evenly
 /// spaced in t and ending one interval above t_min (1 step: {t_max}).
@@ -58,13 +58,13 @@ std::vector<double> consistency_times(const Schedule& sch, int steps);
 /// x holds x_{t_max} on entry and the final x0 on return. F is a consistency function (maps any
 /// point of a trajectory to its origin).
 template <class S>
-void consistency_sample(const Schedule& sch, const Denoiser<S>& consistency_fn, Mat<S>& x,
+void consistency_sample(const Schedule& sch, const Predictor<S>& consistency_fn, Mat<S>& x,
                         const std::vector<double>& times, nn::Rng& rng);
 
 /// @brief Classifier-free guidance on data predictions: x0 = x0_u + w (x0_c - x0_u) (w = 1 is the
 /// conditional model alone, w = 0 the unconditional).
 template <class S>
-Denoiser<S> guided(Denoiser<S> conditional, Denoiser<S> unconditional, double w);
+Predictor<S> guided(Predictor<S> conditional, Predictor<S> unconditional, double w);
 
 /// @brief eps = (x - alpha x0) / sigma.
 template <class S>

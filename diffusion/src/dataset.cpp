@@ -146,7 +146,7 @@ MotionSet load_motion_set(const std::vector<std::string>& roots, const MotionSet
         clip.frames = frames;
         clip.features.assign(feats.begin(), feats.end());
         clip.validation = opt.validation > 0 &&
-                          static_cast<double>(fnv1a(clip.id) % 10000) < opt.validation * 10000;
+                          static_cast<double>(fnv1a(id) % 10000) < opt.validation * 10000;
         // The mirror, from the joints (decoded where the clip came as features).
         if (opt.mirror) {
           if (joints.empty()) {

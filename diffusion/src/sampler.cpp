@@ -46,7 +46,7 @@ void check_shape(const Mat<S>& x, const Mat<S>& x0) {
 }  // namespace
 
 template <class S>
-int solve_ode(const Schedule& sch, const Denoiser<S>& model, Mat<S>& x, const OdeOptions& opt) {
+int solve_ode(const Schedule& sch, const Predictor<S>& model, Mat<S>& x, const OdeOptions& opt) {
   if (opt.steps < 1) throw Error("an ODE solver needs at least 1 step");
   const std::vector<double> ts = sch.time_grid(opt.steps, opt.spacing);
   int evals = 0;
@@ -117,7 +117,7 @@ void fill_normal(Mat<S>& m, nn::Rng& rng) {
 }
 
 template <class S>
-void consistency_sample(const Schedule& sch, const Denoiser<S>& consistency_fn, Mat<S>& x,
+void consistency_sample(const Schedule& sch, const Predictor<S>& consistency_fn, Mat<S>& x,
                         const std::vector<double>& times, nn::Rng& rng) {
   if (times.empty()) throw Error("consistency sampling needs at least 1 time");
   Mat<S> x0, z(x.rows(), x.cols());
@@ -134,7 +134,7 @@ void consistency_sample(const Schedule& sch, const Denoiser<S>& consistency_fn, 
 }
 
 template <class S>
-Denoiser<S> guided(Denoiser<S> conditional, Denoiser<S> unconditional, double w) {
+Predictor<S> guided(Predictor<S> conditional, Predictor<S> unconditional, double w) {
   return [c = std::move(conditional), u = std::move(unconditional), w](const Mat<S>& x, double t,
                                                                        Mat<S>& x0) {
     if (w == 1.0) {
@@ -161,10 +161,10 @@ Mat<S> x0_from_eps(const Mat<S>& x, const Mat<S>& eps, double alpha, double sigm
 }
 
 #define H3D_INSTANTIATE(S)                                                                        \
-  template int solve_ode<S>(const Schedule&, const Denoiser<S>&, Mat<S>&, const OdeOptions&);   \
-  template void consistency_sample<S>(const Schedule&, const Denoiser<S>&, Mat<S>&,             \
+  template int solve_ode<S>(const Schedule&, const Predictor<S>&, Mat<S>&, const OdeOptions&);   \
+  template void consistency_sample<S>(const Schedule&, const Predictor<S>&, Mat<S>&,             \
                                       const std::vector<double>&, nn::Rng&);                    \
-  template Denoiser<S> guided<S>(Denoiser<S>, Denoiser<S>, double);                             \
+  template Predictor<S> guided<S>(Predictor<S>, Predictor<S>, double);                             \
   template Mat<S> eps_from_x0<S>(const Mat<S>&, const Mat<S>&, double, double);                 \
   template Mat<S> x0_from_eps<S>(const Mat<S>&, const Mat<S>&, double, double);                 \
   template void fill_normal<S>(Mat<S>&, nn::Rng&);

@@ -22,7 +22,7 @@ struct Gauss {
     return a * a * s[i] * s[i] + g * g;
   }
   // E[x0 | x_t = x].
-  Denoiser<double> denoiser(const Schedule& sch) const {
+  Predictor<double> denoiser(const Schedule& sch) const {
     return [this, &sch](const M& x, double t, M& x0) {
       x0.resize(x.rows(), x.cols());
       const double a = sch.alpha(t);
@@ -144,7 +144,7 @@ TEST(DiffusionSampler, EvaluationCounts) {
   EXPECT_THROW(solve_ode<double>(sch, kData.denoiser(sch), x, {Solver::kDdim, 0, Spacing::kTime}),
                Error);
   // A denoiser returning the wrong shape is an error, not memory corruption.
-  Denoiser<double> bad = [](const M& xin, double, M& x0) { x0 = M::Zero(xin.rows() + 1, 1); };
+  Predictor<double> bad = [](const M& xin, double, M& x0) { x0 = M::Zero(xin.rows() + 1, 1); };
   EXPECT_THROW(solve_ode<double>(sch, bad, x, {}), Error);
   EXPECT_THROW(solver_by_name("rk45"), Error);
   EXPECT_EQ(solver_by_name("dpm++2m"), Solver::kDpmSolver2M);
@@ -154,7 +154,7 @@ TEST(DiffusionSampler, ConsistencySamplingWithTheExactConsistencyFunction) {
   // F(x, t) = the exact flow from t to t_min: one step lands on the ODE's end exactly; several
   // steps (noise injected between them) draw from the data distribution.
   for (const Schedule& sch : {Schedule::linear(), Schedule::cosine()}) {
-    Denoiser<double> F = [&sch](const M& x, double t, M& x0) {
+    Predictor<double> F = [&sch](const M& x, double t, M& x0) {
       x0 = kData.flow(sch, x, t, sch.t_min());
     };
     const M x_T = start(sch, 16, 3);
@@ -184,8 +184,8 @@ TEST(DiffusionSampler, ConsistencySamplingWithTheExactConsistencyFunction) {
 }
 
 TEST(DiffusionSampler, ClassifierFreeGuidance) {
-  Denoiser<double> c = [](const M& x, double, M& x0) { x0 = x.array() + 1.0; };
-  Denoiser<double> u = [](const M& x, double, M& x0) { x0 = 2.0 * x; };
+  Predictor<double> c = [](const M& x, double, M& x0) { x0 = x.array() + 1.0; };
+  Predictor<double> u = [](const M& x, double, M& x0) { x0 = 2.0 * x; };
   M x(2, 3);
   x << 1, 2, 3, 4, 5, 6;
   M out;

@@ -1,0 +1,167 @@
+// CI-sized generator training on the project's own motions: the loss falls, a resumed run equals an
+// uninterrupted one bit for bit, the model file samples, and bad runs are refused.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include "converters/synth.hpp"
+#include "diffusion/generator.hpp"
+#include "diffusion/train.hpp"
+#include "formats/error.hpp"
+#include "formats/files.hpp"
+#include "tests/support/test_support.hpp"
+
+namespace h3d::diffusion {
+namespace {
+namespace fs = std::filesystem;
+
+const std::string& corpus_root() {
+  static const std::string dir = [] {
+    const std::string d = test::scratch_dir() + "/diffusion_train_corpus";
+    fs::remove_all(d);
+    converters::write_synth_corpus(converters::load_motions(converters::default_motion_dir()), d);
+    return d;
+  }();
+  return dir;
+}
+
+TrainGenOptions tiny(const std::string& name) {
+  const std::string dir = test::scratch_dir() + "/diffusion_train_" + name;
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  TrainGenOptions o;
+  o.corpora = {corpus_root()};
+  o.output = dir + "/gen.npz";
+  o.spec.channels = 16;
+  o.spec.blocks = 2;
+  o.spec.attention_heads = 2;
+  o.spec.word_dim = 8;
+  o.data.max_frames = 48;
+  o.batch = 4;
+  o.iterations = 400;
+  o.distill_iterations = 10;
+  o.validate_every = 50;
+  o.checkpoint_every = 200;
+  o.lr = 2e-3;
+  o.threads = 1;
+  return o;
+}
+
+TEST(DiffusionTrain, LossFallsAndTheModelSamples) {
+  TrainGenOptions o = tiny("learn");
+  o.threads = 2;  // two shards of every batch
+  const TrainGenResult r = train_generator(o);
+  ASSERT_GE(r.log.size(), 7u);
+  EXPECT_EQ(r.log.front().stage, "dsm");
+  EXPECT_EQ(r.log.back().stage, "distill");
+  // The zero-initialised network predicts the mean (loss about 1 in normalised units); after 400
+  // iterations it predicts much better, on training and validation clips.
+  const TrainGenRecord& first = r.log.front();
+  const TrainGenRecord* last_dsm = nullptr;
+  for (const auto& x : r.log)
+    if (x.stage == "dsm") last_dsm = &x;
+  EXPECT_LT(last_dsm->loss, 0.8 * first.loss);
+  EXPECT_LT(last_dsm->val_loss, 0.9 * first.val_loss);
+  EXPECT_GT(r.validation_clips, 0u);
+  EXPECT_TRUE(r.skipped.empty());
+
+  const Generator g = Generator::load(o.output);
+  EXPECT_TRUE(g.info().consistency);
+  EXPECT_EQ(g.vocab().size(), r.generator.vocab().size());
+  GenerateOptions go;
+  go.frames = 40;
+  go.samples = 2;
+  std::vector<std::string> unknown;
+  const auto a = g.generate("a person walks forward and zorbles", go, &unknown);
+  ASSERT_EQ(a.size(), 2u);
+  EXPECT_EQ(unknown, (std::vector<std::string>{"zorbles"}));
+  for (const auto& s : a) {
+    ASSERT_EQ(s.features.size(), 40u * 263u);
+    for (float v : s.features) ASSERT_TRUE(std::isfinite(v));
+  }
+  EXPECT_NE(a[0].features, a[1].features);
+  const auto b = g.generate("a person walks forward and", go);
+  EXPECT_EQ(a[0].features, b[0].features);  // same seed, same noise (unknown words change nothing)
+  go.seed = 2;
+  EXPECT_NE(g.generate("a person walks forward", go)[0].features, a[0].features);
+  go.sampler = "dpm++2m";
+  EXPECT_THROW(g.generate("a person walks", go), Error);  // a consistency model
+  go.sampler = "auto";
+  go.frames = 400;
+  EXPECT_THROW(g.generate("a person walks", go), Error);  // beyond max_frames
+}
+
+TEST(DiffusionTrain, ResumedRunEqualsUninterruptedRun) {
+  TrainGenOptions full = tiny("full");
+  const TrainGenResult a = train_generator(full);
+
+  TrainGenOptions part = tiny("part");
+  part.iterations = 200;
+  part.distill_iterations = 0;
+  train_generator(part);  // stops after 30 denoising iterations (a checkpoint at 200)
+  part.iterations = full.iterations;
+  part.distill_iterations = full.distill_iterations;
+  part.resume = true;
+  const TrainGenResult b = train_generator(part);
+
+  ASSERT_EQ(a.log.size(), b.log.size());
+  for (std::size_t i = 0; i < a.log.size(); ++i) {
+    EXPECT_EQ(a.log[i].loss, b.log[i].loss) << i << " " << a.log[i].stage << a.log[i].iteration << " " << b.log[i].stage << b.log[i].iteration;
+    EXPECT_EQ(a.log[i].val_loss, b.log[i].val_loss) << i;
+  }
+  const auto ta = a.generator.net().state(), tb = b.generator.net().state();
+  ASSERT_EQ(ta.size(), tb.size());
+  for (std::size_t i = 0; i < ta.size(); ++i) EXPECT_EQ(ta[i].data, tb[i].data) << ta[i].name;
+}
+
+TEST(DiffusionTrain, RefusesMixedRunsAndBadOptions) {
+  TrainGenOptions o = tiny("refuse");
+  o.iterations = 5;
+  o.distill_iterations = 0;
+  o.checkpoint_every = 5;
+  train_generator(o);
+  // A new run into a folder that holds checkpoints.
+  EXPECT_THROW(train_generator(o), Error);
+  // Resuming with other settings.
+  o.resume = true;
+  o.seed = 7;
+  try {
+    train_generator(o);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("another run"), std::string::npos) << e.what();
+  }
+  // --resume without checkpoints.
+  TrainGenOptions n = tiny("nockpt");
+  n.resume = true;
+  EXPECT_THROW(train_generator(n), Error);
+  std::string why;
+  TrainGenOptions bad = tiny("bad");
+  bad.batch = 0;
+  EXPECT_FALSE(bad.IsValid(&why));
+  bad = tiny("bad");
+  bad.corpora.clear();
+  EXPECT_FALSE(bad.IsValid(&why));
+  bad = tiny("bad");
+  bad.corpora = {test::scratch_dir() + "/no_such_root"};
+  EXPECT_THROW(train_generator(bad), Error);
+}
+
+TEST(DiffusionTrain, DamagedModelFilesAreNamed) {
+  const std::string dir = test::scratch_dir() + "/diffusion_damaged_model";
+  fs::create_directories(dir);
+  const std::string p = dir + "/gen.npz";
+  { std::ofstream(p, std::ios::binary) << "PK\x03\x04 not really"; }
+  try {
+    Generator::load(p);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(p), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(Generator::load(dir + "/missing.npz"), Error);
+}
+
+}  // namespace
+}  // namespace h3d::diffusion
