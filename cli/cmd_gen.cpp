@@ -11,6 +11,7 @@
 
 #include "cli/commands.hpp"
 #include "converters/features.hpp"
+#include "converters/motion_ops.hpp"
 #include "converters/plausibility.hpp"
 #include "converters/skeleton.hpp"
 #include "diffusion/generator.hpp"
@@ -25,6 +26,86 @@ namespace fs = std::filesystem;
 
 namespace h3d::cli {
 
+std::string default_generator() { return files::data_dir() + "/diffusion/generator.npz"; }
+
+int generate_root(const GenerateRequest& a, std::vector<std::pair<std::string, std::string>>* made,
+                  nlohmann::json* summary) {
+  const std::string model = a.model.empty() ? default_generator() : a.model;
+  diffusion::Generator gen;
+  try {
+    gen = diffusion::Generator::load(model);
+  } catch (const Error& e) {
+    std::fprintf(stderr, "h3d generate: error: %s\n", e.what());
+    return 2;
+  }
+  if (a.texts.empty() || a.output.empty()) {
+    std::fprintf(stderr, "h3d generate: error: --text and -o are required\n");
+    return 2;
+  }
+  diffusion::GenerateOptions go;
+  go.frames = a.frames;
+  go.samples = a.samples;
+  go.sampler = a.sampler;
+  go.steps = a.steps;
+  go.guidance = a.guidance;
+  const auto& skel = converters::Skeleton::humanml3d();
+  nlohmann::json clips = nlohmann::json::array();
+  std::vector<std::string> ids;
+  try {
+    for (std::size_t i = 0; i < a.texts.size(); ++i) {
+      std::vector<std::string> unknown;
+      go.seed = a.seed + 1000003ull * i;
+      const auto samples = gen.generate(a.texts[i], go, &unknown);
+      if (!unknown.empty() && !a.quiet) {
+        std::string u;
+        for (const auto& w : unknown) u += (u.empty() ? "" : ", ") + w;
+        std::fprintf(stderr, "h3d generate: words the generator does not know (ignored): %s\n",
+                     u.c_str());
+      }
+      for (std::size_t s = 0; s < samples.size(); ++s) {
+        char id[64];
+        std::snprintf(id, sizeof id, "gen%03zu_%02zu", i, s);
+        const auto& smp = samples[s];
+        const std::size_t T = static_cast<std::size_t>(smp.frames);
+        std::vector<double> f(smp.features.begin(), smp.features.end()), j(T * 66);
+        converters::decode(f.data(), T, 22, j.data());
+        const double bone_fix = a.fix_bones ? converters::fix_bone_lengths(j.data(), T, skel) : 0.0;
+        const auto warnings = converters::plausibility_warnings(j.data(), T, skel);
+        for (const auto& w : warnings)
+          if (!a.quiet) std::fprintf(stderr, "h3d generate: %s: %s\n", id, w.c_str());
+        std::vector<float> jf(j.begin(), j.end());
+        corpus::Caption cap;
+        cap.text = a.texts[i];
+        files::write_atomic(a.output + "/" + corpus::kTextDir + "/" + id + ".txt",
+                            corpus::format_caption(cap) + "\n");
+        npy::save<float>(a.output + "/" + corpus::kFeatureDir + "/" + id + ".npy", {T, 263},
+                         smp.features.data());
+        npy::save<float>(a.output + "/" + corpus::kJointDir + "/" + id + ".npy", {T, 22, 3},
+                         jf.data());
+        ids.push_back(id);
+        if (made) made->push_back({id, a.texts[i]});
+        clips.push_back({{"id", id},
+                         {"text", a.texts[i]},
+                         {"frames", T},
+                         {"unknown_words", unknown},
+                         {"bone_length_fix_m", bone_fix},
+                         {"warnings", warnings}});
+      }
+    }
+    std::string all;
+    for (const auto& id : ids) all += id + "\n";
+    files::write_atomic(a.output + "/all.txt", all);
+  } catch (const Error& e) {
+    std::fprintf(stderr, "h3d generate: error: %s\n", e.what());
+    return 2;
+  }
+  if (summary) *summary = clips;
+  if (!a.quiet)
+    std::printf("%s: %zu clips of %d frames (%s)\n", a.output.c_str(), ids.size(), a.frames,
+                gen.info().consistency ? "consistency sampling" : "ODE sampling");
+  return 0;
+}
+
 namespace {
 
 struct TrainGenArgs {
@@ -36,21 +117,17 @@ struct TrainGenArgs {
   double lr = 3e-4, distill_lr = 1e-4, cond_drop = 0.1, validation = 0.1, max_seconds = 0,
          ema = 0.95, distill_guidance = 2.0;
   std::size_t max_frames = 196;
+  std::vector<double> speeds{1.0};
   bool no_mirror = false, resume = false, quiet = false;
   std::uint64_t seed = 1;
   std::string summary;
 };
 
 struct GenerateArgs {
-  std::vector<std::string> texts;
-  std::string output, model, sampler = "auto", summary;
-  int frames = 120, samples = 1, steps = 0;
-  double guidance = -1;
-  std::uint64_t seed = 1;
-  bool quiet = false, info = false;
+  GenerateRequest req;
+  std::string summary;
+  bool info = false;
 };
-
-std::string default_generator() { return files::data_dir() + "/diffusion/generator.npz"; }
 
 int run_train_gen(const TrainGenArgs& a) {
   diffusion::TrainGenOptions o;
@@ -82,6 +159,7 @@ int run_train_gen(const TrainGenArgs& a) {
   o.data.mirror = !a.no_mirror;
   o.data.validation = a.validation;
   o.data.max_frames = a.max_frames;
+  o.data.speeds = a.speeds;
   std::string why;
   if (!o.IsValid(&why)) {
     std::fprintf(stderr, "h3d train-gen: error: %s\n", why.c_str());
@@ -156,88 +234,39 @@ int run_train_gen(const TrainGenArgs& a) {
 }
 
 int run_generate(const GenerateArgs& a) {
-  const std::string model = a.model.empty() ? default_generator() : a.model;
-  diffusion::Generator gen;
-  try {
-    gen = diffusion::Generator::load(model);
-  } catch (const Error& e) {
-    std::fprintf(stderr, "h3d generate: error: %s\n", e.what());
-    return 2;
-  }
   if (a.info) {
-    const auto& in = gen.info();
-    std::printf("%s: %s model, %s schedule, %d channels x %d blocks, %zu words, at most %d "
-                "frames\ntrained on %s\n",
-                model.c_str(), in.consistency ? "consistency (1-4 steps)" : "diffusion (ODE solvers)",
-                in.schedule.c_str(), in.spec.channels, in.spec.blocks, gen.vocab().size(),
-                in.max_frames, in.trained_on.c_str());
+    const std::string model = a.req.model.empty() ? default_generator() : a.req.model;
+    try {
+      const diffusion::Generator gen = diffusion::Generator::load(model);
+      const auto& in = gen.info();
+      std::printf("%s: %s model, %s schedule, %d channels x %d blocks, %zu words, at most %d "
+                  "frames\ntrained on %s\n",
+                  model.c_str(),
+                  in.consistency ? "consistency (1-4 steps)" : "diffusion (ODE solvers)",
+                  in.schedule.c_str(), in.spec.channels, in.spec.blocks, gen.vocab().size(),
+                  in.max_frames, in.trained_on.c_str());
+    } catch (const Error& e) {
+      std::fprintf(stderr, "h3d generate: error: %s\n", e.what());
+      return 2;
+    }
     return 0;
   }
-  if (a.texts.empty() || a.output.empty()) {
-    std::fprintf(stderr, "h3d generate: error: --text and -o are required\n");
-    return 2;
-  }
-  diffusion::GenerateOptions go;
-  go.frames = a.frames;
-  go.samples = a.samples;
-  go.seed = a.seed;
-  go.sampler = a.sampler;
-  go.steps = a.steps;
-  go.guidance = a.guidance;
-  const auto& skel = converters::Skeleton::humanml3d();
-  nlohmann::json clips = nlohmann::json::array();
-  std::vector<std::string> ids;
-  try {
-    for (std::size_t i = 0; i < a.texts.size(); ++i) {
-      std::vector<std::string> unknown;
-      go.seed = a.seed + 1000003ull * i;
-      const auto samples = gen.generate(a.texts[i], go, &unknown);
-      if (!unknown.empty() && !a.quiet) {
-        std::string u;
-        for (const auto& w : unknown) u += (u.empty() ? "" : ", ") + w;
-        std::fprintf(stderr, "h3d generate: words the generator does not know (ignored): %s\n",
-                     u.c_str());
-      }
-      for (std::size_t s = 0; s < samples.size(); ++s) {
-        char id[64];
-        std::snprintf(id, sizeof id, "gen%03zu_%02zu", i, s);
-        const auto& smp = samples[s];
-        const std::size_t T = static_cast<std::size_t>(smp.frames);
-        std::vector<double> f(smp.features.begin(), smp.features.end()), j(T * 66);
-        converters::decode(f.data(), T, 22, j.data());
-        const auto warnings = converters::plausibility_warnings(j.data(), T, skel);
-        for (const auto& w : warnings)
-          if (!a.quiet) std::fprintf(stderr, "h3d generate: %s: %s\n", id, w.c_str());
-        std::vector<float> jf(j.begin(), j.end());
-        corpus::Caption cap;
-        cap.text = a.texts[i];
-        files::write_atomic(a.output + "/" + corpus::kTextDir + "/" + id + ".txt",
-                            corpus::format_caption(cap) + "\n");
-        npy::save<float>(a.output + "/" + corpus::kJointDir + "/" + id + ".npy", {T, 22, 3},
-                         jf.data());
-        npy::save<float>(a.output + "/" + corpus::kFeatureDir + "/" + id + ".npy", {T, 263},
-                         smp.features.data());
-        ids.push_back(id);
-        clips.push_back({{"id", id},
-                         {"text", a.texts[i]},
-                         {"frames", T},
-                         {"unknown_words", unknown},
-                         {"warnings", warnings}});
-      }
+  nlohmann::json clips;
+  const int rc = generate_root(a.req, nullptr, &clips);
+  if (rc == 0 && !a.summary.empty()) {
+    try {
+      files::write_atomic(a.summary, nlohmann::json({{"model", a.req.model.empty()
+                                                                     ? default_generator()
+                                                                     : a.req.model},
+                                                      {"clips", clips}})
+                                             .dump(2) +
+                                         "\n");
+    } catch (const Error& e) {
+      std::fprintf(stderr, "h3d generate: error: %s\n", e.what());
+      return 1;
     }
-    std::string all;
-    for (const auto& id : ids) all += id + "\n";
-    files::write_atomic(a.output + "/all.txt", all);
-    if (!a.summary.empty())
-      files::write_atomic(a.summary, nlohmann::json({{"model", model}, {"clips", clips}}).dump(2) + "\n");
-  } catch (const Error& e) {
-    std::fprintf(stderr, "h3d generate: error: %s\n", e.what());
-    return 2;
   }
-  if (!a.quiet)
-    std::printf("%s: %zu clips of %d frames (%s)\n", a.output.c_str(), ids.size(), a.frames,
-                gen.info().consistency ? "consistency sampling" : "ODE sampling");
-  return 0;
+  return rc;
 }
 
 }  // namespace
@@ -282,6 +311,10 @@ void add_gen(CLI::App& app, Registry& reg) {
   tc->add_option("--validation", t->validation, "Fraction of clips held out (default 0.1)");
   tc->add_option("--max-frames", t->max_frames, "Longer clips are cut (default 196)");
   tc->add_flag("--no-mirror", t->no_mirror, "Do not add mirrored clips");
+  tc->add_option("--speeds", t->speeds,
+                 "Comma-separated speeds every clip is also played at (default 1; e.g.\n"
+                 "0.9,1,1.1 triples the data)")
+      ->delimiter(',');
   tc->add_option("--seed", t->seed, "Seed (default 1)");
   tc->add_option("-j,--jobs", t->jobs, "Threads (default: all cores)")->check(CLI::NonNegativeNumber);
   tc->add_option("--every", t->every, "Record (and validate) every N iterations (default 100)")
@@ -304,21 +337,23 @@ void add_gen(CLI::App& app, Registry& reg) {
       "generator.npz): writes a HumanML3D root (new_joint_vecs/ID.npy features, new_joints/ID.npy\n"
       "decoded joints, texts/ID.txt, all.txt) ready for h3d pipeline. Exit 0 done, 2 usage error\n"
       "or a model that cannot be read.");
-  gc->add_option("--text", g->texts, "Caption (repeat for several)");
-  gc->add_option("-o,--output", g->output, "Output root");
-  gc->add_option("--model", g->model, "Generator file (default: the bundled one)");
-  gc->add_option("--frames", g->frames, "Frames per clip at 20 fps (default 120)");
-  gc->add_option("--samples", g->samples, "Samples per text (default 1)");
-  gc->add_option("--steps", g->steps, "Sampling steps (default 4 consistency, 20 ODE)");
-  gc->add_option("--sampler", g->sampler,
+  gc->add_option("--text", g->req.texts, "Caption (repeat for several)");
+  gc->add_option("-o,--output", g->req.output, "Output root");
+  gc->add_option("--model", g->req.model, "Generator file (default: the bundled one)");
+  gc->add_option("--frames", g->req.frames, "Frames per clip at 20 fps (default 120)");
+  gc->add_option("--samples", g->req.samples, "Samples per text (default 1)");
+  gc->add_option("--steps", g->req.steps, "Sampling steps (default 4 consistency, 20 ODE)");
+  gc->add_option("--sampler", g->req.sampler,
                  "auto (default), consistency, ddim, euler, heun or dpm++2m")
       ->check(CLI::IsMember({"auto", "consistency", "ddim", "euler", "heun", "dpm++2m"}));
-  gc->add_option("--guidance", g->guidance,
+  gc->add_option("--guidance", g->req.guidance,
                  "Classifier-free guidance (default 2.5 for ODE solvers, 1 for consistency)");
-  gc->add_option("--seed", g->seed, "Seed (default 1)");
+  gc->add_option("--seed", g->req.seed, "Seed (default 1)");
   gc->add_option("--summary", g->summary, "JSON summary file");
   gc->add_flag("--info", g->info, "Print what the model is and exit");
-  gc->add_flag("-q,--quiet", g->quiet, "No messages");
+  gc->add_flag("!--no-fix-bones", g->req.fix_bones,
+               "Keep the decoded joints as generated (default: every bone at its median length)");
+  gc->add_flag("-q,--quiet", g->req.quiet, "No messages");
   reg.push_back({gc, [g]() { return run_generate(*g); }});
 }
 

@@ -49,12 +49,13 @@ struct PipelineArgs {
   std::string output, summary, method = "net", model_path, mode, from = "auto", shard;
   std::vector<std::string> denorm, formats{"npy"};
   std::size_t length = 0;
-  double smooth = 0, rate_ms = 12, blend_s = 3;
+  double smooth = -1, rate_ms = 12, blend_s = 3;  // smooth < 0: 0, or 2.5 with --text
   int max_iterations = 200, jobs = 0, refine = 0;
   bool quiet = false, restart = false, sync = false, no_figures = false, animation = false,
        no_joints = false, per_frame = false;
   std::string sim;       ///< --sim[=POLICY]: play the clips on the simulated NAO
   int sim_episodes = 1;
+  GenerateRequest gen;   ///< --text: the clips are generated first (OUT/generated/)
 };
 
 // A clip of the run: where it is read from, and its name (the output paths derive from it).
@@ -148,11 +149,27 @@ std::string join(const std::vector<std::string>& v, const char* sep) {
   return s;
 }
 
-int run_pipeline(const PipelineArgs& a) {
+int run_pipeline(const PipelineArgs& args) {
   auto usage = [](const std::string& m) {
     std::fprintf(stderr, "h3d pipeline: error: %s\n", m.c_str());
     return 2;
   };
+  PipelineArgs a = args;
+  // --text: the seed's first stage, text -> motion, into OUT/generated/ (a HumanML3D root whose
+  // joints, bones fixed, are mapped), smoothed along time as the seed does (sigma 2.5 frames).
+  std::map<std::string, std::string> captions;
+  if (!a.gen.texts.empty()) {
+    a.gen.output = (fs::path(a.output) / "generated").string();
+    a.gen.quiet = a.quiet;
+    std::vector<std::pair<std::string, std::string>> made;
+    if (generate_root(a.gen, &made) != 0) return 2;
+    for (const auto& [id, text] : made) captions[id] = text;
+    a.inputs.push_back(a.gen.output);
+    if (a.from == "auto") a.from = "joints";
+    if (a.smooth < 0) a.smooth = 2.5;
+  }
+  if (a.smooth < 0) a.smooth = 0;
+  if (a.inputs.empty()) return usage("no inputs (give files, folders or roots, or --text)");
   const mapper::RobotModel& model = mapper::RobotModel::nao();
   const std::size_t dof = model.dof();
 
@@ -210,6 +227,14 @@ int run_pipeline(const PipelineArgs& a) {
   mo.model = &model;
   mo.spec = so;
   validate::ReportOptions ro;
+  if (!captions.empty()) {
+    ro.extra_headers.push_back("caption");
+    for (const Clip& c : clips) {
+      const auto it = captions.find(c.name);
+      ro.extra_cells[c.name].push_back(it == captions.end() ? "" : it->second);
+    }
+    ro.extra_note = "Clips generated from the captions (h3d generate, OUT/generated/).";
+  }
   ro.figures = !a.no_figures;
   ro.animation = a.animation;
   ro.per_frame_json = a.per_frame;
@@ -407,18 +432,22 @@ int run_pipeline(const PipelineArgs& a) {
       try {
         const std::string text = files::read_text((fs::path(ea.output) / "eval.json").string());
         const nlohmann::json j = nlohmann::json::parse(text);
-        ro.extra_headers = {"sim falls", "sim joint error (rad)", "sim stood (s)"};
+        for (const char* h : {"sim falls", "sim joint error (rad)", "sim stood (s)"})
+          ro.extra_headers.push_back(h);
         for (const auto& c : j.at("clips")) {
           const auto jerr = c.at("joint_error_rad");
           char err[32] = "", stood[32];
           if (jerr.is_number()) std::snprintf(err, sizeof err, "%.4f", jerr.get<double>());
           std::snprintf(stood, sizeof stood, "%.2f", c.at("stood_s").get<double>());
-          ro.extra_cells[c.at("name").get<std::string>()] = {
-              std::to_string(c.at("falls").get<int>()) + "/" +
-                  std::to_string(c.at("episodes").get<int>()),
-              err, stood};
+          auto& cells = ro.extra_cells[c.at("name").get<std::string>()];
+          if (!captions.empty() && cells.empty()) cells.push_back("");
+          for (const std::string& v : {std::to_string(c.at("falls").get<int>()) + "/" +
+                                           std::to_string(c.at("episodes").get<int>()),
+                                       std::string(err), std::string(stood)})
+            cells.push_back(v);
         }
-        ro.extra_note = "The sim columns: each clip played on the simulated NAO (policy " +
+        ro.extra_note += std::string(ro.extra_note.empty() ? "" : " ") +
+                         "The sim columns: each clip played on the simulated NAO (policy " +
                         validate::html_escape(j.value("policy", a.sim)) +
                         ", randomisation on); details in <a href=\"../sim/eval.html\">sim/eval.html</a>.";
       } catch (const std::exception& e) {
@@ -493,7 +522,17 @@ void add_pipeline(CLI::App& app, Registry& reg) {
       "redoes\n"
       "them). A damaged or missing input is listed with its error in the report and the summary;\n"
       "the others go on. Exit 0 all done, 1 some failed, 2 usage error.");
-  c->add_option("inputs", a->inputs, "Input files, folders or HumanML3D roots")->required();
+  c->add_option("inputs", a->inputs, "Input files, folders or HumanML3D roots (or none, with --text)");
+  c->add_option("--text", a->gen.texts,
+                "Generate a clip from this caption first (repeat for several): h3d generate's\n"
+                "clips in OUT/generated/, their joints mapped, smoothed with sigma 2.5 unless\n"
+                "--smooth is given, the captions in the report");
+  c->add_option("--generator", a->gen.model, "--text: the generator file (default: the bundled one)");
+  c->add_option("--gen-frames", a->gen.frames, "--text: frames per generated clip (default 120)");
+  c->add_option("--gen-samples", a->gen.samples, "--text: samples per caption (default 1)");
+  c->add_option("--gen-steps", a->gen.steps, "--text: sampling steps (default: the model's)");
+  c->add_option("--gen-seed", a->gen.seed, "--text: seed (default 1)");
+  c->add_option("--gen-guidance", a->gen.guidance, "--text: classifier-free guidance (default: the model's)");
   c->add_option("-o,--output", a->output, "Output folder")->required();
   c->add_option("--method", a->method,
                 "net (default: the angle signal network), nlopt or ceres (per-frame IK)")
@@ -521,7 +560,8 @@ void add_pipeline(CLI::App& app, Registry& reg) {
   c->add_option("--denorm", a->denorm, "MEAN.npy STD.npy: denormalise feature inputs")->expected(2);
   c->add_option("--length", a->length, "Keep the first N input frames (0 = all)");
   c->add_option("--smooth", a->smooth,
-                "Gaussian smoothing of the joints along time, sigma in frames (the seed: 2.5)")
+                "Gaussian smoothing of the joints along time, sigma in frames (the seed: 2.5;\n"
+                "default 0, or 2.5 with --text)")
       ->check(CLI::NonNegativeNumber);
   c->add_option("--format", a->formats,
                 "Controller clip formats, comma-separated: npy (default), csv, json, naoqi, ros2")

@@ -2,11 +2,14 @@
 // The h3d program's subcommands. Each add_* registers its CLI11 subcommand and the function that
 // runs it; that function returns the exit status: 0 all done, 1 some inputs failed, 2 usage error.
 
+#include <cstdint>
 #include <functional>
+#include <utility>
 #include <string>
 #include <vector>
 
 #include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
 
 #ifdef H3D_WITH_SIM
 #include "sim/api.hpp"
@@ -33,6 +36,21 @@ void add_report(CLI::App& app, Registry& reg);  // h3d report (cmd_report.cpp)
 void add_net(CLI::App& app, Registry& reg);   // h3d dataset, h3d train-net (cmd_net.cpp)
 void add_pipeline(CLI::App& app, Registry& reg);  // h3d pipeline (cmd_pipeline.cpp)
 void add_gen(CLI::App& app, Registry& reg);  // h3d train-gen, h3d generate (cmd_gen.cpp)
+/// What h3d generate makes: a HumanML3D root of generated clips.
+struct GenerateRequest {
+  std::vector<std::string> texts;
+  std::string output, model, sampler = "auto";
+  int frames = 120, samples = 1, steps = 0;
+  double guidance = -1;
+  std::uint64_t seed = 1;
+  bool quiet = false, fix_bones = true;
+};
+/// The bundled generator's file.
+std::string default_generator();
+/// Generates the root (h3d generate's work, for h3d pipeline --text too): `made` receives (id,
+/// caption) of every clip, `summary` the per-clip JSON. Returns 0, or 2 (bad model or options).
+int generate_root(const GenerateRequest& r, std::vector<std::pair<std::string, std::string>>* made,
+                  nlohmann::json* summary = nullptr);
 #endif
 #ifdef H3D_WITH_SIM
 void add_sim(CLI::App& app, Registry& reg);  // h3d sim model|train|eval|bench (cmd_sim.cpp)

@@ -33,4 +33,11 @@ void normalize(double* features, std::size_t frames, std::size_t dim,
 /// joints.
 void mirror_joints(double* joints, std::size_t frames, const Skeleton& skel);
 
+/// @brief Makes every bone's length constant over time (generated motion, whose joints a network
+/// placed one by one, drifts): from the root outwards, each joint is moved along its bone's
+/// direction so that the bone has its median length over the clip (a zero-length bone takes the
+/// skeleton's rest direction). The root and all bone directions are kept. Returns the largest
+/// change of a bone's length, m. Parents must precede their children (as in HumanML3D's order).
+double fix_bone_lengths(double* joints, std::size_t frames, const Skeleton& skel);
+
 }  // namespace h3d::converters

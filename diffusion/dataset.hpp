@@ -29,6 +29,9 @@ struct MotionClip {
 struct MotionSetOptions {
   bool mirror = true;             ///< add the mirror of every clip (captions' sides swapped)
   double validation = 0.1;  ///< fraction of clips (with their mirrors) held out, by a hash of the id (not of the root)
+  /// Speeds each clip (and its mirror) is also played at, resampled from its joints and encoded
+  /// (1 = the clip as read; e.g. {0.9, 1, 1.1} triples the data). Ids get "@0.9x".
+  std::vector<double> speeds{1.0};
   std::size_t min_frames = 16;    ///< shorter clips are skipped (with a warning)
   std::size_t max_frames = kMaxFrames;  ///< longer clips are cut into pieces of at most this
 };

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <vector>
 
 #include "formats/error.hpp"
 
@@ -97,6 +98,44 @@ void mirror_joints(double* joints, std::size_t frames, const Skeleton& skel) {
     for (auto [l, r] : skel.mirror_pairs)
       for (int c = 0; c < 3; ++c) std::swap(f[3 * l + c], f[3 * r + c]);
   }
+}
+
+double fix_bone_lengths(double* joints, std::size_t frames, const Skeleton& skel) {
+  const std::size_t J = skel.joints();
+  if (frames == 0) return 0;
+  std::vector<double> len(J, 0.0), col(frames);
+  for (std::size_t j = 1; j < J; ++j) {
+    const std::size_t p = static_cast<std::size_t>(skel.parents[j]);
+    if (p >= j) throw Error("fix_bone_lengths: a parent after its child in the skeleton");
+    for (std::size_t t = 0; t < frames; ++t) {
+      const double* a = joints + (t * J + p) * 3;
+      const double* b = joints + (t * J + j) * 3;
+      col[t] = std::sqrt((b[0] - a[0]) * (b[0] - a[0]) + (b[1] - a[1]) * (b[1] - a[1]) +
+                         (b[2] - a[2]) * (b[2] - a[2]));
+    }
+    std::nth_element(col.begin(), col.begin() + static_cast<std::ptrdiff_t>(frames / 2), col.end());
+    len[j] = col[frames / 2];
+  }
+  double worst = 0;
+  std::vector<double> orig(J * 3);
+  for (std::size_t t = 0; t < frames; ++t) {
+    double* f = joints + t * J * 3;
+    std::copy(f, f + J * 3, orig.begin());  // directions from the joints as given
+    for (std::size_t j = 1; j < J; ++j) {
+      const std::size_t p = static_cast<std::size_t>(skel.parents[j]);
+      double d[3] = {orig[j * 3] - orig[p * 3], orig[j * 3 + 1] - orig[p * 3 + 1],
+                     orig[j * 3 + 2] - orig[p * 3 + 2]};
+      const double n = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+      worst = std::max(worst, std::abs(n - len[j]));
+      if (n > 1e-12) {
+        for (double& x : d) x /= n;
+      } else {
+        for (int k = 0; k < 3; ++k) d[k] = skel.raw_offsets[j][static_cast<std::size_t>(k)];
+      }
+      for (int k = 0; k < 3; ++k) f[j * 3 + k] = f[p * 3 + k] + len[j] * d[k];
+    }
+  }
+  return worst;
 }
 
 }  // namespace h3d::converters

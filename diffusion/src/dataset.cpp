@@ -33,6 +33,23 @@ std::uint64_t fnv1a(const std::string& s) {
   return h;
 }
 
+// The motion played `speed` times as fast: frame k at the original time k * speed, linearly
+// interpolated.
+std::vector<double> resample_joints(const std::vector<double>& j, double speed) {
+  const std::size_t n = j.size() / 66;
+  if (speed == 1.0 || n < 2) return j;
+  const std::size_t m = static_cast<std::size_t>(std::floor((n - 1) / speed)) + 1;
+  std::vector<double> out(m * 66);
+  for (std::size_t k = 0; k < m; ++k) {
+    const double t = std::min(static_cast<double>(n - 1), k * speed);
+    const std::size_t a = std::min(n - 2, static_cast<std::size_t>(t));
+    const double w = t - static_cast<double>(a);
+    for (std::size_t c = 0; c < 66; ++c)
+      out[k * 66 + c] = (1 - w) * j[a * 66 + c] + w * j[(a + 1) * 66 + c];
+  }
+  return out;
+}
+
 std::string swap_side(const std::string& w) {
   std::string l = w;
   for (char& c : l) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
@@ -91,6 +108,8 @@ corpus::Caption mirror_caption(const corpus::Caption& c) {
 
 MotionSet load_motion_set(const std::vector<std::string>& roots, const MotionSetOptions& opt) {
   MotionSet set;
+  for (double v : opt.speeds)
+    if (!(v >= 0.25 && v <= 4)) throw Error("speeds must be in [0.25, 4]");
   const converters::Skeleton& skel = converters::Skeleton::humanml3d();
   converters::EncodeWorkspace ws;
   for (const std::string& root : roots) {
@@ -147,24 +166,49 @@ MotionSet load_motion_set(const std::vector<std::string>& roots, const MotionSet
         clip.features.assign(feats.begin(), feats.end());
         clip.validation = opt.validation > 0 &&
                           static_cast<double>(fnv1a(id) % 10000) < opt.validation * 10000;
-        // The mirror, from the joints (decoded where the clip came as features).
-        if (opt.mirror) {
-          if (joints.empty()) {
-            joints.resize(frames * 22 * 3);
-            converters::decode(feats.data(), frames, 22, joints.data());
-          }
-          const std::size_t jf = joints.size() / 66;
-          converters::mirror_joints(joints.data(), jf, skel);
-          std::vector<double> mf((jf - 1) * kFeatureDim);
-          converters::encode(joints.data(), jf, skel, {}, ws, mf.data());
-          MotionClip m;
-          m.id = rname + "/M" + id;
-          m.frames = jf - 1;
-          m.features.assign(mf.begin(), mf.end());
-          for (const corpus::Caption& c : clip.captions) m.captions.push_back(mirror_caption(c));
-          m.validation = clip.validation;
-          if (m.frames >= opt.min_frames) set.clips.push_back(std::move(m));
+        // Variants from the joints (decoded where the clip came as features): the mirror, and
+        // every clip played at the other speeds.
+        const bool other_speeds =
+            std::any_of(opt.speeds.begin(), opt.speeds.end(), [](double v) { return v != 1.0; });
+        if ((opt.mirror || other_speeds) && joints.empty()) {
+          joints.resize(frames * 22 * 3);
+          converters::decode(feats.data(), frames, 22, joints.data());
         }
+        struct Source {
+          std::string prefix;
+          std::vector<double> joints;
+          std::vector<corpus::Caption> captions;
+        };
+        std::vector<Source> sources;
+        if (opt.mirror || other_speeds) sources.push_back({"", joints, clip.captions});
+        if (opt.mirror) {
+          Source m{"M", joints, {}};
+          converters::mirror_joints(m.joints.data(), m.joints.size() / 66, skel);
+          for (const corpus::Caption& c : clip.captions) m.captions.push_back(mirror_caption(c));
+          sources.push_back(std::move(m));
+        }
+        for (std::size_t k = 0; k < sources.size(); ++k)
+          for (double speed : opt.speeds) {
+            if (k == 0 && speed == 1.0) continue;  // the clip as read
+            const std::vector<double> j = resample_joints(sources[k].joints, speed);
+            const std::size_t jf = j.size() / 66;
+            if (jf < 2 || jf - 1 < opt.min_frames) continue;
+            std::vector<double> f((jf - 1) * kFeatureDim);
+            converters::encode(j.data(), jf, skel, {}, ws, f.data());
+            MotionClip v;
+            v.id = rname + "/" + sources[k].prefix + id;
+            if (speed != 1.0) {
+              char buf[32];
+              std::snprintf(buf, sizeof buf, "@%gx", speed);
+              v.id += buf;
+            }
+            v.frames = jf - 1;
+            v.features.assign(f.begin(), f.end());
+            v.captions = sources[k].captions;
+            v.validation = clip.validation;
+            set.clips.push_back(std::move(v));
+          }
+        if (std::find(opt.speeds.begin(), opt.speeds.end(), 1.0) != opt.speeds.end())
         set.clips.push_back(std::move(clip));
       } catch (const Error& e) {
         set.skipped.push_back(e.what());

@@ -111,6 +111,35 @@ TEST(DiffusionData, DamagedClipsAreSkippedAndNamed) {
   EXPECT_THROW(load_motion_set({root + "/nowhere"}, opt), Error);
 }
 
+TEST(DiffusionData, SpeedVariants) {
+  const std::string root = synth_root("speeds");
+  MotionSetOptions opt;
+  opt.mirror = false;
+  opt.speeds = {0.5, 1.0};
+  const MotionSet set = load_motion_set({root}, opt);
+  const std::size_t n = corpus::read_id_list(root + "/all.txt").size();
+  ASSERT_GE(set.clips.size(), 2 * n);  // slowed clips beyond 196 frames are cut in pieces
+  int checked = 0;
+  for (const MotionClip& c : set.clips) {
+    const auto at = c.id.find("@0.5x");
+    if (at == std::string::npos || c.id.find("#1") != std::string::npos) continue;
+    const std::string src = c.id.substr(0, at);
+    const auto it = std::find_if(set.clips.begin(), set.clips.end(),
+                                 [&](const MotionClip& o) { return o.id == src || o.id == src + "#0"; });
+    ASSERT_NE(it, set.clips.end()) << src;
+    // Half the speed: about twice the frames (cut at 196), the same captions and split.
+    EXPECT_NEAR(static_cast<double>(c.frames), std::min(196.0, 2.0 * it->frames), 2.0) << c.id;
+    EXPECT_EQ(c.captions[0].text, it->captions[0].text);
+    EXPECT_EQ(c.validation, it->validation);
+    // Root height (feature 3) runs through the same values.
+    EXPECT_NEAR(c.features[3], it->features[3], 5e-3);
+    ++checked;
+  }
+  EXPECT_GT(checked, 0);
+  opt.speeds = {0.0};
+  EXPECT_THROW(load_motion_set({root}, opt), Error);
+}
+
 TEST(DiffusionData, LongClipsAreCut) {
   const std::string root = synth_root("long");
   MotionSetOptions opt;

@@ -210,3 +210,136 @@ TEST(DiffusionSampler, EpsAndX0Conversions) {
 
 }  // namespace
 }  // namespace h3d::diffusion
+
+namespace h3d::diffusion {
+namespace {
+
+// A 1-D Gaussian mixture (a bimodal, skewed data distribution) whose exact data predictor is
+// known in closed form: E[x0 | x_t] = sum_k r_k(x_t) E[x0 | x_t, k], r_k the posterior of
+// component k.
+struct Mixture {
+  std::vector<double> w{0.3, 0.5, 0.2}, m{-2.0, 0.5, 3.0}, s{0.3, 0.6, 0.2};
+  double mean() const {
+    double e = 0;
+    for (std::size_t k = 0; k < w.size(); ++k) e += w[k] * m[k];
+    return e;
+  }
+  double second() const {
+    double e = 0;
+    for (std::size_t k = 0; k < w.size(); ++k) e += w[k] * (s[k] * s[k] + m[k] * m[k]);
+    return e;
+  }
+  Predictor<double> denoiser(const Schedule& sch) const {
+    return [this, &sch](const M& x, double t, M& x0) {
+      const double a = sch.alpha(t), g = sch.sigma(t);
+      x0.resize(x.rows(), x.cols());
+      for (Eigen::Index j = 0; j < x.cols(); ++j) {
+        double num = 0, den = 0, lmax = -1e300;
+        double logp[3];
+        for (std::size_t k = 0; k < w.size(); ++k) {
+          const double v = a * a * s[k] * s[k] + g * g, d = x(0, j) - a * m[k];
+          logp[k] = std::log(w[k]) - 0.5 * std::log(v) - 0.5 * d * d / v;
+          lmax = std::max(lmax, logp[k]);
+        }
+        for (std::size_t k = 0; k < w.size(); ++k) {
+          const double v = a * a * s[k] * s[k] + g * g, r = std::exp(logp[k] - lmax);
+          num += r * (m[k] + a * s[k] * s[k] / v * (x(0, j) - a * m[k]));
+          den += r;
+        }
+        x0(0, j) = num / den;
+      }
+    };
+  }
+};
+
+// Moments of samples against the mixture's own at t_min (alpha ~ 1, sigma ~ 0.045 there).
+void expect_moments(const M& x, const Schedule& sch, const Mixture& mix, double tol_mean,
+                    double tol_var, const std::string& what) {
+  const double a = sch.alpha(sch.t_min()), g = sch.sigma(sch.t_min());
+  const double mean = a * mix.mean();
+  const double var = a * a * (mix.second() - mix.mean() * mix.mean()) + g * g;
+  const double sm = x.row(0).mean();
+  const double sv = (x.row(0).array() - sm).square().mean();
+  EXPECT_NEAR(sm, mean, tol_mean) << what;
+  EXPECT_NEAR(sv, var, tol_var * var) << what;
+}
+
+M noise(int n, std::uint64_t seed) {
+  M x(1, n);
+  nn::Rng rng(seed);
+  fill_normal(x, rng);
+  return x;
+}
+
+// Tolerances: 20000 samples give a standard error of the mean of sd / sqrt(n) = 0.015 (sd 2.1)
+// and of the variance about 1%; the tolerances are 0.05 (mean) and 4% (variance) for the exact
+// (numerically integrated) consistency function, 0.05 and 4% for 50-step DPM-Solver++ 2M and
+// Heun, 0.1 and 10% for 50-step DDIM (first order).
+TEST(DiffusionSampler, GaussianMixtureMomentsAt1_2_4And50Steps) {
+  const Mixture mix;
+  const int n = 20000;
+  for (const Schedule& sch : {Schedule::linear(), Schedule::cosine()}) {
+    const Predictor<double> exact = mix.denoiser(sch);
+    // The consistency function: the ODE integrated from t to t_min by 300 DPM-Solver++ steps
+    // on the exact data predictor.
+    const Predictor<double> F = [&](const M& x, double t, M& x0) {
+      x0 = x;
+      if (t <= sch.t_min()) return;
+      const Schedule* s = &sch;
+      // A schedule restricted to [t_min, t]: integrate by hand with the same solver steps.
+      const std::vector<double> grid = [&] {
+        std::vector<double> g(301);
+        const double l0 = s->lambda(t), l1 = s->lambda(s->t_min());
+        for (int i = 0; i <= 300; ++i) g[i] = s->t_of_lambda(l0 + (l1 - l0) * i / 300);
+        g.back() = s->t_min();
+        return g;
+      }();
+      M d, d_prev;
+      for (int i = 0; i < 300; ++i) {
+        const double ta = grid[i], tb = grid[i + 1];
+        exact(x0, ta, d);
+        const double h = s->lambda(tb) - s->lambda(ta);
+        const double cx = s->sigma(tb) / s->sigma(ta), c0 = -s->alpha(tb) * std::expm1(-h);
+        if (i == 0) {
+          x0 = cx * x0 + c0 * d;
+        } else {
+          const double r = (s->lambda(ta) - s->lambda(grid[i - 1])) / h;
+          x0 = cx * x0 + c0 * ((1 + 0.5 / r) * d - 0.5 / r * d_prev);
+        }
+        d_prev = d;
+      }
+    };
+    for (int steps : {1, 2, 4}) {
+      M x = noise(n, 100 + steps);
+      nn::Rng rng(7);
+      consistency_sample<double>(sch, F, x, consistency_times(sch, steps), rng);
+      expect_moments(x, sch, mix, 0.05, 0.04,
+                     sch.name() + " consistency, " + std::to_string(steps) + " steps");
+    }
+    for (Solver sv : {Solver::kDpmSolver2M, Solver::kHeun, Solver::kDdim}) {
+      M x = noise(n, 200);
+      solve_ode<double>(sch, exact, x, {sv, 50, Spacing::kLambda});
+      const bool first = sv == Solver::kDdim;
+      expect_moments(x, sch, mix, first ? 0.1 : 0.05, first ? 0.1 : 0.04,
+                     sch.name() + " " + solver_name(sv) + ", 50 steps");
+    }
+  }
+}
+
+TEST(DiffusionSampler, DeterministicForASeed) {
+  const Mixture mix;
+  const Schedule sch = Schedule::linear();
+  const Predictor<double> F = mix.denoiser(sch);
+  M a = noise(100, 3), b = noise(100, 3);
+  nn::Rng r1(9), r2(9);
+  consistency_sample<double>(sch, F, a, consistency_times(sch, 4), r1);
+  consistency_sample<double>(sch, F, b, consistency_times(sch, 4), r2);
+  EXPECT_EQ((a - b).cwiseAbs().maxCoeff(), 0.0);
+  M c = noise(100, 4);
+  nn::Rng r3(9);
+  consistency_sample<double>(sch, F, c, consistency_times(sch, 4), r3);
+  EXPECT_GT((a - c).cwiseAbs().maxCoeff(), 0.0);
+}
+
+}  // namespace
+}  // namespace h3d::diffusion

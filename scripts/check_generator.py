@@ -1,0 +1,102 @@
+#!/usr/bin/env python3
+"""What a generator does on captions that paraphrase the bundled motions' captions (none of these
+sentences is a training caption): the right arm raised above the right shoulder and not the left,
+the pelvis lowered by a squat, the root moved forward by a walk, different captions giving
+different motions, the same seed the same bytes, bone lengths constant over time.
+
+  H3D_BIN=build/release/cli/h3d /usr/bin/python3 scripts/check_generator.py [GEN.npz] [--json F]
+
+Prints one line per check; exit status 1 when one fails. tests/e2e/test_generate.py runs it on the
+bundled generator."""
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+H3D = os.environ.get("H3D_BIN", "build/release/cli/h3d")
+PELVIS, L_SHOULDER, R_SHOULDER, L_WRIST, R_WRIST = 0, 16, 17, 20, 21
+BONES = [(1, 0), (2, 0), (3, 0), (4, 1), (5, 2), (6, 3), (7, 4), (8, 5), (9, 6), (10, 7), (11, 8),
+         (12, 9), (13, 9), (14, 9), (15, 12), (16, 13), (17, 14), (18, 16), (19, 17), (20, 18),
+         (21, 19)]
+
+PARAPHRASES = {
+    "right_arm": ["someone lifts their right arm up high", "the person puts the right hand up above the head"],
+    "squat": ["a man crouches into a squat and stands back up", "someone bends the knees and squats down"],
+    "walk": ["the person walks straight ahead", "someone takes several steps forward"],
+}
+
+
+def generate(model, texts, out, seed=1, frames=120, fix=True):
+    args = [H3D, "generate", "-o", out, "--frames", str(frames), "--seed", str(seed), "-q"]
+    if model:
+        args += ["--model", model]
+    if not fix:
+        args.append("--no-fix-bones")
+    for t in texts:
+        args += ["--text", t]
+    r = subprocess.run(args, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"h3d generate failed ({r.returncode}): {r.stderr}")
+    ids = open(os.path.join(out, "all.txt")).read().split()
+    return [np.load(os.path.join(out, "new_joints", i + ".npy")) for i in ids], ids
+
+
+def bone_spread(j):
+    """Largest standard deviation over time of a bone's length, m."""
+    return max(float(np.linalg.norm(j[:, a] - j[:, b], axis=1).std()) for a, b in BONES)
+
+
+def main():
+    model = next((a for a in sys.argv[1:] if a.endswith(".npz")), "")
+    out_json = sys.argv[sys.argv.index("--json") + 1] if "--json" in sys.argv else ""
+    rows, ok = [], True
+
+    def report(name, passed, value):
+        nonlocal ok
+        ok &= bool(passed)
+        rows.append({"check": name, "passed": bool(passed), "value": value})
+        print(f"{'ok  ' if passed else 'FAIL'} {name}: {value}")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind, texts in PARAPHRASES.items():
+            clips, _ = generate(model, texts, os.path.join(tmp, kind))
+            for text, j in zip(texts, clips):
+                if kind == "right_arm":
+                    r = float((j[:, R_WRIST, 1] - j[:, R_SHOULDER, 1]).max())
+                    l = float((j[:, L_WRIST, 1] - j[:, L_SHOULDER, 1]).max())
+                    report(f"'{text}': right wrist above the right shoulder, left not", r > 0.05 and l < 0,
+                           f"right wrist - shoulder max {r:+.3f} m, left {l:+.3f} m")
+                elif kind == "squat":
+                    drop = float(j[:8, PELVIS, 1].mean() - j[:, PELVIS, 1].min())
+                    report(f"'{text}': the pelvis goes down", drop > 0.15, f"pelvis drop {drop:.3f} m")
+                else:
+                    # Forward = the facing direction at the start (+Z for HumanML3D's decoded clips).
+                    d = float(j[-1, PELVIS, 2] - j[0, PELVIS, 2])
+                    report(f"'{text}': the root moves forward", d > 0.5, f"root forward {d:.3f} m")
+        # Different captions, different motions; the same seed, the same bytes.
+        a, _ = generate(model, ["a person raises the right arm"], os.path.join(tmp, "a"))
+        b, _ = generate(model, ["a person squats down"], os.path.join(tmp, "b"))
+        a2, _ = generate(model, ["a person raises the right arm"], os.path.join(tmp, "a2"))
+        diff = float(np.abs(a[0] - b[0]).mean())
+        report("different captions give different motions", diff > 0.05,
+               f"mean joint distance {diff:.3f} m")
+        same = open(os.path.join(tmp, "a", "new_joints", "gen000_00.npy"), "rb").read() == \
+            open(os.path.join(tmp, "a2", "new_joints", "gen000_00.npy"), "rb").read()
+        report("the same seed gives the same bytes", same, "identical" if same else "different")
+        raw, _ = generate(model, ["a person walks forward"], os.path.join(tmp, "raw"), fix=False)
+        fixed, _ = generate(model, ["a person walks forward"], os.path.join(tmp, "fixed"))
+        report("bone lengths constant over time (bones fixed, the default)", bone_spread(fixed[0]) < 1e-4,
+               f"largest bone-length std {bone_spread(fixed[0]) * 1000:.4f} mm "
+               f"(as generated: {bone_spread(raw[0]) * 1000:.1f} mm)")
+    if out_json:
+        with open(out_json, "w") as f:
+            json.dump({"model": model or "bundled", "checks": rows}, f, indent=2)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
