@@ -38,8 +38,13 @@ int generate_root(const GenerateRequest& a, std::vector<std::pair<std::string, s
     std::fprintf(stderr, "h3d generate: error: %s\n", e.what());
     return 2;
   }
-  if (a.texts.empty() || a.output.empty()) {
-    std::fprintf(stderr, "h3d generate: error: --text and -o are required\n");
+  if ((a.texts.empty() && a.embeddings.empty()) || a.output.empty()) {
+    std::fprintf(stderr, "h3d generate: error: --text (or --embedding) and -o are required\n");
+    return 2;
+  }
+  if (!a.embeddings.empty() && !a.texts.empty() && a.texts.size() != a.embeddings.size()) {
+    std::fprintf(stderr, "h3d generate: error: with --embedding, give one --text (the caption "
+                         "written to texts/) per embedding, or none\n");
     return 2;
   }
   diffusion::GenerateOptions go;
@@ -52,10 +57,27 @@ int generate_root(const GenerateRequest& a, std::vector<std::pair<std::string, s
   nlohmann::json clips = nlohmann::json::array();
   std::vector<std::string> ids;
   try {
-    for (std::size_t i = 0; i < a.texts.size(); ++i) {
+    const std::size_t n = a.embeddings.empty() ? a.texts.size() : a.embeddings.size();
+    for (std::size_t i = 0; i < n; ++i) {
       std::vector<std::string> unknown;
       go.seed = a.seed + 1000003ull * i;
-      const auto samples = gen.generate(a.texts[i], go, &unknown);
+      std::vector<diffusion::GeneratedSample> samples;
+      std::string caption;
+      if (a.embeddings.empty()) {
+        caption = a.texts[i];
+        samples = gen.generate(caption, go, &unknown);
+      } else {
+        const npy::Array<float> e = npy::load<float>(a.embeddings[i]);
+        if (e.rank() > 2 || (e.rank() == 2 && e.dim(0) != 1))
+          throw Error(a.embeddings[i], "shape " + npy::shape_str(e.shape) + " is not (E,) or (1, E)");
+        caption = a.texts.empty() ? "(text embedding " + fs::path(a.embeddings[i]).filename().string() + ")"
+                                  : a.texts[i];
+        try {
+          samples = gen.generate(e.data, go);
+        } catch (const Error& x) {
+          throw Error(a.embeddings[i], x.problem());
+        }
+      }
       if (!unknown.empty() && !a.quiet) {
         std::string u;
         for (const auto& w : unknown) u += (u.empty() ? "" : ", ") + w;
@@ -75,7 +97,7 @@ int generate_root(const GenerateRequest& a, std::vector<std::pair<std::string, s
           if (!a.quiet) std::fprintf(stderr, "h3d generate: %s: %s\n", id, w.c_str());
         std::vector<float> jf(j.begin(), j.end());
         corpus::Caption cap;
-        cap.text = a.texts[i];
+        cap.text = caption;
         files::write_atomic(a.output + "/" + corpus::kTextDir + "/" + id + ".txt",
                             corpus::format_caption(cap) + "\n");
         npy::save<float>(a.output + "/" + corpus::kFeatureDir + "/" + id + ".npy", {T, 263},
@@ -83,9 +105,9 @@ int generate_root(const GenerateRequest& a, std::vector<std::pair<std::string, s
         npy::save<float>(a.output + "/" + corpus::kJointDir + "/" + id + ".npy", {T, 22, 3},
                          jf.data());
         ids.push_back(id);
-        if (made) made->push_back({id, a.texts[i]});
+        if (made) made->push_back({id, caption});
         clips.push_back({{"id", id},
-                         {"text", a.texts[i]},
+                         {"text", caption},
                          {"frames", T},
                          {"unknown_words", unknown},
                          {"bone_length_fix_m", bone_fix},
@@ -118,6 +140,7 @@ struct TrainGenArgs {
          ema = 0.95, distill_guidance = 2.0;
   std::size_t max_frames = 196;
   std::vector<double> speeds{1.0};
+  std::string text_embeddings;
   bool no_mirror = false, resume = false, quiet = false;
   std::uint64_t seed = 1;
   std::string summary;
@@ -160,6 +183,7 @@ int run_train_gen(const TrainGenArgs& a) {
   o.data.validation = a.validation;
   o.data.max_frames = a.max_frames;
   o.data.speeds = a.speeds;
+  o.data.text_embeddings = a.text_embeddings;
   std::string why;
   if (!o.IsValid(&why)) {
     std::fprintf(stderr, "h3d train-gen: error: %s\n", why.c_str());
@@ -315,6 +339,9 @@ void add_gen(CLI::App& app, Registry& reg) {
                  "Comma-separated speeds every clip is also played at (default 1; e.g.\n"
                  "0.9,1,1.1 triples the data)")
       ->delimiter(',');
+  tc->add_option("--text-embeddings", t->text_embeddings,
+                 "NAME: read each clip's caption embeddings from ROOT/NAME/ID.npy ((K,E), one row\n"
+                 "per caption line; mirrors from ROOT/NAME/MID.npy or left out) instead of words");
   tc->add_option("--seed", t->seed, "Seed (default 1)");
   tc->add_option("-j,--jobs", t->jobs, "Threads (default: all cores)")->check(CLI::NonNegativeNumber);
   tc->add_option("--every", t->every, "Record (and validate) every N iterations (default 100)")
@@ -338,6 +365,9 @@ void add_gen(CLI::App& app, Registry& reg) {
       "decoded joints, texts/ID.txt, all.txt) ready for h3d pipeline. Exit 0 done, 2 usage error\n"
       "or a model that cannot be read.");
   gc->add_option("--text", g->req.texts, "Caption (repeat for several)");
+  gc->add_option("--embedding", g->req.embeddings,
+                 "An external sentence embedding (.npy, (E,)) instead of --text, for a generator\n"
+                 "trained with train-gen --text-embeddings (repeat for several)");
   gc->add_option("-o,--output", g->req.output, "Output root");
   gc->add_option("--model", g->req.model, "Generator file (default: the bundled one)");
   gc->add_option("--frames", g->req.frames, "Frames per clip at 20 fps (default 120)");

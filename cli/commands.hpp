@@ -39,6 +39,7 @@ void add_gen(CLI::App& app, Registry& reg);  // h3d train-gen, h3d generate (cmd
 /// What h3d generate makes: a HumanML3D root of generated clips.
 struct GenerateRequest {
   std::vector<std::string> texts;
+  std::vector<std::string> embeddings;  ///< .npy files of external sentence embeddings
   std::string output, model, sampler = "auto";
   int frames = 120, samples = 1, steps = 0;
   double guidance = -1;

@@ -23,6 +23,8 @@ struct MotionClip {
   std::size_t frames = 0;
   std::vector<float> features;
   std::vector<corpus::Caption> captions;
+  /// With MotionSetOptions::text_embeddings: one external sentence embedding per caption.
+  std::vector<std::vector<float>> embeddings;
   bool validation = false;
 };
 
@@ -34,6 +36,11 @@ struct MotionSetOptions {
   std::vector<double> speeds{1.0};
   std::size_t min_frames = 16;    ///< shorter clips are skipped (with a warning)
   std::size_t max_frames = kMaxFrames;  ///< longer clips are cut into pieces of at most this
+  /// A folder name: each root's ROOT/NAME/ID.npy holds the external sentence embeddings of the
+  /// clip's captions, (K, E) float, row k for caption line k (e.g. CLIP text features computed
+  /// elsewhere). A mirror needs ROOT/NAME/MID.npy (of its swapped captions); without it the mirror
+  /// is left out. "" = none (the generator reads words).
+  std::string text_embeddings;
 };
 
 struct MotionSet {

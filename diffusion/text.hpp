@@ -5,7 +5,10 @@
 /// `word/POS` tokens; a user's text does not, so the vocabulary also learns, from the captions
 /// whose words align with their tokens, which written form ("raises", "arms", "walking") is which
 /// lemma ("raise", "arm", "walk"), and falls back on English suffix rules for written forms it has
-/// not seen. Unknown words are dropped (they carry no id).
+/// not seen. Unknown words are dropped (they carry no id). Besides single lemmas, the vocabulary
+/// holds the pairs of adjacent lemmas seen at least twice ("right+arm", "left+leg"): a caption's
+/// ids are its lemmas' and then its known pairs', so that a bag of words still tells "raises the
+/// right arm" from "raises the left arm" by more than one word of six.
 
 #include <cstdint>
 #include <string>
@@ -24,7 +27,8 @@ class Vocabulary {
  public:
   Vocabulary() = default;
   /// @brief Every lemma seen at least `min_count` times in the captions' tokens (the caption's
-  /// own words where it has no tokens), sorted, and the written-form -> lemma table.
+  /// own words where it has no tokens), sorted, then the adjacent pairs seen at least
+  /// max(2, min_count) times ("a+b"), sorted, and the written-form -> lemma table.
   static Vocabulary build(const std::vector<corpus::Caption>& captions, int min_count = 1);
 
   std::size_t size() const { return words_.size(); }
@@ -34,6 +38,8 @@ class Vocabulary {
   /// @brief The lemma a written word stands for: the learned table, else suffix rules that reach
   /// a known lemma ("kicks" -> "kick", "waving" -> "wave", "jumped" -> "jump"), else the word.
   std::string lemma(const std::string& word) const;
+  /// @brief Ids of lemmas in order: the known lemmas', then the known adjacent pairs'.
+  std::vector<int> ids_of_lemmas(const std::vector<std::string>& lemmas) const;
   /// @brief Ids of a caption: of its tokens' lemmas where it has tokens, else of its text's words.
   std::vector<int> ids(const corpus::Caption& c) const;
   /// @brief Ids of a free text (the words' lemmas). Unknown words are skipped; `unknown`, when

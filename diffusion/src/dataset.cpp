@@ -65,6 +65,22 @@ std::string swap_side(const std::string& w) {
   return r;
 }
 
+// External sentence embeddings of a clip's captions: (K, E), one row per caption line.
+std::vector<std::vector<float>> read_embeddings(const std::string& path, std::size_t captions) {
+  const npy::Array<float> a = npy::load<float>(path);
+  if (a.rank() == 1 && captions == 1) return {a.data};
+  if (a.rank() != 2 || a.dim(0) != captions || a.dim(1) == 0)
+    throw Error(path, "shape " + npy::shape_str(a.shape) + ": expected (" +
+                          std::to_string(captions) + ", E), one embedding per caption line");
+  for (float v : a.data)
+    if (!std::isfinite(v)) throw Error(path, "non-finite values");
+  std::vector<std::vector<float>> out(captions);
+  for (std::size_t k = 0; k < captions; ++k)
+    out[k].assign(a.data.begin() + static_cast<std::ptrdiff_t>(k * a.dim(1)),
+                  a.data.begin() + static_cast<std::ptrdiff_t>((k + 1) * a.dim(1)));
+  return out;
+}
+
 // Ids of a root: all.txt where present, else the clip files' stems.
 std::vector<std::string> root_ids(const std::string& root) {
   const std::string all = root + "/all.txt";
@@ -161,6 +177,13 @@ MotionSet load_motion_set(const std::vector<std::string>& roots, const MotionSet
         where = tpath;
         clip.captions = corpus::read_captions(tpath);
         if (clip.captions.empty()) throw Error(tpath, "no caption");
+        std::vector<std::vector<float>> mirror_emb;
+        if (!opt.text_embeddings.empty()) {
+          const std::string dir = root + "/" + opt.text_embeddings + "/";
+          clip.embeddings = read_embeddings(dir + id + ".npy", clip.captions.size());
+          if (files::exists(dir + "M" + id + ".npy"))
+            mirror_emb = read_embeddings(dir + "M" + id + ".npy", clip.captions.size());
+        }
         clip.id = rname + "/" + id;
         clip.frames = frames;
         clip.features.assign(feats.begin(), feats.end());
@@ -178,11 +201,12 @@ MotionSet load_motion_set(const std::vector<std::string>& roots, const MotionSet
           std::string prefix;
           std::vector<double> joints;
           std::vector<corpus::Caption> captions;
+          std::vector<std::vector<float>> embeddings;
         };
         std::vector<Source> sources;
-        if (opt.mirror || other_speeds) sources.push_back({"", joints, clip.captions});
-        if (opt.mirror) {
-          Source m{"M", joints, {}};
+        if (opt.mirror || other_speeds) sources.push_back({"", joints, clip.captions, clip.embeddings});
+        if (opt.mirror && (opt.text_embeddings.empty() || !mirror_emb.empty())) {
+          Source m{"M", joints, {}, mirror_emb};
           converters::mirror_joints(m.joints.data(), m.joints.size() / 66, skel);
           for (const corpus::Caption& c : clip.captions) m.captions.push_back(mirror_caption(c));
           sources.push_back(std::move(m));
@@ -205,6 +229,7 @@ MotionSet load_motion_set(const std::vector<std::string>& roots, const MotionSet
             v.frames = jf - 1;
             v.features.assign(f.begin(), f.end());
             v.captions = sources[k].captions;
+            v.embeddings = sources[k].embeddings;
             v.validation = clip.validation;
             set.clips.push_back(std::move(v));
           }
@@ -229,11 +254,20 @@ MotionSet load_motion_set(const std::vector<std::string>& roots, const MotionSet
       p.features.assign(c.features.begin() + static_cast<std::ptrdiff_t>(s * kFeatureDim),
                         c.features.begin() + static_cast<std::ptrdiff_t>((s + p.frames) * kFeatureDim));
       p.captions = c.captions;
+      p.embeddings = c.embeddings;
       p.validation = c.validation;
       cut.push_back(std::move(p));
     }
   }
   set.clips = std::move(cut);
+  if (!opt.text_embeddings.empty() && !set.clips.empty()) {
+    const std::size_t E = set.clips.front().embeddings.front().size();
+    for (const MotionClip& c : set.clips)
+      for (const auto& e : c.embeddings)
+        if (e.size() != E)
+          throw Error("the text embeddings have different sizes (" + std::to_string(E) + " and " +
+                      std::to_string(e.size()) + ", clip " + c.id + ")");
+  }
   if (set.clips.empty()) {
     std::string why = "no training clip could be read";
     if (!set.skipped.empty()) why += " (first problem: " + set.skipped.front() + ")";

@@ -49,11 +49,12 @@ bool ends_with(const std::string& s, const std::string& suf) {
 }  // namespace
 
 Vocabulary Vocabulary::build(const std::vector<corpus::Caption>& captions, int min_count) {
-  std::map<std::string, int> counts;
+  std::map<std::string, int> counts, pairs;
   std::map<std::string, std::map<std::string, int>> forms;  // form -> lemma -> count
   for (const corpus::Caption& c : captions) {
     const std::vector<std::string> lemmas = caption_lemmas(c);
     for (const std::string& l : lemmas) ++counts[l];
+    for (std::size_t i = 1; i < lemmas.size(); ++i) ++pairs[lemmas[i - 1] + "+" + lemmas[i]];
     if (c.tokens.empty()) continue;
     // The written words align with the tokens where spaCy split the text into words only.
     const std::vector<std::string> written = split_words(c.text);
@@ -66,6 +67,13 @@ Vocabulary Vocabulary::build(const std::vector<corpus::Caption>& captions, int m
   Vocabulary v;
   for (const auto& [w, n] : counts)
     if (n >= min_count) {
+      v.index_[w] = static_cast<int>(v.words_.size());
+      v.words_.push_back(w);
+    }
+  // Word pairs seen at least twice ("right+arm", "left+leg"): what a bag of single words cannot
+  // tell apart.
+  for (const auto& [w, n] : pairs)
+    if (n >= std::max(2, min_count)) {
       v.index_[w] = static_cast<int>(v.words_.size());
       v.words_.push_back(w);
     }
@@ -111,26 +119,33 @@ std::string Vocabulary::lemma(const std::string& word) const {
   return word;
 }
 
-std::vector<int> Vocabulary::ids(const corpus::Caption& c) const {
+std::vector<int> Vocabulary::ids_of_lemmas(const std::vector<std::string>& lemmas) const {
   std::vector<int> out;
-  for (const std::string& l : caption_lemmas(c)) {
-    const int i = id(c.tokens.empty() ? lemma(l) : l);
+  for (const std::string& l : lemmas) {
+    const int i = id(l);
+    if (i >= 0) out.push_back(i);
+  }
+  for (std::size_t k = 1; k < lemmas.size(); ++k) {
+    const int i = id(lemmas[k - 1] + "+" + lemmas[k]);
     if (i >= 0) out.push_back(i);
   }
   return out;
 }
 
+std::vector<int> Vocabulary::ids(const corpus::Caption& c) const {
+  std::vector<std::string> lemmas = caption_lemmas(c);
+  if (c.tokens.empty())
+    for (std::string& l : lemmas) l = lemma(l);
+  return ids_of_lemmas(lemmas);
+}
+
 std::vector<int> Vocabulary::ids(const std::string& text, std::vector<std::string>* unknown) const {
-  std::vector<int> out;
+  std::vector<std::string> lemmas;
   for (const std::string& w : split_words(text)) {
-    const int i = id(lemma(w));
-    if (i >= 0) {
-      out.push_back(i);
-    } else if (unknown) {
-      unknown->push_back(w);
-    }
+    lemmas.push_back(lemma(w));
+    if (unknown && id(lemmas.back()) < 0) unknown->push_back(w);
   }
-  return out;
+  return ids_of_lemmas(lemmas);
 }
 
 std::string Vocabulary::serialize() const {
@@ -155,7 +170,7 @@ Vocabulary Vocabulary::deserialize(const std::string& text, const std::string& s
       continue;
     }
     if (!forms) {
-      if (line.find_first_of(" =\t") != std::string::npos || v.index_.count(line))
+      if (line.find_first_of(" =\t") != std::string::npos || v.index_.count(line) || line.empty())
         throw Error(source, "vocabulary line " + std::to_string(n) + " is not a single new word");
       v.index_[line] = static_cast<int>(v.words_.size());
       v.words_.push_back(line);

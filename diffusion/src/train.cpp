@@ -70,7 +70,18 @@ struct Shard {
   int T = 0;
   std::vector<int> lengths;
   std::vector<std::vector<int>> words;
+  MatF external;  // E x B with external text embeddings (zero columns: the empty caption)
   MatF x0, eps, mask;
+  // The batch of the denoiser for these sequences at times t.
+  DenoiserBatch batch(const std::vector<double>& t) const {
+    DenoiserBatch b;
+    b.T = T;
+    b.t = t;
+    b.lengths = lengths;
+    b.words = words;
+    b.external = external;
+    return b;
+  }
 };
 
 class Trainer {
@@ -110,6 +121,7 @@ class Trainer {
   std::vector<double> mean_, std_;
   DenoiserSpec spec_;
   int shards_ = 1;
+  int external_ = 0;  // size of the external text embeddings (0: words)
   std::vector<std::unique_ptr<Denoiser<float>>> nets_;  // the trained network and its replicas
   std::unique_ptr<Denoiser<float>> teacher_, target_;
   std::unique_ptr<nn::Adam<float>> adam_;
@@ -127,8 +139,13 @@ void Trainer::load_data() {
   std::vector<corpus::Caption> caps;
   for (int i : train_)
     for (const corpus::Caption& c : set_.clips[static_cast<std::size_t>(i)].captions) caps.push_back(c);
-  vocab_ = Vocabulary::build(caps, o_.min_word_count);
-  if (vocab_.size() == 0) throw Error("the training captions hold no words");
+  external_ = o_.data.text_embeddings.empty()
+                  ? 0
+                  : static_cast<int>(set_.clips.front().embeddings.front().size());
+  if (external_ == 0) {
+    vocab_ = Vocabulary::build(caps, o_.min_word_count);
+    if (vocab_.size() == 0) throw Error("the training captions hold no words");
+  }
   for (const MotionClip& c : set_.clips) {
     std::vector<std::vector<int>> w;
     for (const corpus::Caption& cap : c.captions) w.push_back(vocab_.ids(cap));
@@ -137,7 +154,7 @@ void Trainer::load_data() {
   feature_statistics(set_, mean_, std_);
   spec_ = o_.spec;
   spec_.features = static_cast<int>(kFeatureDim);
-  spec_.external_dim = 0;
+  spec_.external_dim = external_;
   spec_.vocab = static_cast<int>(vocab_.size());
 }
 
@@ -181,9 +198,20 @@ Shard Trainer::make_shard(const std::vector<Draw>& d, std::size_t b0, std::size_
       }
     }
     s.lengths.push_back(x.length);
-    s.words.push_back(x.drop ? std::vector<int>{}
-                             : words_[static_cast<std::size_t>(x.clip)]
-                                     [static_cast<std::size_t>(x.caption)]);
+    if (external_ == 0)
+      s.words.push_back(x.drop ? std::vector<int>{}
+                               : words_[static_cast<std::size_t>(x.clip)]
+                                       [static_cast<std::size_t>(x.caption)]);
+  }
+  if (external_ > 0) {
+    s.external = MatF::Zero(external_, B);
+    for (std::size_t b = b0; b < b1; ++b) {
+      if (d[b].drop) continue;
+      const auto& e = set_.clips[static_cast<std::size_t>(d[b].clip)]
+                          .embeddings[static_cast<std::size_t>(d[b].caption)];
+      for (int k = 0; k < external_; ++k)
+        s.external(k, static_cast<Eigen::Index>(b - b0)) = e[static_cast<std::size_t>(k)];
+    }
   }
   s.mask = frame_mask<float>(s.lengths, s.T);
   return s;
@@ -204,16 +232,13 @@ MatF mix(const MatF& x0, const MatF& eps, const std::vector<double>& a, const st
 double Trainer::shard_dsm(Denoiser<float>& net, const std::vector<Draw>& d, std::size_t b0,
                           std::size_t b1, double N) const {
   const Shard s = make_shard(d, b0, b1);
-  DenoiserBatch batch;
-  batch.T = s.T;
-  batch.lengths = s.lengths;
-  batch.words = s.words;
-  std::vector<double> a, g;
+  std::vector<double> a, g, ts;
   for (std::size_t b = b0; b < b1; ++b) {
-    batch.t.push_back(d[b].t);
+    ts.push_back(d[b].t);
     a.push_back(sch_.alpha(d[b].t));
     g.push_back(sch_.sigma(d[b].t));
   }
+  const DenoiserBatch batch = s.batch(ts);
   MatF x = mix(s.x0, s.eps, a, g, s.T);
   x.array().rowwise() *= s.mask.row(0).array();
   MatF diff = net.forward(x, batch) - s.x0;
@@ -239,14 +264,15 @@ double Trainer::shard_distill(Denoiser<float>& net, const std::vector<Draw>& d, 
   MatF xhi = mix(s.x0, s.eps, ahi, shi, T);
   xhi.array().rowwise() *= s.mask.row(0).array();
   // The guided teacher: conditional and unconditional halves in one batch.
-  DenoiserBatch tb;
-  tb.T = T;
-  tb.t = thi;
+  DenoiserBatch tb = s.batch(thi);
   tb.t.insert(tb.t.end(), thi.begin(), thi.end());
-  tb.lengths = s.lengths;
   tb.lengths.insert(tb.lengths.end(), s.lengths.begin(), s.lengths.end());
-  tb.words = s.words;
-  tb.words.resize(2 * B);
+  if (external_ > 0) {
+    tb.external = MatF::Zero(external_, 2 * static_cast<Eigen::Index>(B));
+    tb.external.leftCols(static_cast<Eigen::Index>(B)) = s.external;
+  } else {
+    tb.words.resize(2 * B);
+  }
   MatF xx(xhi.rows(), 2 * xhi.cols()), out;
   xx.leftCols(xhi.cols()) = xhi;
   xx.rightCols(xhi.cols()) = xhi;
@@ -258,11 +284,7 @@ double Trainer::shard_distill(Denoiser<float>& net, const std::vector<Draw>& d, 
         u.middleCols(static_cast<Eigen::Index>(b) * T, T);
   // One DDIM step t_hi -> t_lo, then the target network's consistency output there.
   MatF xlo(xhi.rows(), xhi.cols());
-  DenoiserBatch lo;
-  lo.T = T;
-  lo.t = tlo;
-  lo.lengths = s.lengths;
-  lo.words = s.words;
+  const DenoiserBatch lo = s.batch(tlo);
   for (std::size_t b = 0; b < B; ++b) {
     const Eigen::Index col = static_cast<Eigen::Index>(b) * T;
     const double r = sch_.sigma(tlo[b]) / shi[b];
@@ -275,11 +297,7 @@ double Trainer::shard_distill(Denoiser<float>& net, const std::vector<Draw>& d, 
   MatF y(xhi.rows(), xhi.cols());
   std::vector<double> co_hi(B);
   MatF pred;
-  DenoiserBatch hi;
-  hi.T = T;
-  hi.t = thi;
-  hi.lengths = s.lengths;
-  hi.words = s.words;
+  const DenoiserBatch hi = s.batch(thi);
   const MatF& F = net.forward(xhi, hi);
   pred.resize(xhi.rows(), xhi.cols());
   for (std::size_t b = 0; b < B; ++b) {
@@ -354,11 +372,7 @@ double Trainer::validation_loss(const Denoiser<float>& net, bool consistency) co
     for (double f : ts) {
       const double t = sch_.t_min() + f * (sch_.t_max() - sch_.t_min());
       MatF xt = static_cast<float>(sch_.alpha(t)) * s.x0 + static_cast<float>(sch_.sigma(t)) * s.eps;
-      DenoiserBatch b;
-      b.T = s.T;
-      b.t = {t};
-      b.lengths = s.lengths;
-      b.words = s.words;
+      const DenoiserBatch b = s.batch({t});
       MatF p;
       net.predict(xt, b, p);
       if (consistency) {
@@ -410,7 +424,9 @@ std::string Trainer::fingerprint() const {
                       {"seed", o_.seed},
                       {"mirror", o_.data.mirror},
                       {"validation", o_.data.validation},
-                      {"max_frames", o_.data.max_frames}};
+                      {"max_frames", o_.data.max_frames},
+                      {"text_embeddings", o_.data.text_embeddings},
+                      {"speeds", o_.data.speeds}};
   return j.dump();
 }
 

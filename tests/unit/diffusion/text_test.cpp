@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include "diffusion/text.hpp"
 #include "formats/error.hpp"
 
@@ -28,7 +30,14 @@ TEST(DiffusionText, VocabularyFromTokensAndWrittenForms) {
   // Lemmas of the tokens, sorted, no written forms.
   EXPECT_GE(v.id("raise"), 0);
   EXPECT_EQ(v.id("raises"), -1);
-  EXPECT_TRUE(std::is_sorted(v.words().begin(), v.words().end()));
+  // Single lemmas sorted, then the pairs seen twice ("a+person") sorted.
+  const auto first_pair = std::find_if(v.words().begin(), v.words().end(), [](const std::string& w) {
+    return w.find('+') != std::string::npos;
+  });
+  EXPECT_TRUE(std::is_sorted(v.words().begin(), first_pair));
+  EXPECT_TRUE(std::is_sorted(first_pair, v.words().end()));
+  EXPECT_GE(v.id("a+person"), 0);
+  EXPECT_EQ(v.id("person+raise"), -1);  // once only
   // Learned from the aligned captions.
   EXPECT_EQ(v.lemma("raises"), "raise");
   EXPECT_EQ(v.lemma("is"), "be");
@@ -42,12 +51,14 @@ TEST(DiffusionText, VocabularyFromTokensAndWrittenForms) {
   std::vector<std::string> unknown;
   const auto ids = v.ids("A person raises the right arm and juggles", &unknown);
   std::vector<int> expect;
-  for (const char* w : {"a", "person", "raise", "the", "right", "arm", "and"}) expect.push_back(v.id(w));
+  for (const char* w : {"a", "person", "raise", "the", "right", "arm", "and", "a+person"})
+    expect.push_back(v.id(w));
   EXPECT_EQ(ids, expect);
   EXPECT_EQ(unknown, (std::vector<std::string>{"juggles"}));
   // A caption's ids come from its tokens.
   EXPECT_EQ(v.ids(captions()[0]), (std::vector<int>{v.id("a"), v.id("person"), v.id("raise"),
-                                                     v.id("the"), v.id("right"), v.id("arm")}));
+                                                     v.id("the"), v.id("right"), v.id("arm"),
+                                                     v.id("a+person")}));
   // Without tokens, from the text's words through the lemma table.
   corpus::Caption raw;
   raw.text = "The man raises his leg";

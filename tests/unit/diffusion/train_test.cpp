@@ -11,6 +11,7 @@
 #include "diffusion/train.hpp"
 #include "formats/error.hpp"
 #include "formats/files.hpp"
+#include "formats/corpus.hpp"
 #include "tests/support/test_support.hpp"
 
 namespace h3d::diffusion {
@@ -161,6 +162,54 @@ TEST(DiffusionTrain, DamagedModelFilesAreNamed) {
     EXPECT_NE(std::string(e.what()).find(p), std::string::npos) << e.what();
   }
   EXPECT_THROW(Generator::load(dir + "/missing.npz"), Error);
+}
+
+}  // namespace
+}  // namespace h3d::diffusion
+
+#include "formats/npy.hpp"
+
+namespace h3d::diffusion {
+namespace {
+
+TEST(DiffusionTrain, ExternalTextEmbeddings) {
+  // A root with embeddings beside it: ROOT/emb/ID.npy (4 captions x 8), the mirror's for the
+  // first clip only (the other mirrors are left out), a damaged one for the second clip.
+  TrainGenOptions o = tiny("emb");
+  const std::string root = fs::path(o.output).parent_path().string() + "/root";
+  fs::remove_all(root);
+  converters::write_synth_corpus(converters::load_motions(converters::default_motion_dir()), root);
+  const auto ids = corpus::read_id_list(root + "/all.txt");
+  nn::Rng rng(3);
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    const std::size_t K = corpus::read_captions(root + "/texts/" + ids[i] + ".txt").size();
+    std::vector<float> e(K * 8);
+    for (float& v : e) v = static_cast<float>(rng.normal());
+    npy::save<float>(root + "/emb/" + ids[i] + ".npy", {i == 1 ? K + 1 : K, 8}, e.data());
+    if (i == 0) npy::save<float>(root + "/emb/M" + ids[i] + ".npy", {K, 8}, e.data());
+  }
+  o.corpora = {root};
+  o.data.text_embeddings = "emb";
+  o.iterations = 20;
+  o.distill_iterations = 5;
+  o.validate_every = 10;
+  const TrainGenResult r = train_generator(o);
+  ASSERT_EQ(r.skipped.size(), 1u);
+  EXPECT_NE(r.skipped[0].find(ids[1] + ".npy"), std::string::npos) << r.skipped[0];
+  // The clips with embeddings and one mirror (pieces of 48 frames counted as clips).
+  EXPECT_GT(r.train_clips + r.validation_clips, ids.size() - 1);
+  const Generator g = Generator::load(o.output);
+  EXPECT_EQ(g.info().spec.external_dim, 8);
+  GenerateOptions go;
+  go.frames = 30;
+  std::vector<float> e(8, 0.5f);
+  const auto a = g.generate(e, go);
+  ASSERT_EQ(a.size(), 1u);
+  EXPECT_EQ(a[0].features.size(), 30u * 263u);
+  e[0] = 3.0f;
+  EXPECT_NE(g.generate(e, go)[0].features, a[0].features);
+  EXPECT_THROW(g.generate("a person walks", go), Error);
+  EXPECT_THROW(g.generate(std::vector<float>(7, 0.f), go), Error);
 }
 
 }  // namespace
