@@ -55,6 +55,11 @@ class Denoiser {
   explicit Denoiser(const DenoiserSpec& spec);
   const DenoiserSpec& spec() const { return spec_; }
   void init(nn::Rng& rng);
+  /// @brief The text encoder's pooling weights, one per word (the vocabulary's idf); empty: a
+  /// plain mean. Not a parameter (the model file keeps them with the vocabulary).
+  void set_word_weights(const std::vector<double>& w) {
+    if (spec_.external_dim == 0) words_.set_token_weights(w);
+  }
 
   /// @brief x (features x B*T) -> x0 estimate (features x B*T), frames past each length zero;
   /// caches for backward(). @throws h3d::Error on inconsistent shapes.

@@ -32,6 +32,12 @@ class Vocabulary {
   static Vocabulary build(const std::vector<corpus::Caption>& captions, int min_count = 1);
 
   std::size_t size() const { return words_.size(); }
+  /// @brief Inverse document frequencies of the entries, log((1 + N) / (1 + df)) + 1 over the N
+  /// training captions (scikit-learn's smooth idf): the weights of the text encoder's pooling, so
+  /// that "squat" counts for more than "a" or "person". Empty for a vocabulary read without them.
+  const std::vector<double>& idf() const { return idf_; }
+  /// @brief Sets the weights (one per entry, > 0). @throws h3d::Error otherwise.
+  void set_idf(std::vector<double> idf);
   const std::vector<std::string>& words() const { return words_; }
   /// @brief The id of a lemma, or -1.
   int id(const std::string& lemma) const;
@@ -54,6 +60,7 @@ class Vocabulary {
 
  private:
   std::vector<std::string> words_;
+  std::vector<double> idf_;
   std::unordered_map<std::string, int> index_;
   std::unordered_map<std::string, std::string> forms_;  // written form -> lemma
 };

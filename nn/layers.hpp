@@ -181,6 +181,11 @@ class Embedding {
   /// @brief N(0, 1) (PyTorch's default).
   void init(Rng& rng);
 
+  /// @brief Fixed (not learned) token weights, one per vocabulary entry (e.g. inverse document
+  /// frequencies): the pooling becomes the weighted mean sum_k w_k E_k / sum_k w_k. Empty: all 1.
+  /// @throws h3d::Error for a wrong count or a weight that is not finite and > 0.
+  void set_token_weights(const std::vector<double>& w);
+  const std::vector<double>& token_weights() const { return weights_; }
   /// @brief ids[b]: the token ids of sample b -> (dim x B) mean of the known tokens' rows.
   const Mat<S>& forward(const std::vector<std::vector<int>>& ids);
   /// @brief Scatters dY (dim x B) into the rows used: W.grad.row(r) += (count of r in sample b) /
@@ -198,6 +203,7 @@ class Embedding {
 
  private:
   std::vector<std::vector<int>> ids_;
+  std::vector<double> weights_;
   Mat<S> Y_;
 };
 

@@ -29,6 +29,7 @@ Generator::Generator(const GeneratorInfo& info, Vocabulary vocab, std::vector<do
     throw Error("generator: the feature statistics do not match the network's features");
   if (info.spec.external_dim == 0 && static_cast<std::size_t>(info.spec.vocab) != vocab_.size())
     throw Error("generator: the vocabulary does not match the word embeddings");
+  net_->set_word_weights(vocab_.idf());
 }
 
 namespace {
@@ -75,6 +76,7 @@ void Generator::save(const std::string& path) const {
   w.add<std::uint8_t>("h3d_generator", {m.size()}, reinterpret_cast<const std::uint8_t*>(m.data()));
   const std::string v = vocab_.serialize();
   w.add<std::uint8_t>("vocabulary", {v.size()}, reinterpret_cast<const std::uint8_t*>(v.data()));
+  if (!vocab_.idf().empty()) w.add<double>("vocabulary_idf", {vocab_.idf().size()}, vocab_.idf().data());
   w.add<double>("mean", {mean_.size()}, mean_.data());
   w.add<double>("std", {std_.size()}, std_.data());
   for (const nn::Tensor& t : net_->state()) {
@@ -107,8 +109,16 @@ Generator Generator::load(const std::string& path) {
   if (info.max_frames < 1 || info.max_frames > 100000)
     throw Error(path, "generator settings: max_frames out of range");
   Vocabulary vocab;
-  if (info.spec.external_dim == 0)
+  if (info.spec.external_dim == 0) {
     vocab = Vocabulary::deserialize(bytes_of(a.get<std::uint8_t>("vocabulary")), path);
+    if (a.contains("vocabulary_idf")) {
+      try {
+        vocab.set_idf(a.get<double>("vocabulary_idf").data);
+      } catch (const Error& e) {
+        throw Error(path, e.problem());
+      }
+    }
+  }
   const auto mean = a.get<double>("mean"), sd = a.get<double>("std");
   if (mean.size() != static_cast<std::size_t>(info.spec.features) || sd.size() != mean.size())
     throw Error(path, "mean and std must have " + std::to_string(info.spec.features) + " values");

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <map>
 #include <sstream>
 
@@ -77,6 +78,17 @@ Vocabulary Vocabulary::build(const std::vector<corpus::Caption>& captions, int m
       v.index_[w] = static_cast<int>(v.words_.size());
       v.words_.push_back(w);
     }
+  // Document frequencies of the entries (a caption counts once per entry).
+  std::vector<double> df(v.words_.size(), 0.0);
+  for (const corpus::Caption& c : captions) {
+    std::vector<int> ids = v.ids_of_lemmas(caption_lemmas(c));
+    std::sort(ids.begin(), ids.end());
+    ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+    for (int i : ids) df[static_cast<std::size_t>(i)] += 1;
+  }
+  const double N = static_cast<double>(captions.size());
+  v.idf_.resize(df.size());
+  for (std::size_t i = 0; i < df.size(); ++i) v.idf_[i] = std::log((1 + N) / (1 + df[i])) + 1;
   for (const auto& [form, lemmas] : forms) {
     const auto best = std::max_element(lemmas.begin(), lemmas.end(), [](const auto& a, const auto& b) {
       return a.second < b.second;
@@ -84,6 +96,15 @@ Vocabulary Vocabulary::build(const std::vector<corpus::Caption>& captions, int m
     if (v.index_.count(best->first)) v.forms_[form] = best->first;
   }
   return v;
+}
+
+void Vocabulary::set_idf(std::vector<double> idf) {
+  if (idf.size() != words_.size())
+    throw Error("vocabulary: " + std::to_string(idf.size()) + " weights for " +
+                std::to_string(words_.size()) + " entries");
+  for (double x : idf)
+    if (!(x > 0) || !std::isfinite(x)) throw Error("vocabulary: weights must be finite and > 0");
+  idf_ = std::move(idf);
 }
 
 int Vocabulary::id(const std::string& lemma) const {

@@ -106,6 +106,11 @@ class Trainer {
   void save_checkpoint(int stage, int it) const;
   bool load_checkpoint(int* stage, int* it);
   void write_model(bool consistency, const Denoiser<float>& net, TrainGenResult& res) const;
+  std::unique_ptr<Denoiser<float>> make_net() const {
+    auto n = std::make_unique<Denoiser<float>>(spec_);
+    n->set_word_weights(vocab_.idf());
+    return n;
+  }
   double elapsed() const {
     return seconds0_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
   }
@@ -544,8 +549,8 @@ bool Trainer::load_checkpoint(int* stage, int* it) {
     seconds0_ = meta.at("seconds").get<double>();
     log_ = log_from_json(meta.at("log"));
     if (*stage == 2) {
-      teacher_ = std::make_unique<Denoiser<float>>(spec_);
-      target_ = std::make_unique<Denoiser<float>>(spec_);
+      teacher_ = make_net();
+      target_ = make_net();
       read_net(a, path, "teacher.", *teacher_, false);
       read_net(a, path, "target.", *target_, false);
       nn::AdamOptions ao;
@@ -588,7 +593,7 @@ TrainGenResult Trainer::run() {
   int threads = o_.threads > 0 ? o_.threads : static_cast<int>(std::thread::hardware_concurrency());
   shards_ = std::max(1, std::min(threads, o_.batch));
   nn::Rng init_rng(o_.seed ^ 0x9e3779b97f4a7c15ull);
-  for (int s = 0; s < shards_; ++s) nets_.push_back(std::make_unique<Denoiser<float>>(spec_));
+  for (int s = 0; s < shards_; ++s) nets_.push_back(make_net());
   nets_[0]->init(init_rng);
   for (int s = 1; s < shards_; ++s) nets_[static_cast<std::size_t>(s)]->copy_values_from(*nets_[0]);
   nn::AdamOptions ao;
@@ -639,8 +644,8 @@ TrainGenResult Trainer::run() {
       return res;
     }
     // Stage 2 starts from the teacher.
-    teacher_ = std::make_unique<Denoiser<float>>(spec_);
-    target_ = std::make_unique<Denoiser<float>>(spec_);
+    teacher_ = make_net();
+    target_ = make_net();
     teacher_->copy_values_from(*nets_[0]);
     target_->copy_values_from(*nets_[0]);
     nn::AdamOptions ad;

@@ -428,15 +428,26 @@ const Mat<S>& Embedding<S>::forward(const std::vector<std::vector<int>>& ids) {
 }
 
 template <class S>
+void Embedding<S>::set_token_weights(const std::vector<double>& w) {
+  if (!w.empty() && w.size() != static_cast<std::size_t>(vocab()))
+    throw Error("Embedding: " + std::to_string(w.size()) + " token weights for a vocabulary of " +
+                std::to_string(vocab()));
+  for (double x : w)
+    if (!(x > 0) || !std::isfinite(x)) throw Error("Embedding: token weights must be finite and > 0");
+  weights_ = w;
+}
+
+template <class S>
 void Embedding<S>::predict(const std::vector<std::vector<int>>& ids, Mat<S>& out) const {
   const int V = vocab();
   out = Mat<S>::Zero(dim(), static_cast<Eigen::Index>(ids.size()));
   for (std::size_t s = 0; s < ids.size(); ++s) {
-    int n = 0;
+    double n = 0;
     for (int id : ids[s])
       if (id >= 0 && id < V) {
-        out.col(static_cast<Eigen::Index>(s)) += W.value.row(id).transpose();
-        ++n;
+        const double w = weights_.empty() ? 1.0 : weights_[static_cast<std::size_t>(id)];
+        out.col(static_cast<Eigen::Index>(s)) += static_cast<S>(w) * W.value.row(id).transpose();
+        n += w;
       }
     if (n > 0) out.col(static_cast<Eigen::Index>(s)) /= static_cast<S>(n);
   }
@@ -447,13 +458,18 @@ void Embedding<S>::backward(const Mat<S>& dY) {
   const int V = vocab();
   if (dY.rows() != dim() || dY.cols() != static_cast<Eigen::Index>(ids_.size()))
     throw Error("Embedding backward: dY has the wrong shape");
+  auto weight = [&](int id) {
+    return weights_.empty() ? 1.0 : weights_[static_cast<std::size_t>(id)];
+  };
   for (std::size_t s = 0; s < ids_.size(); ++s) {
-    int n = 0;
-    for (int id : ids_[s]) n += id >= 0 && id < V;
-    if (n == 0) continue;
-    const S w = S(1) / static_cast<S>(n);
+    double n = 0;
     for (int id : ids_[s])
-      if (id >= 0 && id < V) W.grad.row(id) += w * dY.col(static_cast<Eigen::Index>(s)).transpose();
+      if (id >= 0 && id < V) n += weight(id);
+    if (n == 0) continue;
+    for (int id : ids_[s])
+      if (id >= 0 && id < V)
+        W.grad.row(id) +=
+            static_cast<S>(weight(id) / n) * dY.col(static_cast<Eigen::Index>(s)).transpose();
   }
 }
 

@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 
 #include "diffusion/text.hpp"
 #include "formats/error.hpp"
@@ -64,6 +65,16 @@ TEST(DiffusionText, VocabularyFromTokensAndWrittenForms) {
   raw.text = "The man raises his leg";
   EXPECT_EQ(v.ids(raw), (std::vector<int>{v.id("the"), v.id("man"), v.id("raise"), v.id("his"),
                                            v.id("leg")}));
+}
+
+TEST(DiffusionText, IdfWeightsRareWordsOverCommonOnes) {
+  const Vocabulary v = Vocabulary::build(captions());
+  ASSERT_EQ(v.idf().size(), v.size());
+  // "a" in 2 of 4 captions, "kick" in 1: log(5/3) + 1 and log(5/2) + 1.
+  EXPECT_NEAR(v.idf()[v.id("a")], std::log(5.0 / 3) + 1, 1e-12);
+  EXPECT_NEAR(v.idf()[v.id("kick")], std::log(5.0 / 2) + 1, 1e-12);
+  Vocabulary w = v;
+  EXPECT_THROW(w.set_idf({1.0}), Error);
 }
 
 TEST(DiffusionText, MinCount) {

@@ -71,6 +71,8 @@ TEST(DiffusionTrain, LossFallsAndTheModelSamples) {
   const Generator g = Generator::load(o.output);
   EXPECT_TRUE(g.info().consistency);
   EXPECT_EQ(g.vocab().size(), r.generator.vocab().size());
+  EXPECT_EQ(g.vocab().idf(), r.generator.vocab().idf());  // the pooling weights travel with it
+  EXPECT_FALSE(g.vocab().idf().empty());
   GenerateOptions go;
   go.frames = 40;
   go.samples = 2;

@@ -200,6 +200,27 @@ TEST(LayersGradients, EmbeddingPoolingWithUnknownIds) {
   EXPECT_NEAR((g.row(3).transpose() - 2.0 / 3 * C.col(0)).norm(), 0, 1e-14);
 }
 
+TEST(LayersGradients, EmbeddingWeightedPooling) {
+  Rng rng(16);
+  Embedding<double> emb(6, 3);
+  emb.init(rng);
+  emb.set_token_weights({0.5, 1, 2, 3, 0.25, 4});
+  const std::vector<std::vector<int>> ids{{1, 3, -1, 3}, {99, -5}, {}, {0, 6, 5, 2}};
+  const Mat<double> C = randn(rng, 3, 4);
+  zero_grad(emb.params());
+  emb.forward(ids);
+  emb.backward(C);
+  const Mat<double> g = emb.W.grad;
+  auto loss = [&] { return (emb.forward(ids).array() * C.array()).sum(); };
+  EXPECT_LT(gradient_error(loss, emb.W.value, g), kTol);
+  // Sample 0: (1 * E1 + 3 * E3 + 3 * E3) / 7.
+  const Mat<double> Y = emb.forward(ids);
+  EXPECT_NEAR((Y.col(0) - (emb.W.value.row(1) + 6 * emb.W.value.row(3)).transpose() / 7).norm(), 0,
+              1e-14);
+  EXPECT_THROW(emb.set_token_weights({1, 2}), h3d::Error);
+  EXPECT_THROW(emb.set_token_weights({1, 1, 1, 1, 1, 0}), h3d::Error);
+}
+
 TEST(LayersGradients, BroadcastAndFilm) {
   Rng rng(7);
   const int T = 5;
