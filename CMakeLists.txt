@@ -16,7 +16,7 @@ endif()
 
 option(H3D_BUILD_TESTS "Build the test suite" ON)
 option(H3D_BUILD_BENCH "Build the Google Benchmark binaries" ON)
-option(H3D_CORE_ONLY "Build only the core modules (formats, converters) and their tests" OFF)
+option(H3D_CORE_ONLY "Build only the core modules (formats, nn, converters, diffusion) and their tests" OFF)
 set(H3D_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined")
 
 find_program(H3D_CCACHE ccache)
@@ -45,11 +45,12 @@ set(H3D_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
 include(cmake/h3d_module.cmake)
 
 add_subdirectory(formats)
+add_subdirectory(nn)
 add_subdirectory(converters)
+# diffusion (Eigen only) is part of the core, so that the sanitizer build runs its tests.
+add_subdirectory(diffusion)
 if(NOT H3D_CORE_ONLY)
-  add_subdirectory(nn)
   add_subdirectory(mapper)
-  add_subdirectory(diffusion)
   add_subdirectory(validate)
   add_subdirectory(sim)
 endif()

@@ -44,6 +44,11 @@ struct TrainGenOptions {
   double lr = 3e-4, distill_lr = 1e-4, grad_clip = 1.0, cond_drop = 0.1;
   int distill_grid = 50;
   double ema = 0.95, distill_guidance = 2.0;
+  /// Half of the training draws get up to still_pad x the clip's length of standing still (the
+  /// clip's first and last pose, no velocity, both feet down) before and after it, so that a
+  /// motion is not tied to its one length (for clips that start and end at rest, such as the
+  /// bundled keyframed motions; 0 = off, HumanML3D's clips do not rest).
+  double still_pad = 0;
 
   int threads = 0;  ///< 0: all cores (at most 2 shards per batch on 2 cores, ...)
   int validate_every = 100;

@@ -2,7 +2,8 @@
 # Trains the bundled text-to-motion generator, data/diffusion/generator.npz, with h3dkit's own
 # commands on data the project ships: the keyframed motions of data/motions (`h3d synth`: 41
 # motions, 4 captions each), their mirrors (left and right swapped in the captions) and each played
-# at 0.9x and 1.1x speed (246 clips). Denoising score matching, then consistency distillation
+# at 0.9x and 1.1x speed (246 clips), half of the draws padded with standing still around the
+# motion (up to 0.6x its length). Denoising score matching, then consistency distillation
 # (4-step sampling). Writes data/diffusion/generator.{npz,csv,png} and prints what the model does
 # on paraphrased captions (scripts/check_generator.py). About 20 minutes on 2 cores.
 #
@@ -20,7 +21,7 @@ rm -rf data/diffusion/generator.npz.checkpoints
 mkdir -p data/diffusion
 $H3D train-gen "$WORK/motions" -o data/diffusion/generator.npz --checkpoints "$WORK/checkpoints" \
   --channels 64 --blocks 5 --heads 4 --word-dim 64 --batch 16 --lr 5e-4 --distill-lr 1e-4 \
-  --iterations "$ITERS" --distill-iterations "$DISTILL" --speeds 0.9,1,1.1 --validation 0 \
+  --iterations "$ITERS" --distill-iterations "$DISTILL" --speeds 0.9,1,1.1 --still-pad 0.6 --validation 0 \
   --every 100 --checkpoint-every 1000 --seed 1 --summary "$WORK/summary.json"
 cat "$WORK/summary.json"
 if [ -x /usr/bin/python3 ]; then

@@ -32,6 +32,7 @@ bool TrainGenOptions::IsValid(std::string* why) const {
   if (!(cond_drop >= 0 && cond_drop < 1)) return fail("--cond-drop must be in [0, 1)");
   if (distill_grid < 2 || distill_grid > 1000) return fail("--distill-grid must be in [2, 1000]");
   if (!(ema >= 0 && ema < 1)) return fail("--ema must be in [0, 1)");
+  if (!(still_pad >= 0 && still_pad <= 4)) return fail("--still-pad must be in [0, 4]");
   if (!(distill_guidance >= 0 && distill_guidance <= 20))
     return fail("--distill-guidance must be in [0, 20]");
   if (validate_every < 1 || checkpoint_every < 1) return fail("record and checkpoint intervals must be >= 1");
@@ -60,6 +61,7 @@ namespace {
 // One sequence of a batch, drawn centrally so that the run does not depend on the sharding.
 struct Draw {
   int clip = 0, caption = 0, start = 0, length = 0;
+  int pre = 0, post = 0;  // still frames added before and after the clip's `length` frames
   int k = 0;  // distillation interval
   double t = 0;
   bool drop = false;
@@ -171,6 +173,16 @@ std::vector<Draw> Trainer::draw(bool distill) {
     x.caption = static_cast<int>(rng_.next() % c.captions.size());
     x.length = static_cast<int>(std::min(c.frames, o_.data.max_frames));
     x.start = static_cast<int>(rng_.next() % (c.frames - static_cast<std::size_t>(x.length) + 1));
+    if (o_.still_pad > 0) {
+      // Half of the draws: up to still_pad x the clip's length of standing still around it.
+      const int room = static_cast<int>(o_.data.max_frames) - x.length;
+      const double u = rng_.uniform(), v = rng_.uniform(), w = rng_.uniform();
+      if (u < 0.5 && room > 0) {
+        const int extra = std::min(room, static_cast<int>(v * o_.still_pad * x.length));
+        x.pre = std::min(extra, static_cast<int>(w * (extra + 1)));
+        x.post = extra - x.pre;
+      }
+    }
     if (distill) {
       x.k = static_cast<int>(rng_.next() % static_cast<std::uint64_t>(o_.distill_grid));
     } else {
@@ -184,7 +196,7 @@ std::vector<Draw> Trainer::draw(bool distill) {
 
 Shard Trainer::make_shard(const std::vector<Draw>& d, std::size_t b0, std::size_t b1) const {
   Shard s;
-  for (std::size_t b = b0; b < b1; ++b) s.T = std::max(s.T, d[b].length);
+  for (std::size_t b = b0; b < b1; ++b) s.T = std::max(s.T, d[b].pre + d[b].length + d[b].post);
   const Eigen::Index B = static_cast<Eigen::Index>(b1 - b0), T = s.T;
   const int D = static_cast<int>(kFeatureDim);
   s.x0 = MatF::Zero(D, B * T);
@@ -194,15 +206,27 @@ Shard Trainer::make_shard(const std::vector<Draw>& d, std::size_t b0, std::size_
     const MotionClip& c = set_.clips[static_cast<std::size_t>(x.clip)];
     const Eigen::Index col0 = static_cast<Eigen::Index>(b - b0) * T;
     nn::Rng noise(x.noise_seed);
-    for (int t = 0; t < x.length; ++t) {
-      const float* f = c.features.data() + static_cast<std::size_t>(x.start + t) * kFeatureDim;
+    const int L = x.pre + x.length + x.post;
+    std::vector<float> still(kFeatureDim);
+    for (int t = 0; t < L; ++t) {
+      const int src = std::clamp(t - x.pre, 0, x.length - 1);
+      const float* f = c.features.data() + static_cast<std::size_t>(x.start + src) * kFeatureDim;
+      if (t < x.pre || t >= x.pre + x.length) {
+        // Standing still in the clip's first (last) pose: no root or joint velocity, both feet
+        // on the ground.
+        std::copy(f, f + kFeatureDim, still.begin());
+        std::fill(still.begin(), still.begin() + 3, 0.0f);
+        std::fill(still.begin() + 193, still.begin() + 259, 0.0f);
+        std::fill(still.begin() + 259, still.end(), 1.0f);
+        f = still.data();
+      }
       for (int k = 0; k < D; ++k) {
         s.x0(k, col0 + t) = static_cast<float>((f[k] - mean_[static_cast<std::size_t>(k)]) /
                                                std_[static_cast<std::size_t>(k)]);
         s.eps(k, col0 + t) = static_cast<float>(noise.normal());
       }
     }
-    s.lengths.push_back(x.length);
+    s.lengths.push_back(L);
     if (external_ == 0)
       s.words.push_back(x.drop ? std::vector<int>{}
                                : words_[static_cast<std::size_t>(x.clip)]
@@ -329,7 +353,7 @@ double Trainer::shard_distill(Denoiser<float>& net, const std::vector<Draw>& d, 
 double Trainer::step(bool distill, double*) {
   const std::vector<Draw> d = draw(distill);
   double N = 0;
-  for (const Draw& x : d) N += static_cast<double>(x.length) * kFeatureDim;
+  for (const Draw& x : d) N += static_cast<double>(x.pre + x.length + x.post) * kFeatureDim;
   const std::size_t S = static_cast<std::size_t>(shards_), B = d.size();
   std::vector<double> losses(S, 0.0);
   for (auto& n : nets_) n->zero_grad();
@@ -431,7 +455,8 @@ std::string Trainer::fingerprint() const {
                       {"validation", o_.data.validation},
                       {"max_frames", o_.data.max_frames},
                       {"text_embeddings", o_.data.text_embeddings},
-                      {"speeds", o_.data.speeds}};
+                      {"speeds", o_.data.speeds},
+                      {"still_pad", o_.still_pad}};
   return j.dump();
 }
 

@@ -157,6 +157,27 @@ with open(summary_path) as fh:
 check(summ["command"] == "import" and summ["ok"] == 1 and summ["results"][0]["clips"] == order,
       f"--summary lists the input and its clips: {summ}")
 
+# The same results written with every pickle protocol MDM's numpy may use (2-5; np.save's own is 3
+# or 4): the header by hand, then pickle.dumps of the 0-d object array.
+import pickle
+obj = np.empty((), dtype=object)
+obj[()] = {"motion": motion, "text": texts, "lengths": np.array(lengths), "num_samples": S,
+           "num_repetitions": R}
+for proto in (2, 3, 4, 5):
+    pdir = os.path.join(TMP, f"proto{proto}")
+    os.makedirs(pdir)
+    pres = os.path.join(pdir, "results.npy")
+    with open(pres, "wb") as fh:
+        fh.write(object_npy(pickle.dumps(obj, protocol=proto)))
+    check(np.load(pres, allow_pickle=True)[()]["num_samples"] == S, f"protocol {proto}: numpy reads the file")
+    pout = os.path.join(TMP, f"proto{proto}_out")
+    r = h3d("import", pres, "-o", pout, "-q")
+    check(r.returncode == 0, f"protocol {proto}: import exits 0 ({r.stderr})")
+    same = all(os.path.isfile(os.path.join(pout, "new_joints", cid + ".npy")) and
+               read_bytes(os.path.join(pout, "new_joints", cid + ".npy")) ==
+               read_bytes(os.path.join(OUT, "new_joints", cid + ".npy")) for cid in order)
+    check(same, f"protocol {proto}: the same joints, bit for bit, as np.save's file")
+
 # --- 2. Normalised batched features ---------------------------------------------------------------
 
 flen = [min(len(f), PAD) for f in feats_src]

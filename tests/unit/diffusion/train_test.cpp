@@ -18,18 +18,27 @@ namespace h3d::diffusion {
 namespace {
 namespace fs = std::filesystem;
 
-const std::string& corpus_root() {
-  static const std::string dir = [] {
-    const std::string d = test::scratch_dir() + "/diffusion_train_corpus";
-    fs::remove_all(d);
-    converters::write_synth_corpus(converters::load_motions(converters::default_motion_dir()), d);
-    return d;
-  }();
+// The test's scratch folder (test::scratch_dir() empties it on every call: called once a test).
+const std::string& base() {
+  static std::string dir, test;
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  const std::string name = info ? info->name() : "";
+  if (dir.empty() || test != name) {
+    dir = test::scratch_dir();
+    test = name;
+  }
   return dir;
 }
 
+std::string corpus_root() {
+  const std::string d = base() + "/corpus";
+  if (!fs::exists(d + "/all.txt"))
+    converters::write_synth_corpus(converters::load_motions(converters::default_motion_dir()), d);
+  return d;
+}
+
 TrainGenOptions tiny(const std::string& name) {
-  const std::string dir = test::scratch_dir() + "/diffusion_train_" + name;
+  const std::string dir = base() + "/diffusion_train_" + name;
   fs::remove_all(dir);
   fs::create_directories(dir);
   TrainGenOptions o;
@@ -148,12 +157,12 @@ TEST(DiffusionTrain, RefusesMixedRunsAndBadOptions) {
   bad.corpora.clear();
   EXPECT_FALSE(bad.IsValid(&why));
   bad = tiny("bad");
-  bad.corpora = {test::scratch_dir() + "/no_such_root"};
+  bad.corpora = {base() + "/no_such_root"};
   EXPECT_THROW(train_generator(bad), Error);
 }
 
 TEST(DiffusionTrain, DamagedModelFilesAreNamed) {
-  const std::string dir = test::scratch_dir() + "/diffusion_damaged_model";
+  const std::string dir = base() + "/diffusion_damaged_model";
   fs::create_directories(dir);
   const std::string p = dir + "/gen.npz";
   { std::ofstream(p, std::ios::binary) << "PK\x03\x04 not really"; }
