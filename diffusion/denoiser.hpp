@@ -34,6 +34,7 @@ struct DenoiserSpec {
   int attention_heads = 4;  ///< one self-attention block after the middle block (0 = none)
   int vocab = 0;            ///< word embeddings (when external_dim == 0)
   int word_dim = 64;
+  bool attention_pool = true;  ///< words pooled by a learned attention (else their weighted mean)
   int external_dim = 0;  ///< > 0: the text comes as an external embedding of this size
   bool IsValid(std::string* why) const;
 };
@@ -58,7 +59,8 @@ class Denoiser {
   /// @brief The text encoder's pooling weights, one per word (the vocabulary's idf); empty: a
   /// plain mean. Not a parameter (the model file keeps them with the vocabulary).
   void set_word_weights(const std::vector<double>& w) {
-    if (spec_.external_dim == 0) words_.set_token_weights(w);
+    if (spec_.external_dim == 0 && spec_.attention_pool) pool_.set_token_weights(w);
+    if (spec_.external_dim == 0 && !spec_.attention_pool) words_.set_token_weights(w);
   }
 
   /// @brief x (features x B*T) -> x0 estimate (features x B*T), frames past each length zero;
@@ -92,6 +94,9 @@ class Denoiser {
 
   DenoiserSpec spec_;
   nn::Embedding<S> words_;
+  nn::AttentionPool<S> pool_;
+  bool pooled() const { return spec_.external_dim == 0 && spec_.attention_pool; }
+  bool meaned() const { return spec_.external_dim == 0 && !spec_.attention_pool; }
   nn::Linear<S> text_proj_;
   nn::Linear<S> time1_, time2_, len_proj_;
   nn::Silu<S> time_act_, cond_act_;

@@ -207,6 +207,41 @@ class Embedding {
   Mat<S> Y_;
 };
 
+/// @brief Token embeddings pooled by attention: for sample b with known tokens i (ids in [0,
+/// vocab)), scores s_i = q . E_i + log(w_i) (w the fixed token weights, 1 when none), a =
+/// softmax(s), output sum_i a_i E_i (the zero vector when no token is known). The learned query q
+/// lets a text encoder weight the words that tell captions apart ("right", "squat") over the
+/// others. Parameters: E (vocab x dim, N(0, 1)) and q (dim x 1, zero: the first pass is the
+/// weighted mean).
+template <class S>
+class AttentionPool {
+ public:
+  AttentionPool() = default;
+  AttentionPool(int vocab, int dim);
+  int vocab() const { return static_cast<int>(E.value.rows()); }
+  int dim() const { return static_cast<int>(E.value.cols()); }
+  void init(Rng& rng);
+  /// @brief As Embedding::set_token_weights (here a log prior on the scores).
+  void set_token_weights(const std::vector<double>& w);
+  const Mat<S>& forward(const std::vector<std::vector<int>>& ids);
+  /// @brief Accumulates the gradients of E and q (the ids have none).
+  void backward(const Mat<S>& dY);
+  void predict(const std::vector<std::vector<int>>& ids, Mat<S>& out) const;
+  std::vector<Param<S>*> params() { return {&E, &q}; }
+  /// @brief prefix + "weight" {vocab, dim}, prefix + "query" {dim}.
+  std::vector<Tensor> state(const std::string& prefix) const;
+  void load_state(const std::vector<Tensor>& tensors, const std::string& prefix,
+                  const std::string& source);
+  Param<S> E, q;
+
+ private:
+  // The attention of sample s over its known tokens (ids and weights a).
+  void attend(const std::vector<int>& ids, std::vector<int>& known, std::vector<double>& a) const;
+  std::vector<std::vector<int>> ids_;
+  std::vector<double> weights_;
+  Mat<S> Y_;
+};
+
 /// @brief The transformer/diffusion timestep embedding (DDPM/ADM's timestep_embedding): for
 /// half = dim / 2 and f_k = exp(-ln(max_period) * k / half), rows 0..half-1 are cos(t f_k) and
 /// rows half..2*half-1 sin(t f_k); an odd dim gets a last row of zeros. Computed in double.
@@ -301,6 +336,8 @@ extern template class Gelu<float>;
 extern template class Gelu<double>;
 extern template class Embedding<float>;
 extern template class Embedding<double>;
+extern template class AttentionPool<float>;
+extern template class AttentionPool<double>;
 extern template class Film<float>;
 extern template class Film<double>;
 extern template class SelfAttention<float>;

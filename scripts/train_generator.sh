@@ -5,15 +5,15 @@
 # at 0.9x and 1.1x speed (246 clips), half of the draws padded with standing still around the
 # motion (up to 0.6x its length). Denoising score matching, then consistency distillation
 # (4-step sampling). Writes data/diffusion/generator.{npz,csv,png} and prints what the model does
-# on paraphrased captions (scripts/check_generator.py). About 20 minutes on 2 cores.
+# on paraphrased captions (scripts/check_generator.py). About 15 minutes on 2 cores.
 #
 #   bash scripts/train_generator.sh [ITERATIONS] [DISTILL_ITERATIONS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/build.sh --target h3d >/dev/null
 H3D=build/release/cli/h3d
-ITERS=${1:-6000}
-DISTILL=${2:-2000}
+ITERS=${1:-5000}
+DISTILL=${2:-1000}
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
 $H3D synth -o "$WORK/motions" >/dev/null

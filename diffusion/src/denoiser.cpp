@@ -65,7 +65,11 @@ Denoiser<S>::Denoiser(const DenoiserSpec& spec) : spec_(spec) {
   if (spec.external_dim > 0) {
     text_proj_ = nn::Linear<S>(spec.external_dim, C);
   } else {
-    words_ = nn::Embedding<S>(spec.vocab, spec.word_dim);
+    if (spec.attention_pool) {
+      pool_ = nn::AttentionPool<S>(spec.vocab, spec.word_dim);
+    } else {
+      words_ = nn::Embedding<S>(spec.vocab, spec.word_dim);
+    }
     text_proj_ = nn::Linear<S>(spec.word_dim, C);
   }
   time1_ = nn::Linear<S>(C, C);
@@ -91,7 +95,8 @@ Denoiser<S>::Denoiser(const DenoiserSpec& spec) : spec_(spec) {
 
 template <class S>
 void Denoiser<S>::init(nn::Rng& rng) {
-  if (spec_.external_dim == 0) words_.init(rng);
+  if (meaned()) words_.init(rng);
+  if (pooled()) pool_.init(rng);
   text_proj_.init(rng);
   time1_.init(rng);
   time2_.init(rng);
@@ -141,6 +146,8 @@ Mat<S> Denoiser<S>::condition(const DenoiserBatch& batch, bool /*train*/) {
       time1_.forward(nn::sinusoidal_embedding<S>(scaled(batch.t, 1000.0), C))));
   if (spec_.external_dim > 0) {
     c += text_proj_.forward(cast_external<S>(batch.external));
+  } else if (pooled()) {
+    c += text_proj_.forward(pool_.forward(batch.words));
   } else {
     c += text_proj_.forward(words_.forward(batch.words));
   }
@@ -158,7 +165,11 @@ Mat<S> Denoiser<S>::condition_const(const DenoiserBatch& batch) const {
   if (spec_.external_dim > 0) {
     text_proj_.predict(cast_external<S>(batch.external), tmp);
   } else {
-    words_.predict(batch.words, a);
+    if (pooled()) {
+      pool_.predict(batch.words, a);
+    } else {
+      words_.predict(batch.words, a);
+    }
     text_proj_.predict(a, tmp);
   }
   c += tmp;
@@ -225,6 +236,8 @@ void Denoiser<S>::backward(const Mat<S>& d_x0) {
   time1_.backward(time_act_.backward(time2_.backward(dc)));
   if (spec_.external_dim > 0) {
     text_proj_.backward(dc);
+  } else if (pooled()) {
+    pool_.backward(text_proj_.backward(dc));
   } else {
     words_.backward(text_proj_.backward(dc));
   }
@@ -270,7 +283,8 @@ template <class S>
 std::vector<nn::Param<S>*> Denoiser<S>::params() {
   std::vector<nn::Param<S>*> p;
   auto add = [&p](std::vector<nn::Param<S>*> q) { p.insert(p.end(), q.begin(), q.end()); };
-  if (spec_.external_dim == 0) add(words_.params());
+  if (meaned()) add(words_.params());
+  if (pooled()) add(pool_.params());
   add(text_proj_.params());
   add(time1_.params());
   add(time2_.params());
@@ -309,7 +323,8 @@ std::vector<nn::Tensor> Denoiser<S>::state() const {
   auto add = [&out](std::vector<nn::Tensor> q) {
     for (auto& t : q) out.push_back(std::move(t));
   };
-  if (spec_.external_dim == 0) add(words_.state("text.embedding."));
+  if (meaned()) add(words_.state("text.embedding."));
+  if (pooled()) add(pool_.state("text.embedding."));
   add(text_proj_.state("text.proj."));
   add(time1_.state("time.0."));
   add(time2_.state("time.2."));
@@ -333,7 +348,8 @@ std::vector<nn::Tensor> Denoiser<S>::state() const {
 
 template <class S>
 void Denoiser<S>::load_state(const std::vector<nn::Tensor>& t, const std::string& source) {
-  if (spec_.external_dim == 0) words_.load_state(t, "text.embedding.", source);
+  if (meaned()) words_.load_state(t, "text.embedding.", source);
+  if (pooled()) pool_.load_state(t, "text.embedding.", source);
   text_proj_.load_state(t, "text.proj.", source);
   time1_.load_state(t, "time.0.", source);
   time2_.load_state(t, "time.2.", source);

@@ -40,7 +40,8 @@ nlohmann::json spec_json(const DenoiserSpec& s) {
   return {{"features", s.features},   {"channels", s.channels},
           {"blocks", s.blocks},       {"kernel", s.kernel},
           {"attention_heads", s.attention_heads}, {"vocab", s.vocab},
-          {"word_dim", s.word_dim},   {"external_dim", s.external_dim}};
+          {"word_dim", s.word_dim},   {"external_dim", s.external_dim},
+          {"text_pool", s.attention_pool ? "attention" : "mean"}};
 }
 
 DenoiserSpec spec_from(const nlohmann::json& j) {
@@ -53,6 +54,9 @@ DenoiserSpec spec_from(const nlohmann::json& j) {
   s.vocab = j.at("vocab").get<int>();
   s.word_dim = j.at("word_dim").get<int>();
   s.external_dim = j.at("external_dim").get<int>();
+  const std::string pool = j.value("text_pool", std::string("mean"));
+  if (pool != "attention" && pool != "mean") throw std::invalid_argument("text_pool '" + pool + "'");
+  s.attention_pool = pool == "attention";
   return s;
 }
 
@@ -102,6 +106,8 @@ Generator Generator::load(const std::string& path) {
     info.max_frames = meta.at("max_frames").get<int>();
     info.trained_on = meta.value("trained_on", std::string());
   } catch (const nlohmann::json::exception& e) {
+    throw Error(path, std::string("damaged generator settings: ") + e.what());
+  } catch (const std::invalid_argument& e) {
     throw Error(path, std::string("damaged generator settings: ") + e.what());
   }
   std::string why;

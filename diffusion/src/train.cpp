@@ -442,6 +442,7 @@ std::string Trainer::fingerprint() const {
                       {"kernel", spec_.kernel},
                       {"heads", spec_.attention_heads},
                       {"word_dim", spec_.word_dim},
+                      {"attention_pool", spec_.attention_pool},
                       {"schedule", o_.schedule},
                       {"batch", o_.batch},
                       {"lr", o_.lr},

@@ -484,6 +484,106 @@ void Embedding<S>::load_state(const std::vector<Tensor>& tensors, const std::str
   fill(tensors, prefix + "weight", {sz(W.value.rows()), sz(W.value.cols())}, W.value, source);
 }
 
+// --- AttentionPool
+// ---------------------------------------------------------------------------------------
+
+template <class S>
+AttentionPool<S>::AttentionPool(int vocab, int dim) {
+  if (vocab < 1 || dim < 1) throw Error("AttentionPool needs vocab, dim >= 1");
+  E.resize(vocab, dim);
+  q.resize(dim, 1);
+}
+
+template <class S>
+void AttentionPool<S>::init(Rng& rng) {
+  for (Eigen::Index k = 0; k < E.value.size(); ++k) E.value.data()[k] = static_cast<S>(rng.normal());
+  q.value.setZero();
+}
+
+template <class S>
+void AttentionPool<S>::set_token_weights(const std::vector<double>& w) {
+  if (!w.empty() && w.size() != static_cast<std::size_t>(vocab()))
+    throw Error("AttentionPool: " + std::to_string(w.size()) + " token weights for a vocabulary of " +
+                std::to_string(vocab()));
+  for (double x : w)
+    if (!(x > 0) || !std::isfinite(x)) throw Error("AttentionPool: token weights must be finite and > 0");
+  weights_ = w;
+}
+
+template <class S>
+void AttentionPool<S>::attend(const std::vector<int>& ids, std::vector<int>& known,
+                              std::vector<double>& a) const {
+  known.clear();
+  a.clear();
+  const int V = vocab();
+  for (int id : ids)
+    if (id >= 0 && id < V) known.push_back(id);
+  if (known.empty()) return;
+  double smax = -1e300;
+  for (int id : known) {
+    double sc = static_cast<double>(E.value.row(id).dot(q.value.col(0).transpose()));
+    if (!weights_.empty()) sc += std::log(weights_[static_cast<std::size_t>(id)]);
+    a.push_back(sc);
+    smax = std::max(smax, sc);
+  }
+  double z = 0;
+  for (double& x : a) z += (x = std::exp(x - smax));
+  for (double& x : a) x /= z;
+}
+
+template <class S>
+void AttentionPool<S>::predict(const std::vector<std::vector<int>>& ids, Mat<S>& out) const {
+  out = Mat<S>::Zero(dim(), static_cast<Eigen::Index>(ids.size()));
+  std::vector<int> known;
+  std::vector<double> a;
+  for (std::size_t s = 0; s < ids.size(); ++s) {
+    attend(ids[s], known, a);
+    for (std::size_t i = 0; i < known.size(); ++i)
+      out.col(static_cast<Eigen::Index>(s)) += static_cast<S>(a[i]) * E.value.row(known[i]).transpose();
+  }
+}
+
+template <class S>
+const Mat<S>& AttentionPool<S>::forward(const std::vector<std::vector<int>>& ids) {
+  ids_ = ids;
+  predict(ids, Y_);
+  return Y_;
+}
+
+template <class S>
+void AttentionPool<S>::backward(const Mat<S>& dY) {
+  if (dY.rows() != dim() || dY.cols() != static_cast<Eigen::Index>(ids_.size()))
+    throw Error("AttentionPool backward: dY has the wrong shape");
+  std::vector<int> known;
+  std::vector<double> a;
+  for (std::size_t s = 0; s < ids_.size(); ++s) {
+    attend(ids_[s], known, a);
+    if (known.empty()) continue;
+    const auto dy = dY.col(static_cast<Eigen::Index>(s));
+    const auto y = Y_.col(static_cast<Eigen::Index>(s));
+    for (std::size_t i = 0; i < known.size(); ++i) {
+      const auto e = E.value.row(known[i]).transpose();
+      // dL/ds_i = a_i (E_i - y) . dy; s_i = q . E_i.
+      const S ds = static_cast<S>(a[i]) * (e - y).dot(dy);
+      E.grad.row(known[i]) += (static_cast<S>(a[i]) * dy + ds * q.value.col(0)).transpose();
+      q.grad.col(0) += ds * e;
+    }
+  }
+}
+
+template <class S>
+std::vector<Tensor> AttentionPool<S>::state(const std::string& prefix) const {
+  return {{prefix + "weight", {sz(E.value.rows()), sz(E.value.cols())}, flat(E.value)},
+          {prefix + "query", {sz(q.value.rows())}, flat(q.value)}};
+}
+
+template <class S>
+void AttentionPool<S>::load_state(const std::vector<Tensor>& tensors, const std::string& prefix,
+                                  const std::string& source) {
+  fill(tensors, prefix + "weight", {sz(E.value.rows()), sz(E.value.cols())}, E.value, source);
+  fill(tensors, prefix + "query", {sz(q.value.rows())}, q.value, source);
+}
+
 // --- Timestep embedding, broadcast, FiLM
 // ---------------------------------------------------------------
 
@@ -714,6 +814,8 @@ template class Gelu<float>;
 template class Gelu<double>;
 template class Embedding<float>;
 template class Embedding<double>;
+template class AttentionPool<float>;
+template class AttentionPool<double>;
 template class Film<float>;
 template class Film<double>;
 template class SelfAttention<float>;

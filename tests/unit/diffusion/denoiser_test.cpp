@@ -10,8 +10,9 @@ namespace {
 
 using M = nn::Mat<double>;
 
-DenoiserSpec small_spec(bool external) {
+DenoiserSpec small_spec(bool external, bool attention_pool = true) {
   DenoiserSpec s;
+  s.attention_pool = attention_pool;
   s.features = 5;
   s.channels = 8;
   s.blocks = 3;
@@ -50,8 +51,8 @@ void perturb(Denoiser<double>& net, std::uint64_t seed) {
     for (Eigen::Index k = 0; k < p->value.size(); ++k) p->value.data()[k] += 0.3 * rng.normal();
 }
 
-void gradient_check(bool external) {
-  Denoiser<double> net(small_spec(external));
+void gradient_check(bool external, bool attention_pool = true) {
+  Denoiser<double> net(small_spec(external, attention_pool));
   nn::Rng rng(1);
   net.init(rng);
   perturb(net, 2);
@@ -82,6 +83,7 @@ void gradient_check(bool external) {
 }
 
 TEST(DiffusionDenoiser, GradientCheckWords) { gradient_check(false); }
+TEST(DiffusionDenoiser, GradientCheckWordsMeanPooled) { gradient_check(false, false); }
 TEST(DiffusionDenoiser, GradientCheckExternalEmbedding) { gradient_check(true); }
 
 TEST(DiffusionDenoiser, PredictEqualsForwardAndPaddingIsInvisible) {

@@ -221,6 +221,36 @@ TEST(LayersGradients, EmbeddingWeightedPooling) {
   EXPECT_THROW(emb.set_token_weights({1, 1, 1, 1, 1, 0}), h3d::Error);
 }
 
+TEST(LayersGradients, AttentionPoolWithWeightsRepeatsAndUnknownIds) {
+  Rng rng(17);
+  AttentionPool<double> pool(6, 3);
+  pool.init(rng);
+  for (Eigen::Index k = 0; k < 3; ++k) pool.q.value(k, 0) = 0.7 * rng.normal();  // not zero
+  pool.set_token_weights({0.5, 1, 2, 3, 0.25, 4});
+  const std::vector<std::vector<int>> ids{{1, 3, -1, 3}, {99, -5}, {}, {0, 6, 5, 2}, {4}};
+  const Mat<double> C = randn(rng, 3, 5);
+  zero_grad(pool.params());
+  pool.forward(ids);
+  pool.backward(C);
+  const Mat<double> gE = pool.E.grad, gq = pool.q.grad;
+  auto loss = [&] { return (pool.forward(ids).array() * C.array()).sum(); };
+  EXPECT_LT(gradient_error(loss, pool.E.value, gE), kTol);
+  EXPECT_LT(gradient_error(loss, pool.q.value, gq), kTol);
+  const Mat<double> Y = pool.forward(ids);
+  EXPECT_EQ(Y.col(1).norm(), 0.0);  // no known token
+  EXPECT_EQ(Y.col(2).norm(), 0.0);
+  EXPECT_NEAR((Y.col(4) - pool.E.value.row(4).transpose()).norm(), 0, 1e-14);  // one token: itself
+  // With q = 0 the attention is the weighted mean.
+  pool.q.value.setZero();
+  const Mat<double> Z = pool.forward(ids);
+  EXPECT_NEAR((Z.col(0) - (pool.E.value.row(1) + 6 * pool.E.value.row(3)).transpose() / 7).norm(), 0,
+              1e-14);
+  AttentionPool<double> copy(6, 3);
+  copy.load_state(pool.state("text."), "text.", "gen.npz");
+  EXPECT_EQ((copy.E.value - pool.E.value).norm(), 0.0);
+  EXPECT_THROW(copy.load_state(pool.state("x."), "text.", "gen.npz"), h3d::Error);
+}
+
 TEST(LayersGradients, BroadcastAndFilm) {
   Rng rng(7);
   const int T = 5;
