@@ -140,7 +140,7 @@ struct TrainGenArgs {
          ema = 0.95, distill_guidance = 2.0, still_pad = 0;
   std::size_t max_frames = 196;
   std::vector<double> speeds{1.0};
-  std::string text_embeddings;
+  std::string text_embeddings, text_pool = "attention";
   bool no_mirror = false, resume = false, quiet = false;
   std::uint64_t seed = 1;
   std::string summary;
@@ -185,6 +185,7 @@ int run_train_gen(const TrainGenArgs& a) {
   o.data.max_frames = a.max_frames;
   o.data.speeds = a.speeds;
   o.data.text_embeddings = a.text_embeddings;
+  o.spec.attention_pool = a.text_pool == "attention";
   std::string why;
   if (!o.IsValid(&why)) {
     std::fprintf(stderr, "h3d train-gen: error: %s\n", why.c_str());
@@ -321,6 +322,10 @@ void add_gen(CLI::App& app, Registry& reg) {
   tc->add_option("--heads", t->heads, "Attention heads (default 4; 0: no attention)");
   tc->add_option("--word-dim", t->word_dim, "Word embedding size (default 64)")
       ->check(CLI::Range(1, 4096));
+  tc->add_option("--text-pool", t->text_pool,
+                 "Pooling of the word embeddings: attention (learned, idf prior; default) or mean\n"
+                 "(idf-weighted)")
+      ->check(CLI::IsMember({"attention", "mean"}));
   tc->add_option("--min-word-count", t->min_word_count,
                  "Lemmas seen fewer times are unknown words (default 1)");
   tc->add_option("--schedule", t->schedule, "Noise schedule: linear (default) or cosine")

@@ -74,8 +74,11 @@ def main():
         rows.append({"check": name, "passed": bool(passed), "value": value})
         print(f"{'ok  ' if passed else 'FAIL'} {name}: {value}")
 
+    tally = {}  # kind -> [good, samples] over the asserted captions
     with tempfile.TemporaryDirectory() as tmp:
-        # Each caption with three seeds; it passes when at least two of its samples do.
+        # Each caption with three seeds; it passes when at least two of its samples do. What is
+        # asserted: at least 75% of the asserted captions' samples pass, and at least half of
+        # each kind's.
         for n, (kind, text, asserted) in enumerate(CASES):
             good, values = 0, []
             for seed in SEEDS:
@@ -97,13 +100,21 @@ def main():
             what = {"right_arm": "right wrist above the right shoulder, left not (max wrist - shoulder, m)",
                     "squat": "the pelvis goes down by > 0.15 m (drop, m)",
                     "walk": "the root moves forward by > 0.5 m (m)"}[kind]
-            name = f"'{text}': {what}" + ("" if asserted else " [reported, not asserted]")
+            name = f"'{text}': {what}" + ("" if asserted else " [reported, not counted]")
             passed = good >= 2
             if asserted:
-                report(name, passed, f"{good}/3 seeds: " + ", ".join(values))
-            else:
-                rows.append({"check": name, "passed": passed, "value": f"{good}/3 seeds: " + ", ".join(values)})
-                print(f"{'ok  ' if passed else 'miss'} {name}: {good}/3 seeds: " + ", ".join(values))
+                t = tally.setdefault(kind, [0, 0])
+                t[0] += good
+                t[1] += len(SEEDS)
+            rows.append({"check": name, "passed": passed, "value": f"{good}/3 seeds: " + ", ".join(values)})
+            print(f"{'ok  ' if passed else 'miss'} {name}: {good}/3 seeds: " + ", ".join(values))
+        good = sum(t[0] for t in tally.values())
+        total = sum(t[1] for t in tally.values())
+        report("samples of the counted paraphrases that do what they say", good >= 0.75 * total,
+               f"{good}/{total} ({100.0 * good / total:.0f}%; at least 75%)")
+        for kind, (g, n) in tally.items():
+            report(f"{kind}: samples that do what the caption says", g >= 0.5 * n,
+                   f"{g}/{n} (at least half)")
         # Different captions, different motions; the same seed, the same bytes.
         a, _ = generate(model, ["a person raises the right arm"], os.path.join(tmp, "a"))
         b, _ = generate(model, ["a person squats down"], os.path.join(tmp, "b"))

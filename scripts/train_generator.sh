@@ -5,22 +5,22 @@
 # at 0.9x and 1.1x speed (246 clips), half of the draws padded with standing still around the
 # motion (up to 0.6x its length). Denoising score matching, then consistency distillation
 # (4-step sampling). Writes data/diffusion/generator.{npz,csv,png} and prints what the model does
-# on paraphrased captions (scripts/check_generator.py). About 15 minutes on 2 cores.
+# on paraphrased captions (scripts/check_generator.py). About 19 minutes on 2 cores.
 #
 #   bash scripts/train_generator.sh [ITERATIONS] [DISTILL_ITERATIONS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/build.sh --target h3d >/dev/null
 H3D=build/release/cli/h3d
-ITERS=${1:-5000}
-DISTILL=${2:-1000}
+ITERS=${1:-6000}
+DISTILL=${2:-2000}
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
 $H3D synth -o "$WORK/motions" >/dev/null
 rm -rf data/diffusion/generator.npz.checkpoints
 mkdir -p data/diffusion
 $H3D train-gen "$WORK/motions" -o data/diffusion/generator.npz --checkpoints "$WORK/checkpoints" \
-  --channels 64 --blocks 5 --heads 4 --word-dim 64 --batch 16 --lr 5e-4 --distill-lr 1e-4 \
+  --channels 64 --blocks 5 --heads 4 --word-dim 64 --text-pool mean --batch 16 --lr 5e-4 --distill-lr 1e-4 \
   --iterations "$ITERS" --distill-iterations "$DISTILL" --speeds 0.9,1,1.1 --still-pad 0.6 --validation 0 \
   --every 100 --checkpoint-every 1000 --seed 1 --summary "$WORK/summary.json"
 cat "$WORK/summary.json"
