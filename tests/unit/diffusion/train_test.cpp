@@ -194,9 +194,11 @@ TEST(DiffusionTrain, ExternalTextEmbeddings) {
   nn::Rng rng(3);
   for (std::size_t i = 0; i < ids.size(); ++i) {
     const std::size_t K = corpus::read_captions(root + "/texts/" + ids[i] + ".txt").size();
-    std::vector<float> e(K * 8);
+    // Clip 1's file is damaged: one row more than it has captions.
+    const std::size_t rows = i == 1 ? K + 1 : K;
+    std::vector<float> e(rows * 8);
     for (float& v : e) v = static_cast<float>(rng.normal());
-    npy::save<float>(root + "/emb/" + ids[i] + ".npy", {i == 1 ? K + 1 : K, 8}, e.data());
+    npy::save<float>(root + "/emb/" + ids[i] + ".npy", {rows, 8}, e.data());
     if (i == 0) npy::save<float>(root + "/emb/M" + ids[i] + ".npy", {K, 8}, e.data());
   }
   o.corpora = {root};
