@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "formats/error.hpp"
+#include "nn/src/flat.hpp"
 
 namespace h3d::nn {
 
@@ -18,14 +19,7 @@ std::string shape_text(const std::vector<std::size_t>& shape) {
   return s + "]";
 }
 
-template <class M>
-std::vector<double> flat(const M& m) {  // row-major, as numpy/PyTorch store them
-  std::vector<double> out(static_cast<std::size_t>(m.size()));
-  std::size_t k = 0;
-  for (Eigen::Index r = 0; r < m.rows(); ++r)
-    for (Eigen::Index c = 0; c < m.cols(); ++c) out[k++] = static_cast<double>(m(r, c));
-  return out;
-}
+using detail::flat;
 
 std::size_t sz(Eigen::Index n) { return static_cast<std::size_t>(n); }
 

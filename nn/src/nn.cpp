@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "formats/error.hpp"
+#include "nn/src/flat.hpp"
 
 namespace h3d::nn {
 
@@ -251,16 +252,7 @@ void Mlp<S>::zero_grad() {
   for (Param<S>* p : params()) p->grad.setZero();
 }
 
-namespace {
-template <class M>
-std::vector<double> flat(const M& m) {  // row-major, as numpy/PyTorch store them
-  std::vector<double> out(static_cast<std::size_t>(m.size()));
-  std::size_t k = 0;
-  for (Eigen::Index r = 0; r < m.rows(); ++r)
-    for (Eigen::Index c = 0; c < m.cols(); ++c) out[k++] = static_cast<double>(m(r, c));
-  return out;
-}
-}  // namespace
+using detail::flat;
 
 template <class S>
 std::vector<Tensor> Mlp<S>::state() const {
