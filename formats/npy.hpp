@@ -68,6 +68,16 @@ Header parse_header(const char* bytes, std::size_t size, const std::string& name
 template <class T>
 void decode(const char* bytes, std::size_t size, const std::string& name, Array<T>& out);
 
+/// @brief Converts `n` elements of dtype `dt`, stored at `src` in its byte order, to T as
+/// decode() does (same T and the same refusals, naming `name`).
+template <class T>
+void convert_elements(const DType& dt, const char* src, std::size_t n, T* dst,
+                      const std::string& name);
+
+/// @brief Reorders the elements of an array stored in Fortran (column-major) order into C order.
+template <class T>
+void fortran_order_to_c(const std::vector<std::size_t>& shape, std::vector<T>& data);
+
 /// @brief Reads and decodes a file. `scratch` is reused between calls to avoid allocations.
 /// @throws h3d::Error naming the file on any problem (missing, unreadable, damaged).
 template <class T>

@@ -38,10 +38,10 @@ std::uint64_t fnv1a(const std::string& s) {
 std::vector<double> resample_joints(const std::vector<double>& j, double speed) {
   const std::size_t n = j.size() / 66;
   if (speed == 1.0 || n < 2) return j;
-  const std::size_t m = static_cast<std::size_t>(std::floor((n - 1) / speed)) + 1;
+  const std::size_t m = static_cast<std::size_t>(std::floor(static_cast<double>(n - 1) / speed)) + 1;
   std::vector<double> out(m * 66);
   for (std::size_t k = 0; k < m; ++k) {
-    const double t = std::min(static_cast<double>(n - 1), k * speed);
+    const double t = std::min(static_cast<double>(n - 1), static_cast<double>(k) * speed);
     const std::size_t a = std::min(n - 2, static_cast<std::size_t>(t));
     const double w = t - static_cast<double>(a);
     for (std::size_t c = 0; c < 66; ++c)

@@ -413,6 +413,17 @@ DType dtype_of() {
 Header parse_header_prefix(const char* bytes, std::size_t avail, std::size_t size,
                            const std::string& name);
 
+template <class T>
+void convert_elements(const DType& dt, const char* src, std::size_t n, T* dst,
+                      const std::string& name) {
+  convert(dt, src, n, dst, name);
+}
+
+template <class T>
+void fortran_order_to_c(const std::vector<std::size_t>& shape, std::vector<T>& data) {
+  fortran_to_c(shape, data);
+}
+
 std::string DType::str() const {
   const char order = size == 1 ? '|' : (big_endian ? '>' : '<');
   const char k = kind == Kind::kFloat  ? 'f'
@@ -624,6 +635,9 @@ void save(const std::string& path, const std::vector<std::size_t>& shape, const 
 }
 
 #define H3D_NPY_INSTANTIATE_READ(T)                                                 \
+  template void convert_elements<T>(const DType&, const char*, std::size_t, T*,     \
+                                    const std::string&);                            \
+  template void fortran_order_to_c<T>(const std::vector<std::size_t>&, std::vector<T>&); \
   template void decode<T>(const char*, std::size_t, const std::string&, Array<T>&); \
   template void load<T>(const std::string&, Array<T>&, std::vector<char>&);         \
   template Array<T> load<T>(const std::string&);

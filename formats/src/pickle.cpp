@@ -359,32 +359,6 @@ bool utf8_to_latin1(const std::string& s, std::string& out) {
   return true;
 }
 
-float half_to_float(std::uint16_t h) {
-  const std::uint32_t sign = static_cast<std::uint32_t>(h & 0x8000u) << 16;
-  std::uint32_t exp = (h >> 10) & 0x1Fu;
-  std::uint32_t man = h & 0x3FFu;
-  std::uint32_t bits;
-  if (exp == 0) {
-    if (man == 0) {
-      bits = sign;
-    } else {
-      std::uint32_t e = 0;
-      while ((man & 0x400u) == 0) {
-        man <<= 1;
-        ++e;
-      }
-      bits = sign | ((127 - 15 - e + 1) << 23) | ((man & 0x3FFu) << 13);
-    }
-  } else if (exp == 31) {
-    bits = sign | 0x7F800000u | (man << 13);
-  } else {
-    bits = sign | ((exp + 127 - 15) << 23) | (man << 13);
-  }
-  float f;
-  std::memcpy(&f, &bits, 4);
-  return f;
-}
-
 std::uint64_t load_uint(const char* p, int n, bool big_endian) {
   std::uint64_t v = 0;
   for (int k = 0; k < n; ++k) {
@@ -394,33 +368,11 @@ std::uint64_t load_uint(const char* p, int n, bool big_endian) {
   return v;
 }
 
-// One element of a numeric dtype as a double; integers also exactly as int64 when they fit.
+// One element of a numeric dtype as a double, as npy's reader converts it.
 double element(const npy::DType& dt, const char* p) {
-  const std::uint64_t u = load_uint(p, dt.size, dt.big_endian && dt.size > 1);
-  switch (dt.kind) {
-    case npy::Kind::kFloat:
-      if (dt.size == 2) return half_to_float(static_cast<std::uint16_t>(u));
-      if (dt.size == 4) {
-        float f;
-        const auto w = static_cast<std::uint32_t>(u);
-        std::memcpy(&f, &w, 4);
-        return f;
-      } else {
-        double d;
-        std::memcpy(&d, &u, 8);
-        return d;
-      }
-    case npy::Kind::kBool:
-      return u != 0 ? 1.0 : 0.0;
-    case npy::Kind::kUInt:
-      return static_cast<double>(u);
-    case npy::Kind::kInt: {
-      const int shift = 64 - 8 * dt.size;
-      const auto v = static_cast<std::int64_t>(u << shift) >> shift;  // sign-extend
-      return static_cast<double>(v);
-    }
-  }
-  return 0;
+  double v = 0;
+  npy::convert_elements<double>(dt, p, 1, &v, "");
+  return v;
 }
 
 class Parser {
@@ -1547,31 +1499,11 @@ std::vector<double> NdArray::to_doubles(const std::string& name) const {
   if (is_object)
     throw Error(name, "an ndarray of Python objects (dtype object) has no numeric values");
   const std::size_t n = count();
-  const auto item = static_cast<std::size_t>(dtype.size);
-  if (raw.size() != n * item)
+  if (raw.size() != n * static_cast<std::size_t>(dtype.size))
     throw Error(name, "ndarray data does not match its shape " + npy::shape_str(shape));
   std::vector<double> out(n);
-  if (!fortran_order || shape.size() < 2) {
-    for (std::size_t k = 0; k < n; ++k) out[k] = element(dtype, raw.data() + k * item);
-    return out;
-  }
-  // Fortran storage -> C order: walk the C index as an odometer, tracking the Fortran offset.
-  const std::size_t rank = shape.size();
-  std::vector<std::size_t> fstride(rank), idx(rank, 0);
-  fstride[0] = 1;
-  for (std::size_t k = 1; k < rank; ++k) fstride[k] = fstride[k - 1] * shape[k - 1];
-  std::size_t src = 0;
-  for (std::size_t dst = 0; dst < n; ++dst) {
-    out[dst] = element(dtype, raw.data() + src * item);
-    for (std::size_t k = rank; k-- > 0;) {
-      if (++idx[k] < shape[k]) {
-        src += fstride[k];
-        break;
-      }
-      src -= fstride[k] * (shape[k] - 1);
-      idx[k] = 0;
-    }
-  }
+  npy::convert_elements<double>(dtype, raw.data(), n, out.data(), name);
+  if (fortran_order) npy::fortran_order_to_c(shape, out);
   return out;
 }
 
