@@ -4,6 +4,7 @@
 #include <memory>
 
 #include "cli/commands.hpp"
+#include "cli/encode_fixes.hpp"
 #include "converters/mocap_job.hpp"
 #include "formats/error.hpp"
 
@@ -72,10 +73,7 @@ int run_import(const ImportArgs& a) {
   job.to = a.to == "features" ? converters::Target::kFeatures : converters::Target::kJoints;
   job.flat = a.flat;
   job.encode.feet_threshold = a.feet;
-  for (const auto& f : a.fixes) {
-    if (f == "ik-hips") job.encode.swapped_ik_hips = false;
-    if (f == "first-root") job.encode.identity_first_root = false;
-  }
+  apply_encode_fixes(a.fixes, job.encode);
   converters::ImportOptions& io = job.import;
   io.fps = a.fps;
   io.decimate = a.resample == "decimate";
@@ -200,7 +198,7 @@ void add_bvh(CLI::App& app, Registry& reg) {
       ->check(CLI::NonNegativeNumber);
   im->add_option("--fix", ia->fixes,
                  "Encoder quirk to correct (as h3d convert): ik-hips, first-root")
-      ->check(CLI::IsMember({"ik-hips", "first-root"}));
+      ->check(CLI::IsMember(kEncodeFixes));
   add_common(im, *ia);
   reg.push_back({im, [ia]() { return run_import(*ia); }});
 

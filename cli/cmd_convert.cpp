@@ -4,6 +4,7 @@
 #include <memory>
 
 #include "cli/commands.hpp"
+#include "cli/encode_fixes.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/error.hpp"
 
@@ -62,7 +63,7 @@ void add_convert(CLI::App& app, Registry& reg) {
        "--fix", a->fixes,
        "Correct a reference quirk of the encoder: ik-hips (facing direction with the hips in the "
        "right order), first-root (real root rotation in frame 0). Default: reproduce the reference")
-      ->check(CLI::IsMember({"ik-hips", "first-root"}));
+      ->check(CLI::IsMember(kEncodeFixes));
   c->add_flag("--no-plausibility-check", a->no_check,
               "Do not warn about implausible decoded motion");
 
@@ -75,10 +76,7 @@ void add_convert(CLI::App& app, Registry& reg) {
                    job.clip.mirror = a->mirror;
                    job.clip.check_plausibility = !a->no_check;
                    job.clip.encode.feet_threshold = a->feet;
-                   for (const auto& f : a->fixes) {
-                     if (f == "ik-hips") job.clip.encode.swapped_ik_hips = false;
-                     if (f == "first-root") job.clip.encode.identity_first_root = false;
-                   }
+                   apply_encode_fixes(a->fixes, job.clip.encode);
                    job.inputs = a->inputs;
                    job.output = a->output;
                    job.threads = a->jobs;

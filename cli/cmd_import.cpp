@@ -4,6 +4,7 @@
 #include <memory>
 
 #include "cli/commands.hpp"
+#include "cli/encode_fixes.hpp"
 #include "converters/import_job.hpp"
 #include "formats/error.hpp"
 
@@ -54,7 +55,7 @@ void add_import(CLI::App& app, Registry& reg) {
       ->check(CLI::NonNegativeNumber);
   c->add_option("--fix", a->fixes,
                 "Correct a reference quirk of the encoder: ik-hips, first-root (as h3d convert)")
-      ->check(CLI::IsMember({"ik-hips", "first-root"}));
+      ->check(CLI::IsMember(kEncodeFixes));
   c->add_flag("--no-plausibility-check", a->no_check,
               "Do not warn about implausible decoded features");
 
@@ -63,10 +64,7 @@ void add_import(CLI::App& app, Registry& reg) {
                    job.clip.texts = a->texts;
                    job.clip.check_plausibility = !a->no_check;
                    job.clip.encode.feet_threshold = a->feet;
-                   for (const auto& f : a->fixes) {
-                     if (f == "ik-hips") job.clip.encode.swapped_ik_hips = false;
-                     if (f == "first-root") job.clip.encode.identity_first_root = false;
-                   }
+                   apply_encode_fixes(a->fixes, job.clip.encode);
                    job.inputs = a->inputs;
                    job.output = a->output;
                    job.threads = a->jobs;
