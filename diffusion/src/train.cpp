@@ -97,7 +97,7 @@ class Trainer {
   void load_data();
   std::vector<Draw> draw(bool distill);
   Shard make_shard(const std::vector<Draw>& d, std::size_t b0, std::size_t b1) const;
-  double step(bool distill, double norm_frames_out[1]);
+  double step(bool distill);  // one iteration: its loss
   double shard_dsm(Denoiser<float>& net, const std::vector<Draw>& d, std::size_t b0,
                    std::size_t b1, double N) const;
   double shard_distill(Denoiser<float>& net, const std::vector<Draw>& d, std::size_t b0,
@@ -350,7 +350,7 @@ double Trainer::shard_distill(Denoiser<float>& net, const std::vector<Draw>& d, 
   return loss;
 }
 
-double Trainer::step(bool distill, double*) {
+double Trainer::step(bool distill) {
   const std::vector<Draw> d = draw(distill);
   double N = 0;
   for (const Draw& x : d) N += static_cast<double>(x.pre + x.length + x.post) * kFeatureDim;
@@ -650,7 +650,7 @@ TrainGenResult Trainer::run() {
   int n = 0;
   if (stage == 1) {
     for (int it = start + 1; it <= o_.iterations; ++it) {
-      sum += step(false, nullptr);
+      sum += step(false);
       ++n;
       const bool last = it == o_.iterations, stop = out_of_time();
       if (it % o_.validate_every == 0 || last || stop) record("dsm", it, o_.iterations, adam_->lr(), &sum, &n);
@@ -686,7 +686,7 @@ TrainGenResult Trainer::run() {
     stage = 2;
   }
   for (int it = start + 1; it <= o_.distill_iterations; ++it) {
-    sum += step(true, nullptr);
+    sum += step(true);
     ++n;
     const bool last = it == o_.distill_iterations, stop = out_of_time();
     if (it % o_.validate_every == 0 || last || stop)
