@@ -4,7 +4,6 @@
 #include <memory>
 
 #include "cli/commands.hpp"
-#include "cli/encode_fixes.hpp"
 #include "converters/mocap_job.hpp"
 #include "formats/error.hpp"
 
@@ -73,7 +72,7 @@ int run_import(const ImportArgs& a) {
   job.to = a.to == "features" ? converters::Target::kFeatures : converters::Target::kJoints;
   job.flat = a.flat;
   job.encode.feet_threshold = a.feet;
-  apply_encode_fixes(a.fixes, job.encode);
+  converters::apply_encode_fixes(a.fixes, job.encode);
   converters::ImportOptions& io = job.import;
   io.fps = a.fps;
   io.decimate = a.resample == "decimate";
@@ -198,7 +197,7 @@ void add_bvh(CLI::App& app, Registry& reg) {
       ->check(CLI::NonNegativeNumber);
   im->add_option("--fix", ia->fixes,
                  "Encoder quirk to correct (as h3d convert): ik-hips, first-root")
-      ->check(CLI::IsMember(kEncodeFixes));
+      ->check(CLI::IsMember(converters::kEncodeFixes));
   add_common(im, *ia);
   reg.push_back({im, [ia]() { return run_import(*ia); }});
 

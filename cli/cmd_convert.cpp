@@ -4,7 +4,6 @@
 #include <memory>
 
 #include "cli/commands.hpp"
-#include "cli/encode_fixes.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/error.hpp"
 
@@ -63,7 +62,7 @@ void add_convert(CLI::App& app, Registry& reg) {
        "--fix", a->fixes,
        "Correct a reference quirk of the encoder: ik-hips (facing direction with the hips in the "
        "right order), first-root (real root rotation in frame 0). Default: reproduce the reference")
-      ->check(CLI::IsMember(kEncodeFixes));
+      ->check(CLI::IsMember(converters::kEncodeFixes));
   c->add_flag("--no-plausibility-check", a->no_check,
               "Do not warn about implausible decoded motion");
 
@@ -76,7 +75,7 @@ void add_convert(CLI::App& app, Registry& reg) {
                    job.clip.mirror = a->mirror;
                    job.clip.check_plausibility = !a->no_check;
                    job.clip.encode.feet_threshold = a->feet;
-                   apply_encode_fixes(a->fixes, job.clip.encode);
+                   converters::apply_encode_fixes(a->fixes, job.clip.encode);
                    job.inputs = a->inputs;
                    job.output = a->output;
                    job.threads = a->jobs;

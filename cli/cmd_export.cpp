@@ -29,22 +29,6 @@ struct ExportArgs {
   int seed_upsample = 8;
 };
 
-// The input's frames: (T, dof) controlled joints, (dof,) one frame, or (T, controller joints) in
-// the controller's order; leading dimensions of size 1 are ignored. Sets *controller_order.
-std::size_t input_frames(const std::vector<std::size_t>& shape_in, std::size_t dof,
-                         std::size_t nc, bool* controller_order) {
-  std::vector<std::size_t> s = shape_in;
-  while (s.size() > 2 && s.front() == 1) s.erase(s.begin());
-  *controller_order = false;
-  if (s.size() == 1 && s[0] == dof) return 1;
-  if (s.size() == 2 && s[1] == dof) return s[0];
-  if (nc != dof && s.size() == 2 && s[1] == nc) return *controller_order = true, s[0];
-  throw Error("expected (T, " + std::to_string(dof) +
-              ") joint angles in radians (h3d map's output, the order of docs/nao.md's table) or (T, " +
-              std::to_string(nc) + ") in the controller's order, got shape " +
-              npy::shape_str(shape_in));
-}
-
 int run_export(const ExportArgs& a) {
   auto usage = [](const std::string& m) {
     std::fprintf(stderr, "h3d export: error: %s\n", m.c_str());
@@ -93,7 +77,6 @@ int run_export(const ExportArgs& a) {
     std::vector<char> file;
   };
   std::vector<Worker> workers(static_cast<std::size_t>(threads));
-  const std::size_t dof = model->dof(), nc = model->controller_size();
   batch::RunOptions ro;
   ro.output = a.output;
   ro.threads = a.jobs;
@@ -110,11 +93,8 @@ int run_export(const ExportArgs& a) {
       batch::run(ro, std::move(jobs), [&](const batch::Job& j, int wi, batch::Output& out) {
         Worker& w = workers[static_cast<std::size_t>(wi)];
         npy::load(j.input, w.in, w.file);
-        bool controller_order = false;
-        const std::size_t T = input_frames(w.in.shape, dof, nc, &controller_order);
         const validate::ControllerClip clip =
-            controller_order ? exporter->make_from_controller(w.in.data.data(), T)
-                             : exporter->make(w.in.data.data(), T);
+            exporter->make_from_array(w.in.shape, w.in.data.data());
         out.shape = {clip.rows, clip.names.size()};
         if (format == validate::ExportFormat::kNpy) {
           out.data = clip.angles;

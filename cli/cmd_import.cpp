@@ -4,7 +4,6 @@
 #include <memory>
 
 #include "cli/commands.hpp"
-#include "cli/encode_fixes.hpp"
 #include "converters/import_job.hpp"
 #include "formats/error.hpp"
 
@@ -55,7 +54,7 @@ void add_import(CLI::App& app, Registry& reg) {
       ->check(CLI::NonNegativeNumber);
   c->add_option("--fix", a->fixes,
                 "Correct a reference quirk of the encoder: ik-hips, first-root (as h3d convert)")
-      ->check(CLI::IsMember(kEncodeFixes));
+      ->check(CLI::IsMember(converters::kEncodeFixes));
   c->add_flag("--no-plausibility-check", a->no_check,
               "Do not warn about implausible decoded features");
 
@@ -64,7 +63,7 @@ void add_import(CLI::App& app, Registry& reg) {
                    job.clip.texts = a->texts;
                    job.clip.check_plausibility = !a->no_check;
                    job.clip.encode.feet_threshold = a->feet;
-                   apply_encode_fixes(a->fixes, job.clip.encode);
+                   converters::apply_encode_fixes(a->fixes, job.clip.encode);
                    job.inputs = a->inputs;
                    job.output = a->output;
                    job.threads = a->jobs;

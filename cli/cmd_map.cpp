@@ -10,8 +10,6 @@
 #include <vector>
 
 #include "cli/commands.hpp"
-#include "cli/human_clip.hpp"
-#include "cli/robot_arg.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
 #include "formats/corpus.hpp"
@@ -48,15 +46,6 @@ struct MapArgs {
   bool no_warm = false, autodiff = false, ceres_box = false, per_frame = false;
 };
 
-// The input's kind: (T,4,7) or (T,28) limb specifications, else what converters::classify() knows.
-bool is_spec_shape(std::vector<std::size_t> s, std::size_t& frames) {
-  while (s.size() > 2 && s.front() == 1) s.erase(s.begin());
-  if (s.size() == 3 && s[1] == 4 && s[2] == 7) return frames = s[0], true;
-  if (s.size() == 2 && s[0] == 4 && s[1] == 7) return frames = 1, true;
-  if (s.size() == 2 && s[1] == 28) return frames = s[0], true;
-  return false;
-}
-
 std::string limbs_line(const char* what, const std::array<double, 4>& v, const char* fmt) {
   static const char* const kNames[] = {"left arm", "right arm", "left leg", "right leg"};
   std::string s = what;
@@ -77,7 +66,7 @@ int run_map(const MapArgs& a) {
   std::unique_ptr<mapper::RobotModel> owned;
   const mapper::RobotModel* model = nullptr;
   try {
-    model = robot_for(a.urdf, a.hand, owned);
+    model = mapper::robot_for(a.urdf, a.hand, owned);
   } catch (const Error& e) {
     return usage(e.what());
   }
@@ -155,10 +144,7 @@ int run_map(const MapArgs& a) {
   setup.per_frame_json = a.per_frame;
   struct Worker {
     std::unique_ptr<mapper::ClipMapper> mapper;
-    converters::ClipWorkspace clip;
-    converters::ClipOutput decoded;
-    std::vector<double> spec, q;
-    mapper::IkClipSummary summary;
+    mapper::MapClip clip;
     mapper::NprMean mean;
   };
   std::vector<Worker> workers(static_cast<std::size_t>(threads));
@@ -184,44 +170,18 @@ int run_map(const MapArgs& a) {
   const batch::Summary s =
       batch::run(ro, std::move(jobs), [&](const batch::Job& j, int wi, batch::Output& out) {
         Worker& w = workers[static_cast<std::size_t>(wi)];
-        npy::load(j.input, w.clip.input, w.clip.file);
-        std::size_t T = 0;
-        out.warnings.clear();
-        if (is_spec_shape(w.clip.input.shape, T)) {
-          if (clip.denorm || a.mirror || a.smooth > 0)
-            throw Error(
-                "--denorm, --mirror and --smooth apply to joints or features, but this file "
-                "holds a limb specification " +
-                npy::shape_str(w.clip.input.shape));
-          if (a.length > 0 && a.length < T) T = a.length;
-          if (T == 0) throw Error("empty clip (0 frames)");
-          w.spec.assign(w.clip.input.data.begin(),
-                        w.clip.input.data.begin() + static_cast<long>(T * 28));
-        } else {
-          T = decode_human(clip, w.clip, w.decoded,
-                           "(T, 4, 7) limb specifications, (T, 22, 3) joints or (T, 263) features");
-          w.spec.resize(T * 28);
-          mapper::SpecReport rep;
-          mapper::limb_spec(w.clip.joints.data(), T, so, w.spec.data(), &rep);
-          out.warnings = w.decoded.warnings;
-          for (const auto& m : rep.warnings()) out.warnings.push_back(m);
-        }
-        w.q.assign(T * dof, 0.0);
-        w.mapper->map(w.spec.data(), T, w.q.data(), w.summary);
+        npy::load(j.input, w.clip.clip.input, w.clip.clip.file);
+        const std::size_t T = w.mapper->map_clip(clip, so, w.clip);
+        out.warnings = w.clip.warnings;
         out.shape = {T, dof};
-        out.data.resize(T * dof);
-        for (std::size_t t = 0; t < T; ++t)
-          for (std::size_t i = 0; i < dof; ++i) {
-            const Eigen::Index k = static_cast<Eigen::Index>(i);
-            out.data[t * dof + i] =
-                mapper::angle_within(w.q[t * dof + i], model->lower()[k], model->upper()[k]);
-          }
-        out.extras.emplace_back(".ik.json", w.mapper->summary_json(w.summary, mode));
-        if (w.summary.converged < T)
-          out.warnings.push_back(std::to_string(T - w.summary.converged) + " of " +
+        out.data = w.clip.angles;
+        const mapper::IkClipSummary& summary = w.clip.summary;
+        out.extras.emplace_back(".ik.json", w.mapper->summary_json(summary, mode));
+        if (summary.converged < T)
+          out.warnings.push_back(std::to_string(T - summary.converged) + " of " +
                                  std::to_string(T) + " frames did not converge (see " +
                                  j.output_rel + ".ik.json)");
-        for (const auto& f : w.summary.frames) w.mean.add(f.npr);  // this worker's own
+        for (const auto& f : summary.frames) w.mean.add(f.npr);  // this worker's own
       });
   if (a.quiet) std::fputs(batch::failure_list(s).c_str(), stderr);
   std::fputs(batch::summary_line(s).c_str(), stderr);

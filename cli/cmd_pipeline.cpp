@@ -19,7 +19,6 @@
 #include <nlohmann/json.hpp>
 
 #include "cli/commands.hpp"
-#include "cli/human_clip.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
 #include "formats/corpus.hpp"
@@ -286,7 +285,7 @@ int run_pipeline(const PipelineArgs& args) {
     npy::load(c.input, w.clip.input, w.clip.file);
     std::size_t T = 0;
     try {
-      T = decode_human(clip_opt, w.clip, w.decoded,
+      T = converters::convert_human_clip(clip_opt, w.clip, w.decoded,
                        "(T, 263) HumanML3D features or (T, 22, 3) joints");
     } catch (const Error& e) {
       if (e.file().empty()) throw Error(c.input, e.what());

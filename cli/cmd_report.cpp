@@ -10,8 +10,6 @@
 #include <vector>
 
 #include "cli/commands.hpp"
-#include "cli/human_clip.hpp"
-#include "cli/robot_arg.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
 #include "formats/corpus.hpp"
@@ -77,7 +75,7 @@ int run_report(const ReportArgs& a) {
   std::unique_ptr<mapper::RobotModel> owned;
   const mapper::RobotModel* model = nullptr;
   try {
-    model = robot_for(a.urdf, a.hand, owned, true);
+    model = mapper::robot_for(a.urdf, a.hand, owned, true);
   } catch (const Error& e) {
     return usage(e.what());
   }
@@ -221,7 +219,7 @@ int run_report(const ReportArgs& a) {
             in.spec.assign(w.clip.input.data.begin(),
                            w.clip.input.data.begin() + static_cast<long>(T * 28));
           } else {
-            T = decode_human(clip_opt, w.clip, w.decoded,
+            T = converters::convert_human_clip(clip_opt, w.clip, w.decoded,
                              "(T, 22, 3) joints, (T, 263) features or (T, 4, 7) limb specifications");
             in.joints = w.clip.joints;
             in.joints.resize(T * 66);

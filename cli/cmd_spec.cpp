@@ -9,7 +9,6 @@
 #include <vector>
 
 #include "cli/commands.hpp"
-#include "cli/robot_arg.hpp"
 #include "converters/convert_job.hpp"
 #include "formats/batch.hpp"
 #include "formats/corpus.hpp"
@@ -179,21 +178,11 @@ struct FkArgs : BatchArgs {
 };
 
 // Reads (T, dof) angles (leading size-1 dimensions ignored; (dof,) is one frame).
-std::size_t angle_frames(const std::vector<std::size_t>& shape_in, std::size_t dof) {
-  std::vector<std::size_t> s = shape_in;
-  while (s.size() > 2 && s.front() == 1) s.erase(s.begin());
-  if (s.size() == 1 && s[0] == dof) return 1;
-  if (s.size() == 2 && s[1] == dof) return s[0];
-  throw Error("expected (T, " + std::to_string(dof) +
-              ") joint angles in radians (the order of docs/nao.md's table), got shape " +
-              npy::shape_str(shape_in));
-}
-
 int run_fk(const FkArgs& a) {
   std::unique_ptr<mapper::RobotModel> owned;
   const mapper::RobotModel* model = nullptr;
   try {
-    model = robot_for(a.urdf, a.hand, owned);
+    model = mapper::robot_for(a.urdf, a.hand, owned);
   } catch (const Error& e) {
     std::fprintf(stderr, "h3d fk: error: %s\n", e.what());
     return 2;
@@ -214,43 +203,26 @@ int run_fk(const FkArgs& a) {
       std::move(jobs), [&](const batch::Job& j, int w, batch::Output& out) {
         const std::size_t wi = static_cast<std::size_t>(w);
         npy::load(j.input, in[wi], file[wi]);
-        const std::size_t T = angle_frames(in[wi].shape, dof);
-        if (T == 0) throw Error("empty clip (0 frames)");
-        const double* q = in[wi].data.data();
-        std::vector<std::size_t> outside(dof, 0);
-        std::size_t n_outside = 0, first = 0;
-        for (std::size_t t = 0; t < T; ++t) {
-          for (std::size_t i = 0; i < dof; ++i) {
-            const double v = q[t * dof + i];
-            if (!std::isfinite(v))
-              throw Error(std::string(std::isnan(v) ? "contains NaN" : "contains infinity") +
-                          " (first at frame " + std::to_string(t) + ", joint " +
-                          model->map().joints[i] + ")");
-            // 1e-6 rad of slack: limits written as float32 round by up to 1e-7.
-            const long k = static_cast<long>(i);
-            if (v < model->lower()[k] - 1e-6 || v > model->upper()[k] + 1e-6) {
-              if (n_outside++ == 0) first = t;
-              ++outside[i];
-            }
-          }
-        }
         auto& sp = specs[wi];
         auto& fr = frames[wi];
-        sp.resize(T * mapper::kSpecSize);
-        if (a.links) fr.resize(T * L * 16);
-        for (std::size_t t = 0; t < T; ++t) {
-          mapper::robot_spec<double>(*model, q + t * dof, fk[wi],
-                                     sp.data() + t * mapper::kSpecSize);
-          if (!a.links) continue;
-          for (std::size_t l = 0; l < L; ++l) {
-            const mapper::Frame<double>& X = fk[wi].X_BL[l];
-            double* o = fr.data() + (t * L + l) * 16;
-            for (int r = 0; r < 3; ++r) {
-              for (int c = 0; c < 3; ++c) o[r * 4 + c] = X.R(r, c);
-              o[r * 4 + 3] = X.p[r];
+        const std::size_t T =
+            mapper::robot_spec_clip(*model, in[wi].shape, in[wi].data.data(), fk[wi], sp,
+                                    out.warnings);
+        if (a.links) {
+          const double* q = in[wi].data.data();
+          fr.resize(T * L * 16);
+          for (std::size_t t = 0; t < T; ++t) {
+            mapper::forward_kinematics<double>(*model, q + t * dof, fk[wi]);
+            for (std::size_t l = 0; l < L; ++l) {
+              const mapper::Frame<double>& X = fk[wi].X_BL[l];
+              double* o = fr.data() + (t * L + l) * 16;
+              for (int r = 0; r < 3; ++r) {
+                for (int c = 0; c < 3; ++c) o[r * 4 + c] = X.R(r, c);
+                o[r * 4 + 3] = X.p[r];
+              }
+              o[12] = o[13] = o[14] = 0;
+              o[15] = 1;
             }
-            o[12] = o[13] = o[14] = 0;
-            o[15] = 1;
           }
         }
         out.shape = {T, 4, 7};
@@ -259,14 +231,6 @@ int run_fk(const FkArgs& a) {
         if (a.links) {
           put_float64({T, L, 4, 4}, fr, ".links.npy", out);
           out.extras.emplace_back(".links.txt", link_names);
-        }
-        if (n_outside) {
-          std::string m = std::to_string(n_outside) + " of " + std::to_string(T * dof) +
-                          " angles outside the joint limits (not clamped; first at frame " +
-                          std::to_string(first) + "):";
-          for (std::size_t i = 0; i < dof; ++i)
-            if (outside[i]) m += " " + model->map().joints[i] + " x" + std::to_string(outside[i]);
-          out.warnings.push_back(m);
         }
       });
   return finish(s, a);

@@ -60,6 +60,22 @@ ClipShape classify(const std::vector<std::size_t>& shape);
 /// degenerate input: the caller names the file.
 void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out);
 
+/// @brief convert_clip() of an array held elsewhere: `data` row-major of `shape` (ws.input is not
+/// used), e.g. a caller's buffer converted without a copy.
+void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
+                  const double* data, ClipWorkspace& ws, ClipOutput& out);
+
+/// @brief The human clip a mapper stage takes (h3d map, report, pipeline; the Python module):
+/// converts ws.input (already loaded) to HumanML3D joints in ws.joints (double, T x 66) and `out`
+/// (float32) as convert_clip() does with opt.to = joints: (T, 263) features are decoded, (T, 22, 3)
+/// or (T, 66) joints taken as they are (leading size-1 dimensions ignored; one (1, 22, 3) frame
+/// handled). @return T.
+/// @param expected what the caller takes, for the error on another shape ("expected ... got
+/// shape").
+/// @throws h3d::Error on another shape, another joint count, or what convert_clip() rejects.
+std::size_t convert_human_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out,
+                               const std::string& expected);
+
 /// @brief A whole `h3d convert` run.
 struct ConvertJob {
   ClipOptions clip;

@@ -36,6 +36,14 @@ struct EncodeOptions {
   bool IsValid(std::string* why) const;
 };
 
+/// @brief The names of the reference quirks an encoder's user may correct (h3d convert --fix, the
+/// Python module's fix=): "ik-hips" (swapped_ik_hips = false), "first-root" (identity_first_root =
+/// false).
+inline const std::vector<std::string> kEncodeFixes{"ik-hips", "first-root"};
+
+/// @brief Turns off the quirk each name of kEncodeFixes names. @throws h3d::Error on another name.
+void apply_encode_fixes(const std::vector<std::string>& fixes, EncodeOptions& opt);
+
 /// @brief Scratch space of the encoder; reuse one per thread to avoid allocations.
 struct EncodeWorkspace {
   std::vector<double> pos, glob;   // (T, J, 3)

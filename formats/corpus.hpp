@@ -7,6 +7,8 @@
 #include <string>
 #include <vector>
 
+#include "formats/npy.hpp"
+
 namespace h3d::corpus {
 
 inline constexpr const char* kFeatureDir = "new_joint_vecs";  ///< (T,263) float32 per clip
@@ -49,6 +51,38 @@ struct Normalization {
 /// @brief Loads a Mean/Std pair: both 1-d of one length, finite, std > 0.
 /// @throws h3d::Error naming the offending file.
 Normalization load_normalization(const std::string& mean_path, const std::string& std_path);
+
+/// @brief A Mean/Std pair from values held in memory, with load_normalization()'s checks.
+/// @throws h3d::Error naming `mean_name` or `std_name` (as the file) for the offending one.
+Normalization make_normalization(std::vector<double> mean, std::vector<double> std,
+                                 const std::string& mean_name, const std::string& std_name);
+
+/// @brief The clips of a root in a split: the ids `ROOT/SPLIT.txt` lists (read_id_list), or, for
+/// "all" without an all.txt, the stems of the `.npy` files in new_joint_vecs/ and new_joints/
+/// (their union, sorted).
+/// @throws h3d::Error naming the root when it is not a HumanML3D root or the split's list is
+/// missing or unreadable.
+std::vector<std::string> clip_ids(const std::string& root, const std::string& split = "all");
+
+/// @brief The problem check() reports for the array of a feature file (features = true: (T, 12J-1))
+/// or a joint file ((T, J, 3)): a bad shape, no frames, a NaN or infinity (with its frame); "" when
+/// there is none.
+std::string clip_array_problem(const npy::Array<float>& a, bool features);
+
+/// @brief One clip of a root, as a reader of the corpus gets it.
+struct ClipData {
+  std::string id;
+  bool has_features = false, has_joints = false;
+  npy::Array<float> features;     ///< new_joint_vecs/ID.npy, (T, 263)
+  npy::Array<float> joints;       ///< new_joints/ID.npy, (T, 22, 3)
+  std::vector<Caption> captions;  ///< texts/ID.txt (empty when there is none)
+};
+
+/// @brief Reads clip `id` of `root`: its feature and joint files where present, each with
+/// clip_array_problem()'s checks, and its captions.
+/// @throws h3d::Error naming the file on its first problem, or naming the root when the clip has
+/// neither a feature nor a joint file.
+ClipData load_clip(const std::string& root, const std::string& id);
 
 /// @brief True when `dir` looks like a HumanML3D root (has new_joint_vecs/ or new_joints/).
 bool is_root(const std::string& dir);

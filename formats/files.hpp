@@ -41,10 +41,15 @@ std::string stem(const std::string& path);
 bool is_directory(const std::string& path);
 bool exists(const std::string& path);
 
+/// @brief The folder of the file that holds h3dkit's code in this process: the h3d program's
+/// (PREFIX/bin), or the Python module's (PREFIX/lib/h3dkit/python) when Python loaded it; "" when
+/// it cannot be told.
+std::string code_dir();
+
 /// @brief The folder of h3dkit's bundled data (the NAO model, the bundled networks, motions, joint
-/// maps): $H3D_DATA when set; else share/h3dkit beside the running program's folder (the install
-/// layout, PREFIX/bin/h3d -> PREFIX/share/h3dkit) when it exists; else the source tree's data/
-/// folder the build was configured from.
+/// maps): $H3D_DATA when set; else PREFIX/share/h3dkit of the install layout when it exists
+/// (code_dir() PREFIX/bin or PREFIX/lib/h3dkit/python); else the source tree's data/ folder the
+/// build was configured from.
 std::string data_dir();
 
 }  // namespace h3d::files

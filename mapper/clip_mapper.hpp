@@ -7,10 +7,12 @@
 #include <string>
 #include <vector>
 
+#include "converters/convert_job.hpp"
 #include "mapper/angle_net.hpp"
 #include "mapper/collision.hpp"
 #include "mapper/ik.hpp"
 #include "mapper/kinematics.hpp"
+#include "mapper/limb_spec.hpp"
 #include "mapper/robot_model.hpp"
 
 namespace h3d::mapper {
@@ -37,6 +39,20 @@ struct MappingSetup {
   bool per_frame_json = false;
 };
 
+/// @brief One input clip of a mapping (h3d map, the Python module's map) and its result.
+struct MapClip {
+  converters::ClipWorkspace clip;  ///< clip.input: the array to map (set by the caller)
+  converters::ClipOutput decoded;
+  std::vector<double> spec, q;       ///< T x 28, T x dof (rad, double)
+  std::vector<float> angles;         ///< T x dof: q as written (angle_within())
+  IkClipSummary summary;             ///< what map() filled
+  std::vector<std::string> warnings; ///< from decoding and the limb specification
+};
+
+/// @brief (T, 4, 7), (4, 7) or (T, 28) limb specifications (leading size-1 dimensions ignored):
+/// true, with T in *frames.
+bool is_spec_shape(std::vector<std::size_t> shape, std::size_t* frames);
+
 /// @brief Maps clips for one thread. The model and the network must outlive it.
 class ClipMapper {
  public:
@@ -47,6 +63,14 @@ class ClipMapper {
   /// rad, within the limits). Fills `summary` (per frame NPR and the closest pair; the network's
   /// frames count as converged, with message "network", or "network + collision guard").
   void map(const double* spec, std::size_t T, double* q, IkClipSummary& summary);
+
+  /// @brief Maps the array in c.clip.input as h3d map does: limb specifications as they are;
+  /// (T, 22, 3) joints or (T, 263) features converted with `clip` (converters::
+  /// convert_human_clip: denormalise, cut, mirror, smooth) and their limb specification computed
+  /// with `spec`; then map(). @return T.
+  /// @throws h3d::Error (no file name) for another shape or what conversion, the limb
+  /// specification or the mapping reject; `clip`'s conversions given a specification.
+  std::size_t map_clip(const converters::ClipOptions& clip, const SpecOptions& spec, MapClip& c);
 
   /// @brief The clip's `.ik.json` text for a summary map() filled.
   std::string summary_json(const IkClipSummary& summary, const std::string& spec_mode) const;

@@ -5,6 +5,8 @@
 /// training. The model is const; each thread owns its FkData.
 
 #include <Eigen/Core>
+#include <cstddef>
+#include <string>
 #include <vector>
 
 #include "mapper/robot_model.hpp"
@@ -60,6 +62,19 @@ void robot_spec(const RobotModel& model, const FkData<S>& data, S* spec28);
 /// @brief forward_kinematics() then robot_spec().
 template <class S>
 void robot_spec(const RobotModel& model, const S* q, FkData<S>& data, S* spec28);
+
+/// @brief A clip of joint angles as `h3d fk` (and the Python module's fk) takes it: checks the
+/// values and computes the robot's limb specification of every frame.
+/// @param shape the array's shape: (T, dof) or one frame (dof,); leading size-1 dimensions ignored
+/// @param q the values, row-major, rad, in the model's joint order (docs/nao.md's table)
+/// @param spec out: T x 28
+/// @param warnings out: a line counting the angles outside the joint limits (not clamped; 1e-6
+/// rad of slack, for limits written as float32), per joint, when there are any
+/// @return T
+/// @throws h3d::Error for another shape, 0 frames, or a NaN or infinity (naming frame and joint).
+std::size_t robot_spec_clip(const RobotModel& model, const std::vector<std::size_t>& shape,
+                            const double* q, FkData<double>& fk, std::vector<double>& spec,
+                            std::vector<std::string>& warnings);
 
 /// @brief Unit quaternion (w,x,y,z), w >= 0, of a rotation matrix (Shepperd's method).
 template <class S>

@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -152,5 +153,13 @@ class RobotModel {
   };
   std::vector<ControllerJoint> controller_;
 };
+
+/// @brief The robot a mapper stage works with (the commands' --urdf and --hand-offset, the Python
+/// module's urdf= and hand=): the bundled NAO when `urdf` is empty and `hand` is "seed" (the shared
+/// instance); else the model loaded from `urdf` (default: the bundled URDF) with the seed's hand
+/// point or, for hand == "urdf", the URDF's gripper frames. `owned` keeps a loaded model alive.
+/// @throws h3d::Error when the file cannot be loaded or `hand` is neither "seed" nor "urdf".
+const RobotModel* robot_for(const std::string& urdf, const std::string& hand,
+                            std::unique_ptr<RobotModel>& owned, bool load_meshes = false);
 
 }  // namespace h3d::mapper

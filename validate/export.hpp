@@ -122,6 +122,12 @@ class ClipExporter {
   /// from its master, or a fixed joint is not at its default).
   ControllerClip make_from_controller(const double* q26, std::size_t T) const;
 
+  /// @brief Exports an array as `h3d export` reads a file: (T, dof) controlled joints, (dof,) one
+  /// frame (make()), or (T, controller_size()) in the controller's order
+  /// (make_from_controller()); leading dimensions of size 1 are ignored.
+  /// @throws h3d::Error for another shape, and what make() throws.
+  ControllerClip make_from_array(const std::vector<std::size_t>& shape, const double* q) const;
+
   const mapper::RobotModel& model() const { return model_; }
   const ExportOptions& options() const { return opt_; }
 

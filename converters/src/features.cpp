@@ -354,4 +354,15 @@ std::vector<double> encode(const std::vector<double>& joints, std::size_t frames
   return out;
 }
 
+void apply_encode_fixes(const std::vector<std::string>& fixes, EncodeOptions& opt) {
+  for (const std::string& f : fixes) {
+    if (f == "ik-hips")
+      opt.swapped_ik_hips = false;
+    else if (f == "first-root")
+      opt.identity_first_root = false;
+    else
+      throw Error("unknown encoder fix '" + f + "' (known: ik-hips, first-root)");
+  }
+}
+
 }  // namespace h3d::converters

@@ -16,7 +16,9 @@ std::vector<std::string> plausibility_warnings(const double* joints, std::size_t
   // Medians over at most 64 evenly spaced frames: enough to tell a wrong normalisation from a
   // person.
   const std::size_t n = std::min<std::size_t>(frames, 64);
-  auto frame = [&](std::size_t i) { return n == frames ? i : i * (frames - 1) / (n - 1); };
+  std::array<std::size_t, 64> frame_of{};
+  for (std::size_t i = 0; i < n; ++i) frame_of[i] = n == frames ? i : i * (frames - 1) / (n - 1);
+  auto frame = [&frame_of](std::size_t i) { return frame_of[i]; };
   std::array<double, 64> lens{};
   auto median = [&lens, n] {
     const auto mid = lens.begin() + static_cast<long>(n / 2);

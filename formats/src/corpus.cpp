@@ -155,27 +155,102 @@ std::string format_caption(const Caption& c) {
   return c.text + "#" + toks + "#" + num(c.start) + "#" + num(c.end);
 }
 
-Normalization load_normalization(const std::string& mean_path, const std::string& std_path) {
+Normalization make_normalization(std::vector<double> mean, std::vector<double> std,
+                                 const std::string& mean_name, const std::string& std_name) {
+  auto check = [](const std::vector<double>& v, const std::string& name) {
+    if (v.empty()) throw Error(name, "expected a 1-d array (D,), got an empty one");
+    for (std::size_t i = 0; i < v.size(); ++i)
+      if (!std::isfinite(v[i])) throw Error(name, "entry " + std::to_string(i) + " is not finite");
+  };
+  check(mean, mean_name);
+  check(std, std_name);
+  if (mean.size() != std.size())
+    throw Error(std_name, "has " + std::to_string(std.size()) + " entries but " + mean_name +
+                              " has " + std::to_string(mean.size()));
+  for (std::size_t i = 0; i < std.size(); ++i)
+    if (!(std[i] > 0))
+      throw Error(std_name, "entry " + std::to_string(i) + " is " + std::to_string(std[i]) +
+                                ", a standard deviation must be > 0");
   Normalization n;
+  n.mean = std::move(mean);
+  n.std = std::move(std);
+  return n;
+}
+
+Normalization load_normalization(const std::string& mean_path, const std::string& std_path) {
   auto load_vec = [](const std::string& path) {
     npy::Array<double> a = npy::load<double>(path);
     if (a.rank() != 1 || a.size() == 0)
       throw Error(path, "expected a 1-d array (D,), got shape " + npy::shape_str(a.shape));
-    for (std::size_t i = 0; i < a.size(); ++i)
-      if (!std::isfinite(a.data[i]))
-        throw Error(path, "entry " + std::to_string(i) + " is not finite");
     return a.data;
   };
-  n.mean = load_vec(mean_path);
-  n.std = load_vec(std_path);
-  if (n.mean.size() != n.std.size())
-    throw Error(std_path, "has " + std::to_string(n.std.size()) + " entries but " + mean_path +
-                              " has " + std::to_string(n.mean.size()));
-  for (std::size_t i = 0; i < n.std.size(); ++i)
-    if (!(n.std[i] > 0))
-      throw Error(std_path, "entry " + std::to_string(i) + " is " + std::to_string(n.std[i]) +
-                                ", a standard deviation must be > 0");
-  return n;
+  // The mean first, wholly (loaded and checked), then the std: the error names the first bad one.
+  std::vector<double> mean = load_vec(mean_path);
+  for (std::size_t i = 0; i < mean.size(); ++i)
+    if (!std::isfinite(mean[i]))
+      throw Error(mean_path, "entry " + std::to_string(i) + " is not finite");
+  std::vector<double> sd = load_vec(std_path);
+  return make_normalization(std::move(mean), std::move(sd), mean_path, std_path);
+}
+
+std::vector<std::string> clip_ids(const std::string& root, const std::string& split) {
+  if (!is_root(root))
+    throw Error(root, std::string("not a HumanML3D root (no ") + kFeatureDir + "/ or " +
+                          kJointDir + "/)");
+  const std::string list = (fs::path(root) / (split + ".txt")).string();
+  if (files::exists(list) || split != "all") {
+    if (!files::exists(list)) throw Error(list, "no such split list");
+    return read_id_list(list);
+  }
+  std::set<std::string> ids;
+  for (const char* dir : {kFeatureDir, kJointDir}) {
+    const fs::path d = fs::path(root) / dir;
+    if (!files::is_directory(d.string())) continue;
+    std::error_code ec;
+    for (fs::directory_iterator it(d, ec), end; !ec && it != end; it.increment(ec))
+      if (it->path().extension() == ".npy" && !files::is_temporary_name(it->path().filename()))
+        ids.insert(it->path().stem().string());
+    if (ec) throw Error(d.string(), "cannot list: " + ec.message());
+  }
+  return {ids.begin(), ids.end()};
+}
+
+std::string clip_array_problem(const npy::Array<float>& a, bool features) {
+  const bool shape_ok = features ? (a.rank() == 2 && a.dim(1) >= 11 && (a.dim(1) + 1) % 12 == 0)
+                                 : (a.rank() == 3 && a.dim(2) == 3 && a.dim(1) >= 1);
+  if (!shape_ok)
+    return std::string("bad shape ") + npy::shape_str(a.shape) + ", expected " +
+           (features ? "(T, 263)" : "(T, 22, 3)");
+  if (a.dim(0) == 0) return "empty clip (0 frames)";
+  const std::size_t row = a.size() / a.dim(0);
+  for (std::size_t k = 0; k < a.size(); ++k)
+    if (!std::isfinite(a.data[k]))
+      return std::string(std::isnan(a.data[k]) ? "contains NaN" : "contains infinity") +
+             " (first at frame " + std::to_string(k / row) + ")";
+  return "";
+}
+
+ClipData load_clip(const std::string& root, const std::string& id) {
+  ClipData c;
+  c.id = id;
+  const fs::path r(root);
+  std::vector<char> scratch;
+  auto load = [&](const char* dir, bool features, npy::Array<float>& a) {
+    const std::string path = (r / dir / (id + ".npy")).string();
+    if (!files::exists(path)) return false;
+    npy::load(path, a, scratch);
+    const std::string problem = clip_array_problem(a, features);
+    if (!problem.empty()) throw Error(path, problem);
+    return true;
+  };
+  c.has_features = load(kFeatureDir, true, c.features);
+  c.has_joints = load(kJointDir, false, c.joints);
+  if (!c.has_features && !c.has_joints)
+    throw Error(root, "clip '" + id + "' has neither " + kFeatureDir + "/" + id + ".npy nor " +
+                          kJointDir + "/" + id + ".npy");
+  const std::string text = (r / kTextDir / (id + ".txt")).string();
+  if (files::exists(text)) c.captions = read_captions(text);
+  return c;
 }
 
 bool is_root(const std::string& dir) {
@@ -351,30 +426,12 @@ CheckReport check(const std::string& root, int threads) {
       c.found.push_back({Finding::Level::kError, c.path, e.problem()});
       return;
     }
-    const bool shape_ok = c.features ? (a.rank() == 2 && a.dim(1) >= 11 && (a.dim(1) + 1) % 12 == 0)
-                                     : (a.rank() == 3 && a.dim(2) == 3 && a.dim(1) >= 1);
-    if (!shape_ok) {
-      c.found.push_back({Finding::Level::kError, c.path,
-                         std::string("bad shape ") + npy::shape_str(a.shape) + ", expected " +
-                             (c.features ? "(T, 263)" : "(T, 22, 3)")});
-      return;
+    const std::string problem = clip_array_problem(a, c.features);
+    if (problem.rfind("bad shape", 0) != 0) {  // a clip's shape: its frames count, NaN or not
+      c.frames = a.dim(0);
+      c.joints = c.features ? (a.dim(1) + 1) / 12 : a.dim(1);
     }
-    c.frames = a.dim(0);
-    c.joints = c.features ? (a.dim(1) + 1) / 12 : a.dim(1);
-    if (c.frames == 0) {
-      c.found.push_back({Finding::Level::kError, c.path, "empty clip (0 frames)"});
-      return;
-    }
-    const std::size_t row = a.size() / c.frames;
-    for (std::size_t k = 0; k < a.size(); ++k) {
-      if (!std::isfinite(a.data[k])) {
-        c.found.push_back(
-            {Finding::Level::kError, c.path,
-             std::string(std::isnan(a.data[k]) ? "contains NaN" : "contains infinity") +
-                 " (first at frame " + std::to_string(k / row) + ")"});
-        break;
-      }
-    }
+    if (!problem.empty()) c.found.push_back({Finding::Level::kError, c.path, problem});
   });
   std::map<std::string, std::size_t> vec_frames, joint_frames;
   std::size_t joints_seen = 0, short_or_long = 0;

@@ -1,5 +1,6 @@
 #include "formats/files.hpp"
 
+#include <dlfcn.h>
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -172,12 +173,36 @@ bool exists(const std::string& path) {
   return fs::exists(path, ec);
 }
 
-std::string data_dir() {
-  if (const char* env = std::getenv("H3D_DATA")) return env;
+namespace {
+
+std::string exe_dir() {
   std::error_code ec;
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (!ec) {
-    const fs::path installed = exe.parent_path().parent_path() / "share" / "h3dkit";
+  return ec ? std::string() : exe.parent_path().string();
+}
+
+}  // namespace
+
+std::string code_dir() {
+  // A shared library's dli_fname is the path it was loaded from; the program's may be its argv[0].
+  Dl_info info;
+  if (dladdr(reinterpret_cast<void*>(&code_dir), &info) && info.dli_fname &&
+      info.dli_fname[0] == '/') {
+    std::error_code ec;
+    const fs::path p = fs::canonical(info.dli_fname, ec);
+    if (!ec) return p.parent_path().string();
+  }
+  return exe_dir();
+}
+
+std::string data_dir() {
+  if (const char* env = std::getenv("H3D_DATA")) return env;
+  const std::string code = code_dir();
+  if (!code.empty()) {
+    // PREFIX/bin/h3d, or PREFIX/lib/h3dkit/python/h3dkit*.so
+    const char* up = code == exe_dir() ? ".." : "../../..";
+    std::error_code ec;
+    const fs::path installed = (fs::path(code) / up / "share" / "h3dkit").lexically_normal();
     if (fs::is_directory(installed, ec)) return installed.string();
   }
   return H3D_SOURCE_DATA_DIR;

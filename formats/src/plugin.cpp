@@ -10,6 +10,7 @@
 #include <mutex>
 
 #include "formats/error.hpp"
+#include "formats/files.hpp"
 
 namespace fs = std::filesystem;
 
@@ -80,7 +81,12 @@ std::vector<std::pair<std::string, std::string>> search_path() {
   std::vector<std::pair<std::string, std::string>> dirs;
   if (const char* env = std::getenv("H3D_PLUGIN_DIR"); env && *env)
     dirs.emplace_back(env, "$H3D_PLUGIN_DIR");
-  const std::string exe = exe_dir();
+  const std::string exe = exe_dir(), code = files::code_dir();
+  if (!code.empty() && code != exe) {  // the Python module, PREFIX/lib/h3dkit/python
+    dirs.emplace_back(code, "the Python module's folder");
+    dirs.emplace_back((fs::path(code) / "..").lexically_normal().string(),
+                      "the install layout (Python module)");
+  }
   if (!exe.empty()) {
     dirs.emplace_back(exe, "the program's folder");
     dirs.emplace_back((fs::path(exe) / ".." / "lib" / "h3dkit").lexically_normal().string(),

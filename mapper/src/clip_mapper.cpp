@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "formats/error.hpp"
+#include "formats/npy.hpp"
 #include "mapper/npr.hpp"
 
 namespace h3d::mapper {
@@ -139,6 +140,54 @@ float angle_within(double v, double lo, double hi) {
   if (static_cast<double>(f) < lo) f = std::nextafter(f, HUGE_VALF);
   if (static_cast<double>(f) > hi) f = std::nextafter(f, -HUGE_VALF);
   return f;
+}
+
+bool is_spec_shape(std::vector<std::size_t> s, std::size_t* frames) {
+  while (s.size() > 2 && s.front() == 1) s.erase(s.begin());
+  if (s.size() == 3 && s[1] == 4 && s[2] == 7) return *frames = s[0], true;
+  if (s.size() == 2 && s[0] == 4 && s[1] == 7) return *frames = 1, true;
+  if (s.size() == 2 && s[1] == 28) return *frames = s[0], true;
+  return false;
+}
+
+std::size_t ClipMapper::map_clip(const converters::ClipOptions& clip, const SpecOptions& spec,
+                                 MapClip& c) {
+  std::size_t T = 0;
+  c.warnings.clear();
+  if (is_spec_shape(c.clip.input.shape, &T)) {
+    if (clip.denorm || clip.mirror || clip.smooth_sigma > 0)
+      throw Error(
+          "--denorm, --mirror and --smooth apply to joints or features, but this file holds a "
+          "limb specification " +
+          npy::shape_str(c.clip.input.shape));
+    if (clip.length > 0 && clip.length < T) T = clip.length;
+    if (T == 0) throw Error("empty clip (0 frames)");
+    for (std::size_t k = 0; k < T * 28; ++k)
+      if (!std::isfinite(c.clip.input.data[k]))
+        throw Error(std::string(std::isnan(c.clip.input.data[k]) ? "contains NaN"
+                                                                  : "contains infinity") +
+                    " (first at frame " + std::to_string(k / 28) + ")");
+    c.spec.assign(c.clip.input.data.begin(), c.clip.input.data.begin() + static_cast<long>(T * 28));
+  } else {
+    T = converters::convert_human_clip(
+        clip, c.clip, c.decoded,
+        "(T, 4, 7) limb specifications, (T, 22, 3) joints or (T, 263) features");
+    c.spec.resize(T * 28);
+    SpecReport rep;
+    limb_spec(c.clip.joints.data(), T, spec, c.spec.data(), &rep);
+    c.warnings = c.decoded.warnings;
+    for (const auto& m : rep.warnings()) c.warnings.push_back(m);
+  }
+  const std::size_t dof = model_.dof();
+  c.q.assign(T * dof, 0.0);
+  map(c.spec.data(), T, c.q.data(), c.summary);
+  c.angles.resize(T * dof);
+  for (std::size_t t = 0; t < T; ++t)
+    for (std::size_t i = 0; i < dof; ++i) {
+      const Eigen::Index k = static_cast<Eigen::Index>(i);
+      c.angles[t * dof + i] = angle_within(c.q[t * dof + i], model_.lower()[k], model_.upper()[k]);
+    }
+  return T;
 }
 
 }  // namespace h3d::mapper

@@ -402,4 +402,19 @@ const RobotModel& RobotModel::nao() {
   return m;
 }
 
+const RobotModel* robot_for(const std::string& urdf, const std::string& hand,
+                            std::unique_ptr<RobotModel>& owned, bool load_meshes) {
+  if (hand != "seed" && hand != "urdf")
+    throw Error("hand offset '" + hand + "': expected seed or urdf");
+  const JointMap& nao = JointMap::nao();
+  const bool urdf_hands = hand == "urdf";
+  if (urdf.empty() && !urdf_hands) return &RobotModel::nao();
+  const std::string path = urdf.empty() ? RobotModel::nao().source() : urdf;
+  LoadOptions lo;
+  lo.load_meshes = load_meshes;
+  owned = std::make_unique<RobotModel>(
+      RobotModel::from_urdf_file(path, urdf_hands ? nao.with_urdf_hands() : nao, lo));
+  return owned.get();
+}
+
 }  // namespace h3d::mapper

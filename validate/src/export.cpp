@@ -835,4 +835,19 @@ std::string clip_bytes(const ControllerClip& clip, ExportFormat format) {
   return {};
 }
 
+ControllerClip ClipExporter::make_from_array(const std::vector<std::size_t>& shape_in,
+                                             const double* q) const {
+  const std::size_t dof = dof_, nc = nc_;
+  std::vector<std::size_t> s = shape_in;
+  while (s.size() > 2 && s.front() == 1) s.erase(s.begin());
+  if (s.size() == 1 && s[0] == dof) return make(q, 1);
+  if (s.size() == 2 && s[1] == dof) return make(q, s[0]);
+  if (nc != dof && s.size() == 2 && s[1] == nc) return make_from_controller(q, s[0]);
+  throw Error("expected (T, " + std::to_string(dof) +
+              ") joint angles in radians (h3d map's output, the order of docs/nao.md's table) or "
+              "(T, " +
+              std::to_string(nc) + ") in the controller's order, got shape " +
+              npy::shape_str(shape_in));
+}
+
 }  // namespace h3d::validate
