@@ -11,7 +11,7 @@ PACKAGES=(
   libmujoco-dev libqhull-dev
   libonnx-dev libprotobuf-dev protobuf-compiler
   libopenmpi-dev openmpi-bin
-  python3 python3-numpy python3-onnx python3-opencv
+  python3 python3-dev pybind11-dev python3-numpy python3-onnx python3-opencv
   time
   chromium fonts-dejavu-core
 )

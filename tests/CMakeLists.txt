@@ -97,6 +97,31 @@ h3d_gtest(h3d_robustness_tests robustness h3d::converters)
 h3d_pytests(interop)
 h3d_pytests(e2e)
 
+# The Python module's tests (tests/python), with the build's module on PYTHONPATH. In a sanitizer
+# build the interpreter (not instrumented) preloads the sanitizers' runtimes; leaks are not checked
+# (the interpreter's own allocations outlive it by design).
+if(TARGET h3dkit)
+  set(H3D_PY_ENV "${H3D_TEST_ENV};PYTHONPATH=${CMAKE_BINARY_DIR}/python")
+  if(H3D_SANITIZE)
+    set(preload "")
+    foreach(rt asan ubsan)
+      if(H3D_SANITIZE MATCHES "address" AND rt STREQUAL "asan" OR H3D_SANITIZE MATCHES "undefined" AND rt STREQUAL "ubsan")
+        execute_process(COMMAND ${CMAKE_CXX_COMPILER} -print-file-name=lib${rt}.so
+                        OUTPUT_VARIABLE lib OUTPUT_STRIP_TRAILING_WHITESPACE)
+        list(APPEND preload ${lib})
+      endif()
+    endforeach()
+    string(REPLACE ";" ":" preload "${preload}")
+    list(APPEND H3D_PY_ENV "LD_PRELOAD=${preload}" "ASAN_OPTIONS=detect_leaks=0:abort_on_error=1")
+  endif()
+  file(GLOB scripts CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/python/test_*.py)
+  foreach(s ${scripts})
+    get_filename_component(n ${s} NAME_WE)
+    add_test(NAME python.${n} COMMAND ${H3D_PYTHON} ${s})
+    set_tests_properties(python.${n} PROPERTIES ENVIRONMENT "${H3D_PY_ENV}" TIMEOUT 900)
+  endforeach()
+endif()
+
 add_test(NAME layering COMMAND ${CMAKE_COMMAND} -DROOT=${H3D_ROOT} -P ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.cmake)
 
 if(H3D_BUILD_BENCH AND NOT H3D_SANITIZE)

@@ -1,0 +1,116 @@
+#pragma once
+// Conversion of arguments between numpy and the libraries: what every binding of the module shares.
+// Arrays in: any float dtype (float16/32/64), any strides or byte order, copied to C-order double
+// as the libraries take them (as the .npy reader converts a file). Arrays out: float32, as the
+// h3d commands write.
+
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+
+#include <cstddef>
+#include <cstring>
+#include <string>
+#include <type_traits>
+#include <vector>
+
+#include "formats/npy.hpp"
+
+namespace h3d::python {
+
+namespace py = pybind11;
+
+/// A numpy array (or what numpy.asarray makes an array) of floats, as an npy::Array<double> in C
+/// order, written into `out` (whose storage is reused). @throws py::type_error for anything but a
+/// real floating-point array.
+inline void to_double_into(const py::handle& obj, const std::string& what, npy::Array<double>& out) {
+  if (obj.is_none()) throw py::type_error(what + ": expected a numpy array, got None");
+  py::array a = py::array::ensure(obj);
+  if (!a) {
+    PyErr_Clear();
+    throw py::type_error(what + ": expected a numpy array, got " +
+                         std::string(py::str(py::type::of(obj).attr("__name__"))));
+  }
+  const py::dtype dt = a.dtype();
+  if (dt.kind() != 'f' || dt.itemsize() > 8)
+    throw py::type_error(what + ": expected float32 or float64 values, got " +
+                         std::string(py::str(static_cast<const py::handle&>(dt))));
+  out.shape.assign(a.shape(), a.shape() + a.ndim());
+  out.data.resize(static_cast<std::size_t>(a.size()));
+  const bool native = dt.byteorder() == '=' || dt.byteorder() == '<' || dt.byteorder() == '|';
+  if (native && (dt.itemsize() == 4 || dt.itemsize() == 8) && a.size() > 0) {
+    // float32 / float64 in any strides: read in place, in C order. Trailing dimensions that are
+    // contiguous are merged, so that a C-order array is one run.
+    std::vector<py::ssize_t> shp(a.shape(), a.shape() + a.ndim()), str(a.strides(), a.strides() + a.ndim());
+    while (shp.size() >= 2 && str[str.size() - 2] == str.back() * shp.back()) {
+      shp[shp.size() - 2] *= shp.back();
+      str[str.size() - 2] = str.back();
+      shp.pop_back();
+      str.pop_back();
+    }
+    const int nd = static_cast<int>(shp.size());
+    const char* base = static_cast<const char*>(a.data());
+    std::vector<py::ssize_t> idx(static_cast<std::size_t>(nd), 0);
+    const py::ssize_t inner = nd ? shp.back() : 1, step = nd ? str.back() : 0;
+    double* o = out.data.data();
+    for (;;) {
+      const char* p = base;
+      for (int k = 0; k + 1 < nd; ++k) p += idx[static_cast<std::size_t>(k)] * str[static_cast<std::size_t>(k)];
+      if (dt.itemsize() == 4) {
+        if (step == 4) {
+          const float* f = reinterpret_cast<const float*>(p);
+          for (py::ssize_t i = 0; i < inner; ++i) o[i] = f[i];
+        } else {
+          for (py::ssize_t i = 0; i < inner; ++i) {
+            float f;
+            std::memcpy(&f, p + i * step, 4);
+            o[i] = f;
+          }
+        }
+      } else if (step == 8) {
+        std::memcpy(o, p, static_cast<std::size_t>(inner) * 8);
+      } else {
+        for (py::ssize_t i = 0; i < inner; ++i) std::memcpy(o + i, p + i * step, 8);
+      }
+      o += inner;
+      int k = nd - 2;
+      for (; k >= 0; --k) {
+        if (++idx[static_cast<std::size_t>(k)] < shp[static_cast<std::size_t>(k)]) break;
+        idx[static_cast<std::size_t>(k)] = 0;
+      }
+      if (k < 0) break;
+    }
+    return;
+  }
+  // float16, other byte orders: numpy converts.
+  auto c = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(a);
+  if (!c) throw py::error_already_set();
+  std::copy(c.data(), c.data() + c.size(), out.data.begin());
+}
+
+/// to_double_into() a new array.
+inline npy::Array<double> to_double(const py::handle& obj, const std::string& what) {
+  npy::Array<double> out;
+  to_double_into(obj, what, out);
+  return out;
+}
+
+/// A float32 numpy array of `shape` holding `data` (converted).
+template <class T>
+py::array_t<float> to_float32(const std::vector<std::size_t>& shape, const T* data) {
+  std::vector<py::ssize_t> s(shape.begin(), shape.end());
+  py::array_t<float> a(s);
+  float* p = a.mutable_data();
+  const std::size_t n = static_cast<std::size_t>(a.size());
+  if constexpr (std::is_same_v<T, float>)
+    std::memcpy(p, data, n * sizeof(float));
+  else
+    for (std::size_t i = 0; i < n; ++i) p[i] = static_cast<float>(data[i]);
+  return a;
+}
+
+/// True when `obj` is a batch given as a list or tuple of clips.
+inline bool is_clip_list(const py::handle& obj) {
+  return py::isinstance<py::list>(obj) || py::isinstance<py::tuple>(obj);
+}
+
+}  // namespace h3d::python

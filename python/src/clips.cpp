@@ -1,0 +1,209 @@
+#include "python/src/clips.hpp"
+
+#include <algorithm>
+#include <cstring>
+
+#include "formats/batch.hpp"
+#include "formats/error.hpp"
+#include "python/src/arrays.hpp"
+
+namespace h3d::python {
+
+namespace {
+
+bool is_feature_width(std::size_t d) { return d >= 11 && (d + 1) % 12 == 0; }
+bool is_joints_clip(const std::vector<std::size_t>& s) {
+  return (s.size() == 3 && s[2] == 3 && s[1] >= 2) || (s.size() == 2 && s[1] == 66);
+}
+bool is_spec_clip(const std::vector<std::size_t>& s) {
+  return (s.size() == 3 && s[1] == 4 && s[2] == 7) || (s.size() == 2 && s[1] == 28);
+}
+std::vector<std::size_t> tail(const std::vector<std::size_t>& s) { return {s.begin() + 1, s.end()}; }
+
+}  // namespace
+
+Layout features_layout(const std::vector<std::size_t>& s) {
+  if (s.size() == 2 && is_feature_width(s[1])) return Layout::kClip;
+  if (s.size() == 3 && is_feature_width(s[2])) return Layout::kBatch;
+  return Layout::kInvalid;
+}
+
+Layout joints_layout(const std::vector<std::size_t>& s) {
+  if (is_joints_clip(s)) return Layout::kClip;
+  if (s.size() == 4 && is_joints_clip(tail(s))) return Layout::kBatch;
+  return Layout::kInvalid;
+}
+
+Layout motion_layout(const std::vector<std::size_t>& s) {
+  const Layout f = features_layout(s);
+  return f != Layout::kInvalid ? f : joints_layout(s);
+}
+
+Layout map_input_layout(const std::vector<std::size_t>& s) {
+  const Layout m = motion_layout(s);
+  if (m != Layout::kInvalid) return m;
+  if (is_spec_clip(s)) return Layout::kClip;
+  if (s.size() == 4 && is_spec_clip(tail(s))) return Layout::kBatch;
+  return Layout::kInvalid;
+}
+
+Layout angles_layout(const std::vector<std::size_t>& s) {
+  if (s.size() == 2) return Layout::kClip;
+  if (s.size() == 3) return Layout::kBatch;
+  return Layout::kInvalid;
+}
+
+npy::Array<double>& spare_input() {
+  static thread_local npy::Array<double> spare;
+  return spare;
+}
+
+ClipBatch read_clips(const py::handle& obj, const py::object& lengths, LayoutOf layout,
+                     const std::string& expected, const std::string& what, bool allow_view) {
+  ClipBatch b;
+  if (allow_view && py::isinstance<py::array_t<double>>(obj)) {
+    const py::array a = py::reinterpret_borrow<py::array>(obj);
+    const char order = a.dtype().byteorder();
+    if ((a.flags() & py::array::c_style) && (order == '=' || order == '<')) {
+      std::vector<std::size_t> shape(a.shape(), a.shape() + a.ndim());
+      if (layout(shape) == Layout::kClip) {
+        if (!lengths.is_none())
+          throw py::value_error(what + ": lengths= applies to an (N, T, ...) batch, got one clip " +
+                                npy::shape_str(shape));
+        b.clips.emplace_back();
+        b.clips.back().in.shape = std::move(shape);
+        b.clips.back().view = static_cast<const double*>(a.data());
+        return b;
+      }
+    }
+  }
+  if (is_clip_list(obj)) {
+    if (!lengths.is_none())
+      throw py::value_error(what + ": lengths= applies to an (N, T, ...) array, not to a list");
+    b.form = ClipBatch::Form::kList;
+    std::size_t i = 0;
+    for (const py::handle item : obj) {
+      const std::string name = what + "[" + std::to_string(i++) + "]";
+      b.clips.emplace_back();
+      b.clips.back().in = to_double(item, name);
+      if (layout(b.clips.back().in.shape) != Layout::kClip)
+        throw py::value_error(name + ": expected " + expected + ", got shape " +
+                              npy::shape_str(b.clips.back().in.shape));
+    }
+    return b;
+  }
+  // One clip is read into the thread's spare storage (given back by ~ClipBatch).
+  npy::Array<double> a;
+  std::swap(a, spare_input());
+  try {
+    to_double_into(obj, what, a);
+  } catch (...) {
+    std::swap(a, spare_input());
+    throw;
+  }
+  const Layout l = layout(a.shape);
+  if (l == Layout::kInvalid)
+    throw py::value_error(what + ": expected " + expected + " (or a batch of them), got shape " +
+                          npy::shape_str(a.shape));
+  if (l == Layout::kClip) {
+    if (!lengths.is_none())
+      throw py::value_error(what + ": lengths= applies to an (N, T, ...) batch, got one clip " +
+                            npy::shape_str(a.shape));
+    b.clips.emplace_back();
+    b.clips.back().in = std::move(a);
+    return b;
+  }
+  b.form = ClipBatch::Form::kPadded;
+  const std::size_t N = a.shape[0], T = a.shape[1];
+  b.padded_frames = T;
+  std::vector<std::size_t> len(N, T);
+  if (!lengths.is_none()) {
+    auto arr = py::array_t<double>::ensure(lengths);
+    if (!arr) {
+      PyErr_Clear();
+      throw py::type_error("lengths: expected a sequence of frame counts");
+    }
+    const npy::Array<double> given = to_double(arr, "lengths");
+    if (given.rank() != 1 || given.size() != N)
+      throw py::value_error("lengths: expected " + std::to_string(N) +
+                            " lengths (one per clip), got shape " + npy::shape_str(given.shape));
+    for (std::size_t i = 0; i < N; ++i) {
+      const double v = given.data[i];
+      if (!(v >= 1 && v <= static_cast<double>(T)) || v != static_cast<double>(static_cast<std::size_t>(v)))
+        throw py::value_error("lengths[" + std::to_string(i) + "] = " + py::str(py::float_(v)).cast<std::string>() +
+                              ": expected a whole number of frames in [1, " + std::to_string(T) + "]");
+      len[i] = static_cast<std::size_t>(v);
+    }
+  }
+  const std::size_t row = N == 0 || T == 0 ? 0 : a.size() / N / T;
+  b.clips.resize(N);
+  for (std::size_t i = 0; i < N; ++i) {
+    Clip& c = b.clips[i];
+    c.in.shape.assign(a.shape.begin() + 1, a.shape.end());
+    c.in.shape[0] = len[i];
+    c.in.data.assign(a.data.begin() + static_cast<std::ptrdiff_t>(i * T * row),
+                     a.data.begin() + static_cast<std::ptrdiff_t>((i * T + len[i]) * row));
+  }
+  return b;
+}
+
+void run_clips(ClipBatch& batch, int threads, const std::function<void(Clip&, int)>& fn) {
+  auto one = [&](std::size_t i, int w) {
+    Clip& c = batch.clips[i];
+    try {
+      fn(c, w);
+    } catch (const Error& e) {
+      c.error = e.what();
+    } catch (const std::exception& e) {
+      c.error = std::string("internal error: ") + e.what();
+    }
+  };
+  py::gil_scoped_release nogil;
+  if (batch.clips.size() == 1)
+    one(0, 0);
+  else
+    batch::parallel_for(batch.clips.size(), std::min<int>(batch::thread_count(threads),
+                                                          static_cast<int>(batch.clips.size())),
+                        one);
+}
+
+std::string clip_label(const ClipBatch& batch, std::size_t i) {
+  return batch.form == ClipBatch::Form::kOne ? std::string() : "clip " + std::to_string(i) + ": ";
+}
+
+py::object results(const ClipBatch& batch, long frames_delta) {
+  for (std::size_t i = 0; i < batch.clips.size(); ++i)
+    if (!batch.clips[i].error.empty()) throw py::value_error(clip_label(batch, i) + batch.clips[i].error);
+  for (std::size_t i = 0; i < batch.clips.size(); ++i)
+    for (const std::string& w : batch.clips[i].warnings)
+      if (PyErr_WarnEx(PyExc_UserWarning, (clip_label(batch, i) + w).c_str(), 1) != 0)
+        throw py::error_already_set();  // warnings turned into errors
+  if (batch.form == ClipBatch::Form::kOne)
+    return to_float32(batch.clips[0].out_shape, batch.clips[0].out.data());
+  if (batch.form == ClipBatch::Form::kList) {
+    py::list l;
+    for (const Clip& c : batch.clips) l.append(to_float32(c.out_shape, c.out.data()));
+    return std::move(l);
+  }
+  // Padded: (N, T', rest...) with zeros past each clip's frames.
+  const std::size_t N = batch.clips.size();
+  const long Tl = static_cast<long>(batch.padded_frames) + frames_delta;
+  const std::size_t T = Tl > 0 ? static_cast<std::size_t>(Tl) : 0;
+  std::vector<py::ssize_t> shape{static_cast<py::ssize_t>(N), static_cast<py::ssize_t>(T)};
+  std::size_t row = 1;
+  if (N > 0)
+    for (std::size_t k = 1; k < batch.clips[0].out_shape.size(); ++k) {
+      shape.push_back(static_cast<py::ssize_t>(batch.clips[0].out_shape[k]));
+      row *= batch.clips[0].out_shape[k];
+    }
+  py::array_t<float> a(shape);
+  float* p = a.mutable_data();
+  std::fill(p, p + a.size(), 0.0f);
+  for (std::size_t i = 0; i < N; ++i) {
+    const Clip& c = batch.clips[i];
+    std::memcpy(p + i * T * row, c.out.data(), std::min(c.out.size(), T * row) * sizeof(float));
+  }
+  return std::move(a);
+}
+
+}  // namespace h3d::python
