@@ -16,6 +16,7 @@ present) and the bundled motions, cut or repeated to 196 frames, turned about th
 import argparse
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -93,14 +94,37 @@ def main():
                          ("NumPy reference decoder (1, 263)", lambda: ref.decode(f1.astype(np.float64)))]:
             rows.append(("per call", name, f"{best(fn, 5, 200) * 1e6:.1f} us"))
 
-        # 2. One 200-frame clip.
+        # 2. One 200-frame clip, float32 (HumanML3D's dtype) and float64. The NumPy decoder is
+        # timed in a process of its own on the same array (in this one, h3dkit's kept buffers
+        # change glibc's choices for NumPy's temporaries and slow it down up to 3x).
         f200 = np.concatenate([feats[0], feats[1]])[:200].copy()
         j200 = np.concatenate([clips[0], clips[1]])[:200].copy()
-        td = best(lambda: h3dkit.decode(f200), 7, 100)
-        tn = best(lambda: ref.decode(f200.astype(np.float64)), 5, 10)
+        cases = [("a bundled motion", f200)]
+        real = os.path.join(ROOT, "..", "shared", "reference", "humanml3d", "new_joint_vecs", "000000.npy")
+        if os.path.exists(real):  # a HumanML3D clip, repeated to 200 frames
+            r = np.load(real)
+            cases.insert(0, ("HumanML3D 000000", np.concatenate([r, r])[:200].copy()))
+        numpy_timer = (
+            "import sys, time, numpy as np\n"
+            f"sys.path.insert(0, {os.path.join(ROOT, 'tests', 'peer')!r})\n"
+            "import humanml3d_ref as ref\n"
+            "x = np.load(sys.argv[1]); m = []\n"
+            "for _ in range(7):\n"
+            "    t = time.perf_counter()\n"
+            "    for _ in range(20): ref.decode(x.astype(np.float64))\n"
+            "    m.append((time.perf_counter() - t) / 20)\n"
+            "print(sorted(m)[3])\n")
+        for (label, f), dt in [(c, d) for c in cases for d in (np.float32, np.float64)]:
+            x = f.astype(dt)
+            path = os.path.join(tmp, "clip200.npy")
+            np.save(path, x)
+            tn = float(subprocess.run([sys.executable, "-c", numpy_timer, path], capture_output=True,
+                                      text=True, check=True).stdout)
+            th = statistics.median(best(lambda: h3dkit.decode(x), 1, 200) for _ in range(7))
+            rows.append((f"200 frames, {label}", f"h3dkit.decode, {np.dtype(dt).name}",
+                         f"{th * 1e6:.0f} us, {tn / th:.1f}x the NumPy decoder ({tn * 1e6:.0f} us)"))
         te = best(lambda: h3dkit.encode(j200), 7, 20)
         tne = best(lambda: ref.encode(j200.astype(np.float64)), 3, 2)
-        rows.append(("200 frames", "h3dkit.decode", f"{td * 1e6:.0f} us, {tn / td:.0f}x the NumPy decoder ({tn * 1e6:.0f} us)"))
         rows.append(("200 frames", "h3dkit.encode", f"{te * 1e6:.0f} us, {tne / te:.0f}x the NumPy encoder ({tne * 1e3:.1f} ms)"))
 
         # 3. Batches, against NumPy and against h3d on files.

@@ -118,7 +118,8 @@ if(TARGET h3dkit)
   foreach(s ${scripts})
     get_filename_component(n ${s} NAME_WE)
     add_test(NAME python.${n} COMMAND ${H3D_PYTHON} ${s})
-    set_tests_properties(python.${n} PROPERTIES ENVIRONMENT "${H3D_PY_ENV}" TIMEOUT 900)
+    set_tests_properties(python.${n} PROPERTIES ENVIRONMENT "${H3D_PY_ENV}" TIMEOUT 900
+                                                SKIP_RETURN_CODE 77)
   endforeach()
 endif()
 

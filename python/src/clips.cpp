@@ -58,25 +58,22 @@ npy::Array<double>& spare_input() {
   return spare;
 }
 
+namespace {
+
+// A clip of a call: in place (a view) where allowed and possible, else read by run_clips().
+void set_source(Clip& c, const Strided& s, bool allow_view) {
+  c.in.shape.assign(s.shape.begin(), s.shape.end());
+  if (allow_view && s.is_c_double())
+    c.view = reinterpret_cast<const double*>(s.base);
+  else
+    c.src = s;
+}
+
+}  // namespace
+
 ClipBatch read_clips(const py::handle& obj, const py::object& lengths, LayoutOf layout,
                      const std::string& expected, const std::string& what, bool allow_view) {
   ClipBatch b;
-  if (allow_view && py::isinstance<py::array_t<double>>(obj)) {
-    const py::array a = py::reinterpret_borrow<py::array>(obj);
-    const char order = a.dtype().byteorder();
-    if ((a.flags() & py::array::c_style) && (order == '=' || order == '<')) {
-      std::vector<std::size_t> shape(a.shape(), a.shape() + a.ndim());
-      if (layout(shape) == Layout::kClip) {
-        if (!lengths.is_none())
-          throw py::value_error(what + ": lengths= applies to an (N, T, ...) batch, got one clip " +
-                                npy::shape_str(shape));
-        b.clips.emplace_back();
-        b.clips.back().in.shape = std::move(shape);
-        b.clips.back().view = static_cast<const double*>(a.data());
-        return b;
-      }
-    }
-  }
   if (is_clip_list(obj)) {
     if (!lengths.is_none())
       throw py::value_error(what + ": lengths= applies to an (N, T, ...) array, not to a list");
@@ -84,37 +81,43 @@ ClipBatch read_clips(const py::handle& obj, const py::object& lengths, LayoutOf 
     std::size_t i = 0;
     for (const py::handle item : obj) {
       const std::string name = what + "[" + std::to_string(i++) + "]";
-      b.clips.emplace_back();
-      b.clips.back().in = to_double(item, name);
-      if (layout(b.clips.back().in.shape) != Layout::kClip)
+      b.keep.emplace_back();
+      const Strided s = strided_floats(item, name, &b.keep.back());
+      const std::vector<std::size_t> shape(s.shape.begin(), s.shape.end());
+      if (layout(shape) != Layout::kClip)
         throw py::value_error(name + ": expected " + expected + ", got shape " +
-                              npy::shape_str(b.clips.back().in.shape));
+                              npy::shape_str(shape));
+      b.clips.emplace_back();
+      set_source(b.clips.back(), s, allow_view);
     }
     return b;
   }
-  // One clip is read into the thread's spare storage (given back by ~ClipBatch).
-  npy::Array<double> a;
-  std::swap(a, spare_input());
-  try {
-    to_double_into(obj, what, a);
-  } catch (...) {
-    std::swap(a, spare_input());
-    throw;
-  }
-  const Layout l = layout(a.shape);
+  b.keep.emplace_back();
+  const Strided s = strided_floats(obj, what, &b.keep.back());
+  const std::vector<std::size_t> shape(s.shape.begin(), s.shape.end());
+  const Layout l = layout(shape);
   if (l == Layout::kInvalid)
     throw py::value_error(what + ": expected " + expected + " (or a batch of them), got shape " +
-                          npy::shape_str(a.shape));
+                          npy::shape_str(shape));
   if (l == Layout::kClip) {
     if (!lengths.is_none())
       throw py::value_error(what + ": lengths= applies to an (N, T, ...) batch, got one clip " +
-                            npy::shape_str(a.shape));
+                            npy::shape_str(shape));
     b.clips.emplace_back();
-    b.clips.back().in = std::move(a);
+    Clip& c = b.clips.back();
+    if (allow_view && s.is_c_double()) {
+      set_source(c, s, true);
+    } else {
+      // Read now, into the thread's spare storage (given back by ~ClipBatch).
+      std::swap(c.in, spare_input());
+      c.in.shape = shape;
+      c.in.data.resize(s.size());
+      read_strided(s, c.in.data.data());
+    }
     return b;
   }
   b.form = ClipBatch::Form::kPadded;
-  const std::size_t N = a.shape[0], T = a.shape[1];
+  const std::size_t N = shape[0], T = shape[1];
   b.padded_frames = T;
   std::vector<std::size_t> len(N, T);
   if (!lengths.is_none()) {
@@ -129,21 +132,19 @@ ClipBatch read_clips(const py::handle& obj, const py::object& lengths, LayoutOf 
                             " lengths (one per clip), got shape " + npy::shape_str(given.shape));
     for (std::size_t i = 0; i < N; ++i) {
       const double v = given.data[i];
-      if (!(v >= 1 && v <= static_cast<double>(T)) || v != static_cast<double>(static_cast<std::size_t>(v)))
-        throw py::value_error("lengths[" + std::to_string(i) + "] = " + py::str(py::float_(v)).cast<std::string>() +
-                              ": expected a whole number of frames in [1, " + std::to_string(T) + "]");
+      if (!(v >= 1 && v <= static_cast<double>(T)) ||
+          v != static_cast<double>(static_cast<std::size_t>(v)))
+        throw py::value_error("lengths[" + std::to_string(i) + "] = " +
+                              py::str(py::float_(v)).cast<std::string>() +
+                              ": expected a whole number of frames in [1, " + std::to_string(T) +
+                              "]");
       len[i] = static_cast<std::size_t>(v);
     }
   }
-  const std::size_t row = N == 0 || T == 0 ? 0 : a.size() / N / T;
   b.clips.resize(N);
-  for (std::size_t i = 0; i < N; ++i) {
-    Clip& c = b.clips[i];
-    c.in.shape.assign(a.shape.begin() + 1, a.shape.end());
-    c.in.shape[0] = len[i];
-    c.in.data.assign(a.data.begin() + static_cast<std::ptrdiff_t>(i * T * row),
-                     a.data.begin() + static_cast<std::ptrdiff_t>((i * T + len[i]) * row));
-  }
+  for (std::size_t i = 0; i < N; ++i)
+    set_source(b.clips[i], s.row(static_cast<py::ssize_t>(i), static_cast<py::ssize_t>(len[i])),
+               allow_view);
   return b;
 }
 
@@ -151,6 +152,10 @@ void run_clips(ClipBatch& batch, int threads, const std::function<void(Clip&, in
   auto one = [&](std::size_t i, int w) {
     Clip& c = batch.clips[i];
     try {
+      if (c.src.base && !c.view) {
+        c.in.data.resize(c.src.size());
+        read_strided(c.src, c.in.data.data());
+      }
       fn(c, w);
     } catch (const Error& e) {
       c.error = e.what();

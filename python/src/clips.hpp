@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "formats/npy.hpp"
+#include "python/src/arrays.hpp"
 
 namespace h3d::python {
 
@@ -21,6 +22,7 @@ namespace py = pybind11;
 struct Clip {
   npy::Array<double> in;        ///< in.shape always; in.data unless `view` is set
   const double* view = nullptr;  ///< read_clips(allow_view): the caller's float64 C-order data
+  Strided src;                   ///< where in.data is read from by run_clips() (src.base set)
   const double* data() const { return view ? view : in.data.data(); }
   std::vector<std::size_t> out_shape;
   std::vector<float> out;
@@ -38,6 +40,7 @@ struct ClipBatch {
   enum class Form { kOne, kList, kPadded } form = Form::kOne;
   std::vector<Clip> clips;
   std::size_t padded_frames = 0;  ///< kPadded: T of the input
+  std::vector<py::object> keep;   ///< the arrays the clips' views and sources point into
 
   ClipBatch() = default;
   ClipBatch(ClipBatch&&) = default;
@@ -74,7 +77,8 @@ ClipBatch read_clips(const py::handle& obj, const py::object& lengths, LayoutOf 
                      bool allow_view = false);
 
 /// Runs fn(clip, worker) on every clip with the GIL released, on `threads` threads (0 = all
-/// cores); an h3d::Error goes into clip.error.
+/// cores), after reading the clip's values from its source (in the worker); an h3d::Error goes
+/// into clip.error.
 void run_clips(ClipBatch& batch, int threads, const std::function<void(Clip&, int)>& fn);
 
 /// The results, as given: one array, a list of arrays, or a zero-padded (N, T', ...) float32

@@ -62,10 +62,10 @@ py::object convert(ClipBatch batch, const converters::ClipOptions& opt, int thre
     if (!cs.features) {
       // convert_human_clip() takes the workspace's input (joints: a small copy).
       if (c.view) {
-        std::size_t n = 1;
-        for (std::size_t d : c.in.shape) n *= d;
+        std::size_t count = 1;
+        for (std::size_t d : c.in.shape) count *= d;
         cw.input.shape = c.in.shape;
-        cw.input.data.assign(c.view, c.view + n);
+        cw.input.data.assign(c.view, c.view + count);
       } else {
         std::swap(cw.input, c.in);
       }

@@ -9,6 +9,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "converters/convert_job.hpp"
@@ -54,7 +55,12 @@ const mapper::RobotModel& robot(const std::string& urdf, const std::string& hand
 // The network of model= ("default", "fast" or a file), loaded once per process.
 const mapper::AngleNet& network(const std::string& model) {
   static std::mutex mu;
-  static std::map<std::string, std::unique_ptr<mapper::AngleNet>> loaded;
+  static std::map<std::string, std::unique_ptr<mapper::AngleNet>> loaded;  // by path
+  static std::map<std::string, const mapper::AngleNet*> by_name;           // by model=
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    if (auto it = by_name.find(model); it != by_name.end()) return *it->second;
+  }
   const std::string path = mapper::resolve_model_path(model);
   std::lock_guard<std::mutex> lock(mu);
   auto& slot = loaded[path];
@@ -66,6 +72,8 @@ const mapper::AngleNet& network(const std::string& model) {
       throw OsError(e.what());
     }
   }
+  // Loaded once per process (a file changed later is not read again).
+  by_name[model] = slot.get();
   return *slot;
 }
 
@@ -172,26 +180,40 @@ void bind_map(py::module_& m) {
           std::unique_ptr<mapper::ClipMapper> mapper;
           mapper::MapClip clip;
         };
-        std::vector<Worker> workers(static_cast<std::size_t>(n));
+        // A single clip runs on the calling thread's mapper, kept between calls (the program
+        // keeps one per worker over its clips, too); a batch on mappers of its own.
+        const bool single = b.form == ClipBatch::Form::kOne;
+        std::vector<Worker> workers(single ? 1 : static_cast<std::size_t>(n));
+        static thread_local std::map<std::tuple<const void*, const void*, std::string, int>,
+                                     std::unique_ptr<mapper::ClipMapper>>
+            own;
         try {
           py::gil_scoped_release nogil;
-          for (Worker& w : workers) w.mapper = std::make_unique<mapper::ClipMapper>(model, setup);
+          if (single) {
+            auto& slot = own[{&model, net, method, refine}];
+            if (!slot) slot = std::make_unique<mapper::ClipMapper>(model, setup);
+          } else {
+            for (Worker& w : workers) w.mapper = std::make_unique<mapper::ClipMapper>(model, setup);
+          }
         } catch (const Error& e) {
           throw OsError(e.what());  // a module that cannot be loaded (Ceres)
         }
+        mapper::ClipMapper* single_mapper =
+            single ? own[{&model, net, method, refine}].get() : nullptr;
         std::vector<std::string> summaries(summary ? b.clips.size() : 0);
         converters::ClipOptions opt;
         opt.to = converters::Target::kJoints;
         run_clips(b, n, [&](Clip& c, int wi) {
           Worker& w = workers[static_cast<std::size_t>(wi)];
+          mapper::ClipMapper& mp = single_mapper ? *single_mapper : *w.mapper;
           w.clip.clip.input = std::move(c.in);
-          const std::size_t T = w.mapper->map_clip(opt, so, w.clip);
+          const std::size_t T = mp.map_clip(opt, so, w.clip);
           c.out_shape = {T, model.dof()};
           c.out = w.clip.angles;
           c.warnings = w.clip.warnings;
           if (summary)
             summaries[static_cast<std::size_t>(&c - b.clips.data())] =
-                w.mapper->summary_json(w.clip.summary, mode);
+                mp.summary_json(w.clip.summary, mode);
         });
         py::object angles = results(b);
         if (!summary) return angles;

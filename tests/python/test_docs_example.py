@@ -11,7 +11,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "e2e"))
 from h3dtest import check, finish, h3d, require_h3d, scratch  # noqa: E402
 
+import h3dkit  # noqa: E402
+
 require_h3d()
+if not h3dkit.has_mapper:
+    print("skipped: the example maps to NAO, and this build has no mapper (the sanitizer build)")
+    sys.exit(77)
 tmp = scratch("python_docs_example")
 page = open(os.path.join(HERE, "..", "..", "docs", "python.md")).read()
 code = re.search(r"```python\n(.*?)```", page, re.S).group(1)
