@@ -16,6 +16,7 @@
 #include "formats/error.hpp"
 #include "formats/files.hpp"
 #include "formats/npy.hpp"
+#include "mapper/clip_mapper.hpp"
 #include "mapper/limb_spec.hpp"
 #include "mapper/robot_model.hpp"
 #include "validate/metrics.hpp"
@@ -200,16 +201,8 @@ int run_report(const ReportArgs& a) {
         // The human clip: a limb specification, joints or features (decoded).
         try {
           npy::load(p.human, w.clip.input, w.clip.file);
-          const std::vector<std::size_t> hs = squeeze(w.clip.input.shape);
           std::size_t T = 0;
-          if (hs.size() == 3 && hs[1] == 4 && hs[2] == 7) {
-            T = hs[0];
-          } else if (hs.size() == 2 && hs[1] == 28) {
-            T = hs[0];
-          } else if (hs.size() == 2 && hs[0] == 4 && hs[1] == 7) {
-            T = 1;
-          }
-          if (T > 0) {
+          if (mapper::is_spec_shape(w.clip.input.shape, &T) && T > 0) {
             if (clip_opt.denorm || a.mirror || a.smooth > 0)
               throw Error(
                   "--denorm, --mirror and --smooth apply to joints or features, but this "

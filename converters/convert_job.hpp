@@ -64,6 +64,9 @@ void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out);
 /// used), e.g. a caller's buffer converted without a copy.
 void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
                   const double* data, ClipWorkspace& ws, ClipOutput& out);
+/// @brief The same of float32 values (each read as the double it is exactly: the same results).
+void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
+                  const float* data, ClipWorkspace& ws, ClipOutput& out);
 
 /// @brief The human clip a mapper stage takes (h3d map, report, pipeline; the Python module):
 /// converts ws.input (already loaded) to HumanML3D joints in ws.joints (double, T x 66) and `out`

@@ -18,6 +18,9 @@ namespace h3d::converters {
 /// @param joints J
 /// @param out row-major (T, J, 3), m; world frame Y up
 void decode(const double* features, std::size_t frames, std::size_t joints, double* out);
+/// @brief decode() of float32 features, each read as the double it is exactly (the same results
+/// as converting them first).
+void decode(const float* features, std::size_t frames, std::size_t joints, double* out);
 
 /// @brief Options of the encoder. Defaults reproduce the reference encoder (feet threshold 0.002).
 struct EncodeOptions {

@@ -91,12 +91,13 @@ def main():
                          ("encode (2, 22, 3)", lambda: h3dkit.encode(j2)),
                          ("limb_spec (1, 22, 3)", lambda: h3dkit.limb_spec(j1)),
                          ("map (1, 22, 3), network", lambda: h3dkit.map(j1)),
-                         ("NumPy reference decoder (1, 263)", lambda: ref.decode(f1.astype(np.float64)))]:
+                         ("NumPy reference decoder (1, 263)", lambda: ref.decode(f1))]:
             rows.append(("per call", name, f"{best(fn, 5, 200) * 1e6:.1f} us"))
 
         # 2. One 200-frame clip, float32 (HumanML3D's dtype) and float64. The NumPy decoder is
-        # timed in a process of its own on the same array (in this one, h3dkit's kept buffers
-        # change glibc's choices for NumPy's temporaries and slow it down up to 3x).
+        # given the same array (it converts it to float64 itself) and timed in a process of its
+        # own (in this one, h3dkit's kept buffers change glibc's choices for NumPy's temporaries
+        # and slow it down up to 3x).
         f200 = np.concatenate([feats[0], feats[1]])[:200].copy()
         j200 = np.concatenate([clips[0], clips[1]])[:200].copy()
         cases = [("a bundled motion", f200)]
@@ -111,7 +112,7 @@ def main():
             "x = np.load(sys.argv[1]); m = []\n"
             "for _ in range(7):\n"
             "    t = time.perf_counter()\n"
-            "    for _ in range(20): ref.decode(x.astype(np.float64))\n"
+            "    for _ in range(20): ref.decode(x)\n"
             "    m.append((time.perf_counter() - t) / 20)\n"
             "print(sorted(m)[3])\n")
         for (label, f), dt in [(c, d) for c in cases for d in (np.float32, np.float64)]:
@@ -132,7 +133,7 @@ def main():
         frames = sum(lengths)
         tb = best(lambda: h3dkit.decode(pad, lengths=lengths), 5)
         tb1 = best(lambda: h3dkit.decode(pad, lengths=lengths, threads=1), 3)
-        tnb = best(lambda: [ref.decode(f.astype(np.float64)) for f in feats[:32]], 1) * N / 32
+        tnb = best(lambda: [ref.decode(f) for f in feats[:32]], 1) * N / 32
         tc = min(run([a.h3d, "convert", "--to", "joints", "-q", os.path.join(tmp, "feat"), "-o",
                       os.path.join(tmp, "out_dec")]) for _ in range(3))
         rows.append((f"decode {N} x 195", "h3dkit.decode(batch), all cores", f"{frames / tb:,.0f} frames/s"))

@@ -48,16 +48,14 @@ ClipShape classify(const std::vector<std::size_t>& shape_in) {
 
 namespace {
 // Branch-free test of the exponent bits (all ones for NaN and infinity), so that the loop
-// vectorises.
-// AVX2 where the processor has it (4x on the clips of a Python loop, whose whole input is
-// checked before decoding), SSE2 otherwise; the same bits either way.
+// vectorises: adding 1 at the lowest exponent bit carries into the sign bit, and only then. Adds,
+// ands and ors of whole lanes (a comparison per value does not vectorise with SSE2). AVX2 where
+// the processor has it (4x on the clips of a Python loop, whose whole input is checked before
+// decoding), SSE2 otherwise; the same bits either way.
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__SANITIZE_ADDRESS__)
 __attribute__((target_clones("avx2", "default")))
 #endif
 bool all_finite(const double* v, std::size_t n) {
-  // A value is NaN or infinite when its 11 exponent bits are all set; adding 1 at the lowest of
-  // them then carries into the sign bit, and only then. Adds, ands and ors of 64-bit lanes only,
-  // so that the loop vectorises with SSE2 (a comparison per value does not).
   constexpr std::uint64_t kExp = 0x7FF0000000000000ull, kExpLow = 0x0010000000000000ull;
   std::uint64_t bad = 0;
   for (std::size_t i = 0; i < n; ++i) {
@@ -67,10 +65,26 @@ bool all_finite(const double* v, std::size_t n) {
   }
   return (bad >> 63) == 0;
 }
-}  // namespace
 
-void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape, const double* in,
-                  ClipWorkspace& ws, ClipOutput& out) {
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__SANITIZE_ADDRESS__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+bool all_finite(const float* v, std::size_t n) {
+  constexpr std::uint32_t kExp = 0x7F800000u, kExpLow = 0x00800000u;
+  std::uint32_t bad = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    std::uint32_t bits;
+    std::memcpy(&bits, v + i, 4);
+    bad |= (bits & kExp) + kExpLow;
+  }
+  return (bad >> 31) == 0;
+}
+
+// convert_clip() of float or double input: float values are converted to double where they are
+// read (exactly), so that both give the same results.
+template <class V>
+void convert_clip_impl(const ClipOptions& opt, const std::vector<std::size_t>& shape, const V* in,
+                       ClipWorkspace& ws, ClipOutput& out) {
   const Skeleton& skel = Skeleton::humanml3d();
   const ClipShape cs = classify(shape);
   std::size_t size = 1;
@@ -93,14 +107,14 @@ void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
       throw Error("features of " + std::to_string(J) +
                   " joints can be decoded but not mirrored or "
                   "re-encoded (only the 22-joint HumanML3D skeleton is known)");
-    const double* feats = in;
+    ws.joints.resize(T * J * 3);
     if (opt.denorm) {
       ws.features.assign(in, in + T * row);
       denormalize(ws.features.data(), T, row, *opt.denorm);
-      feats = ws.features.data();
+      decode(ws.features.data(), T, J, ws.joints.data());
+    } else {
+      decode(in, T, J, ws.joints.data());
     }
-    ws.joints.resize(T * J * 3);
-    decode(feats, T, J, ws.joints.data());
     if (opt.check_plausibility && J == skel.joints())
       out.warnings = plausibility_warnings(ws.joints.data(), T, skel);
   } else {
@@ -126,6 +140,18 @@ void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
   out.data.resize((T - 1) * D);
   for (std::size_t k = 0; k < out.data.size(); ++k)
     out.data[k] = static_cast<float>(ws.features[k]);
+}
+
+}  // namespace
+
+void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape, const double* in,
+                  ClipWorkspace& ws, ClipOutput& out) {
+  convert_clip_impl(opt, shape, in, ws, out);
+}
+
+void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape, const float* in,
+                  ClipWorkspace& ws, ClipOutput& out) {
+  convert_clip_impl(opt, shape, in, ws, out);
 }
 
 void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out) {

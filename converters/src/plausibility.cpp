@@ -33,10 +33,12 @@ std::vector<std::string> plausibility_warnings(const double* joints, std::size_t
     for (std::size_t i = 0; i < n; ++i) {
       const double* a = joints + (frame(i) * J + j) * 3;
       const double* b = joints + (frame(i) * J + p) * 3;
-      lens[i] = std::sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) +
-                          (a[2] - b[2]) * (a[2] - b[2]));
+      // Squared: the median of the squares is the square of the median (sqrt is monotonic), so
+      // one sqrt per bone gives exactly the length sqrt would give that frame.
+      lens[i] = (a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) +
+                (a[2] - b[2]) * (a[2] - b[2]);
     }
-    const double m = median();
+    const double m = std::sqrt(median());
     const double rel = std::fabs(m / skel.target_lengths[j] - 1.0);
     if (!(rel <= worst)) {
       worst = rel;

@@ -30,9 +30,11 @@ struct Strided {
     return n;
   }
   /// Float64 in C order: its data can be read in place.
-  bool is_c_double() const {
-    if (itemsize != 8) return false;
-    py::ssize_t want = 8;
+  bool is_c_double() const { return itemsize == 8 && is_c_order(); }
+  /// Float32 in C order.
+  bool is_c_float() const { return itemsize == 4 && is_c_order(); }
+  bool is_c_order() const {
+    py::ssize_t want = itemsize;
     for (std::size_t k = shape.size(); k-- > 0;) {
       if (shape[k] != 1 && strides[k] != want) return false;
       want *= shape[k];

@@ -65,6 +65,8 @@ void set_source(Clip& c, const Strided& s, bool allow_view) {
   c.in.shape.assign(s.shape.begin(), s.shape.end());
   if (allow_view && s.is_c_double())
     c.view = reinterpret_cast<const double*>(s.base);
+  else if (allow_view && s.is_c_float())
+    c.view32 = reinterpret_cast<const float*>(s.base);
   else
     c.src = s;
 }
@@ -105,7 +107,7 @@ ClipBatch read_clips(const py::handle& obj, const py::object& lengths, LayoutOf 
                             npy::shape_str(shape));
     b.clips.emplace_back();
     Clip& c = b.clips.back();
-    if (allow_view && s.is_c_double()) {
+    if (allow_view && (s.is_c_double() || s.is_c_float())) {
       set_source(c, s, true);
     } else {
       // Read now, into the thread's spare storage (given back by ~ClipBatch).
@@ -152,7 +154,7 @@ void run_clips(ClipBatch& batch, int threads, const std::function<void(Clip&, in
   auto one = [&](std::size_t i, int w) {
     Clip& c = batch.clips[i];
     try {
-      if (c.src.base && !c.view) {
+      if (c.src.base) {
         c.in.data.resize(c.src.size());
         read_strided(c.src, c.in.data.data());
       }

@@ -22,6 +22,7 @@ namespace py = pybind11;
 struct Clip {
   npy::Array<double> in;        ///< in.shape always; in.data unless `view` is set
   const double* view = nullptr;  ///< read_clips(allow_view): the caller's float64 C-order data
+  const float* view32 = nullptr; ///< read_clips(allow_view): the caller's float32 C-order data
   Strided src;                   ///< where in.data is read from by run_clips() (src.base set)
   const double* data() const { return view ? view : in.data.data(); }
   std::vector<std::size_t> out_shape;
@@ -70,8 +71,8 @@ Layout angles_layout(const std::vector<std::size_t>& shape);
 /// whose clip i holds its first lengths[i] frames (all T without lengths).
 /// @param expected the shapes the call takes, for the error ("expected ..., got shape ...")
 /// @throws py::value_error / py::type_error for what cannot be clips.
-/// @param allow_view a single clip that is already float64, native and C-contiguous is not copied:
-/// Clip::view points at its data (valid while the caller's array lives: during the call).
+/// @param allow_view clips that are float64 or float32, native and C-contiguous are not copied:
+/// Clip::view / view32 point at their data (valid while the caller's array lives: the call).
 ClipBatch read_clips(const py::handle& obj, const py::object& lengths, LayoutOf layout,
                      const std::string& expected, const std::string& what,
                      bool allow_view = false);

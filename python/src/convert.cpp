@@ -61,26 +61,31 @@ py::object convert(ClipBatch batch, const converters::ClipOptions& opt, int thre
     auto& co = single ? own_out : out[static_cast<std::size_t>(w)];
     if (!cs.features) {
       // convert_human_clip() takes the workspace's input (joints: a small copy).
-      if (c.view) {
+      if (c.view || c.view32) {
         std::size_t count = 1;
         for (std::size_t d : c.in.shape) count *= d;
         cw.input.shape = c.in.shape;
-        cw.input.data.assign(c.view, c.view + count);
+        if (c.view)
+          cw.input.data.assign(c.view, c.view + count);
+        else
+          cw.input.data.assign(c.view32, c.view32 + count);
       } else {
         std::swap(cw.input, c.in);
       }
       converters::convert_human_clip(opt, cw, co, "(T, 22, 3) joints");
     } else {
-      converters::convert_clip(opt, c.in.shape, c.data(), cw, co);
+      if (c.view32)
+        converters::convert_clip(opt, c.in.shape, c.view32, cw, co);
+      else
+        converters::convert_clip(opt, c.in.shape, c.data(), cw, co);
     }
     c.out_shape = co.shape;
-    if (single)
-      c.out.assign(co.data.begin(), co.data.end());
-    else
-      c.out.swap(co.data);
+    c.out.swap(co.data);
     c.warnings.swap(co.warnings);
   });
-  return results(batch, frames_delta);
+  py::object r = results(batch, frames_delta);
+  if (single) own_out.data.swap(batch.clips[0].out);  // the thread's buffer, kept
+  return r;
 }
 
 py::array read_npy(const std::string& path) {
