@@ -120,6 +120,8 @@ ClipBatch read_clips(const py::handle& obj, const py::object& lengths, LayoutOf 
   }
   b.form = ClipBatch::Form::kPadded;
   const std::size_t N = shape[0], T = shape[1];
+  if (N == 0)  // its results' shape would be unknown: give a list (an empty one gives [])
+    throw py::value_error(what + ": an empty batch " + npy::shape_str(shape));
   b.padded_frames = T;
   std::vector<std::size_t> len(N, T);
   if (!lengths.is_none()) {

@@ -262,6 +262,9 @@ serial = [h3dkit.decode(f) for f in work]
 with concurrent.futures.ThreadPoolExecutor(4) as ex:
     par = list(ex.map(h3dkit.decode, work))
 check(all(same(a, b) for a, b in zip(serial, par)), "decode from 4 Python threads == serial")
+check(h3dkit.decode([]) == [], "decode of an empty list: []")
+check(same(h3dkit.decode(features[one][::-1]), h3dkit.decode(features[one][::-1].copy())),
+      "decode of a reversed view (negative strides) == of its copy")
 if h3dkit.has_mapper:
     serial = [h3dkit.map(f) for f in work[:8]]
     with concurrent.futures.ThreadPoolExecutor(4) as ex:
@@ -286,6 +289,9 @@ cases = [
     ("decode strings", TypeError, h3dkit.decode, (np.array([["a"] * 263]),), {}),
     ("decode None", TypeError, h3dkit.decode, (None,), {}),
     ("decode 0 frames", ValueError, h3dkit.decode, (np.zeros((0, 263), np.float32),), {}),
+    ("decode an empty batch", ValueError, h3dkit.decode, (np.zeros((0, 5, 263), np.float32),), {}),
+    ("decode a 0-d array", ValueError, h3dkit.decode, (np.zeros(()),), {}),
+    ("decode bytes", TypeError, h3dkit.decode, (memoryview(b"abc"),), {}),
     ("decode denorm wrong size", ValueError, h3dkit.decode, (f,), {"denorm": (mean[:10], std[:10])}),
     ("decode denorm std 0", ValueError, h3dkit.decode, (f,), {"denorm": (mean, np.zeros(263))}),
     ("decode lengths too long", ValueError, h3dkit.decode, (pad,), {"lengths": [T + 1] * len(fl)}),
