@@ -136,27 +136,9 @@ int run_spec(const SpecArgs& a) {
                    auto& co = clips[static_cast<std::size_t>(w)];
                    auto& sp = specs[static_cast<std::size_t>(w)];
                    npy::load(j.input, cw.input, cw.file);
-                   // classify() drops every leading size-1 dimension, which turns a one-frame (1,
-                   // 22, 3) clip into (22, 3); hand it over as the equivalent (1, 66).
-                   {
-                     auto& shp = cw.input.shape;
-                     while (shp.size() > 3 && shp.front() == 1) shp.erase(shp.begin());
-                     if (shp == std::vector<std::size_t>{1, 22, 3}) shp = {1, 66};
-                   }
-                   converters::ClipShape cs;
-                   try {
-                     cs = converters::classify(cw.input.shape);
-                   } catch (const Error&) {
-                     throw Error("expected (T, 22, 3) joints or (T, 263) features, got shape " +
-                                 npy::shape_str(cw.input.shape));
-                   }
-                   if (cs.joints != static_cast<std::size_t>(mapper::hml::kJoints))
-                     throw Error(
-                         "expected the 22 joints of HumanML3D ((T, 22, 3) joints or (T, 263) "
-                         "features), got shape " +
-                         npy::shape_str(cw.input.shape));
-                   converters::convert_clip(clip, cw, co);  // decode, cut, mirror, smooth as asked
-                   const std::size_t T = co.shape[0];
+                   // decode, cut, mirror, smooth as asked
+                   const std::size_t T = converters::convert_human_clip(
+                       clip, cw, co, "(T, 22, 3) joints or (T, 263) features");
                    sp.resize(T * mapper::kLimbSpecSize);
                    mapper::SpecReport rep;
                    mapper::limb_spec(cw.joints.data(), T, opt, sp.data(), &rep);

@@ -41,6 +41,9 @@ std::string stem(const std::string& path);
 bool is_directory(const std::string& path);
 bool exists(const std::string& path);
 
+/// @brief The folder of the running program (/proc/self/exe's), "" when it cannot be told.
+std::string exe_dir();
+
 /// @brief The folder of the file that holds h3dkit's code in this process: the h3d program's
 /// (PREFIX/bin), or the Python module's (PREFIX/lib/h3dkit/python) when Python loaded it; "" when
 /// it cannot be told.

@@ -170,7 +170,8 @@ std::size_t convert_human_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOu
     throw Error("expected " + expected + ", got shape " + npy::shape_str(shp));
   }
   if (cs.joints != 22)
-    throw Error("expected the 22 joints of HumanML3D, got shape " + npy::shape_str(shp));
+    throw Error("expected the 22 joints of HumanML3D (" + expected + "), got shape " +
+                npy::shape_str(shp));
   convert_clip(opt, ws, out);
   return out.shape[0];
 }

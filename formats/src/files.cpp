@@ -173,15 +173,11 @@ bool exists(const std::string& path) {
   return fs::exists(path, ec);
 }
 
-namespace {
-
 std::string exe_dir() {
   std::error_code ec;
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
   return ec ? std::string() : exe.parent_path().string();
 }
-
-}  // namespace
 
 std::string code_dir() {
   // A shared library's dli_fname is the path it was loaded from; the program's may be its argv[0].

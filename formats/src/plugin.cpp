@@ -17,12 +17,6 @@ namespace fs = std::filesystem;
 namespace h3d::plugin {
 namespace {
 
-std::string exe_dir() {
-  std::error_code ec;
-  const fs::path p = fs::read_symlink("/proc/self/exe", ec);
-  return ec ? std::string() : p.parent_path().string();
-}
-
 using Entry = const ModuleInfo* (*)();
 
 const void* open_module(const std::string& name, const std::string& stamp) {
@@ -81,7 +75,7 @@ std::vector<std::pair<std::string, std::string>> search_path() {
   std::vector<std::pair<std::string, std::string>> dirs;
   if (const char* env = std::getenv("H3D_PLUGIN_DIR"); env && *env)
     dirs.emplace_back(env, "$H3D_PLUGIN_DIR");
-  const std::string exe = exe_dir(), code = files::code_dir();
+  const std::string exe = files::exe_dir(), code = files::code_dir();
   if (!code.empty() && code != exe) {  // the Python module, PREFIX/lib/h3dkit/python
     dirs.emplace_back(code, "the Python module's folder");
     dirs.emplace_back((fs::path(code) / "..").lexically_normal().string(),

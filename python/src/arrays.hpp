@@ -1,8 +1,8 @@
 #pragma once
 // Conversion of arguments between numpy and the libraries: what every binding of the module shares.
-// Arrays in: any float dtype (float16/32/64), any strides or byte order, copied to C-order double
-// as the libraries take them (as the .npy reader converts a file). Arrays out: float32, as the
-// h3d commands write.
+// Arrays in: any float dtype (float16/32/64), any strides or byte order; float32 / float64 in the
+// machine's byte order are described where they lie (Strided) and read from there, the others
+// converted by numpy first. Arrays out: float32, as the h3d commands write.
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>

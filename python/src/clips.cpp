@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cstring>
 
+#include "converters/skeleton.hpp"
 #include "formats/batch.hpp"
 #include "formats/error.hpp"
 #include "python/src/arrays.hpp"
@@ -11,7 +12,7 @@ namespace h3d::python {
 
 namespace {
 
-bool is_feature_width(std::size_t d) { return d >= 11 && (d + 1) % 12 == 0; }
+bool is_feature_width(std::size_t d) { return converters::joints_for_dim(d) != 0; }
 bool is_joints_clip(const std::vector<std::size_t>& s) {
   return (s.size() == 3 && s[2] == 3 && s[1] >= 2) || (s.size() == 2 && s[1] == 66);
 }

@@ -47,7 +47,8 @@ struct ClipBatch {
   ClipBatch(ClipBatch&&) = default;
   ClipBatch& operator=(ClipBatch&&) = default;
   ~ClipBatch() {
-    if (form == Form::kOne && clips.size() == 1) std::swap(clips[0].in, spare_input());
+    if (form == Form::kOne && clips.size() == 1 && !clips[0].view && !clips[0].view32)
+      std::swap(clips[0].in, spare_input());
   }
 };
 
