@@ -157,6 +157,10 @@ check(c0["id"] == corpus.ids[0] and same(c0["joints"], np.load(os.path.join(synt
       "Corpus[0] holds the clip's joints")
 check(len(c0["captions"]) >= 1 and isinstance(c0["captions"][0]["text"], str), "Corpus[0] holds its captions")
 check(sum(1 for _ in corpus) == len(corpus), "iterating a Corpus yields every clip")
+empty = os.path.join(TMP, "empty_root")
+os.makedirs(os.path.join(empty, "new_joints"))
+ec = h3dkit.Corpus(empty)
+check(len(ec) == 0 and list(ec) == [] and ec.ids == [], "Corpus of a root with an empty new_joints/: no clips")
 rep = corpus.check()
 check(rep["errors"] == 0 and rep["joint_files"] == len(corpus), "Corpus.check() of a sound tree: no errors, every file")
 
