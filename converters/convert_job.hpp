@@ -27,6 +27,11 @@ struct ClipOptions {
   bool mirror = false;
   EncodeOptions encode;
   bool check_plausibility = true;  ///< warn about implausible decoded motion
+  /// Leave the decoded joints (double) in ClipWorkspace::joints. Off, features decoded to joints
+  /// with neither mirror nor smoothing go straight into ClipOutput::data as float32 (the same
+  /// values, one pass less; the plausibility check reads those) and the workspace's joints are
+  /// not set.
+  bool keep_joints = true;
 };
 
 /// @brief Reusable per-thread storage.
@@ -67,6 +72,19 @@ void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
 /// @brief The same of float32 values (each read as the double it is exactly: the same results).
 void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
                   const float* data, ClipWorkspace& ws, ClipOutput& out);
+
+/// @brief Whether convert_clip(opt) of a clip of this kind is a plain decode: features to joints,
+/// neither mirror nor smoothing.
+bool is_plain_decode(const ClipOptions& opt, const ClipShape& cs);
+/// @brief convert_clip() of a plain decode into a caller's float32 buffer `out` of T x J x 3
+/// values (T: the clip's frames, at most opt.length; J from classify(shape)), e.g. an array the
+/// caller returns; opt.keep_joints is ignored (ws.joints is not set). @return the warnings.
+/// @throws h3d::Error as convert_clip(), and when it is not a plain decode.
+std::vector<std::string> decode_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
+                                     const double* data, ClipWorkspace& ws, float* out);
+/// @brief decode_clip() of float32 values.
+std::vector<std::string> decode_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
+                                     const float* data, ClipWorkspace& ws, float* out);
 
 /// @brief The human clip a mapper stage takes (h3d map, report, pipeline; the Python module):
 /// converts ws.input (already loaded) to HumanML3D joints in ws.joints (double, T x 66) and `out`

@@ -21,6 +21,29 @@ void decode(const double* features, std::size_t frames, std::size_t joints, doub
 /// @brief decode() of float32 features, each read as the double it is exactly (the same results
 /// as converting them first).
 void decode(const float* features, std::size_t frames, std::size_t joints, double* out);
+/// @brief decode() into float32 joints: each value the float nearest to the double decode()
+/// gives (no double array in between).
+void decode(const double* features, std::size_t frames, std::size_t joints, float* out);
+/// @brief decode() of float32 features into float32 joints.
+void decode(const float* features, std::size_t frames, std::size_t joints, float* out);
+
+/// @brief decode_finite()'s result when every value is finite.
+constexpr std::size_t kAllFinite = static_cast<std::size_t>(-1);
+/// @brief decode() of features from outside, each value checked as it is read (one pass over the
+/// features instead of a check and a decode). @return kAllFinite and `out` decoded, or the index
+/// of the first NaN or infinite value (`out` then undefined).
+std::size_t decode_finite(const double* features, std::size_t frames, std::size_t joints,
+                          float* out);
+/// @brief decode_finite() of float32 features.
+std::size_t decode_finite(const float* features, std::size_t frames, std::size_t joints,
+                          float* out);
+
+namespace detail {
+/// @brief decode() without its vector path (x86 AVX): the same bits; for tests of that claim.
+void decode_portable(const double* features, std::size_t frames, std::size_t joints, double* out);
+/// @brief decode_portable() of float32 features into float32 joints.
+void decode_portable(const float* features, std::size_t frames, std::size_t joints, float* out);
+}  // namespace detail
 
 /// @brief Options of the encoder. Defaults reproduce the reference encoder (feet threshold 0.002).
 struct EncodeOptions {

@@ -23,5 +23,9 @@ struct PlausibilityLimits {
 std::vector<std::string> plausibility_warnings(const double* joints, std::size_t frames,
                                                const Skeleton& skel,
                                                const PlausibilityLimits& lim = {});
+/// @brief plausibility_warnings() of float32 joints (each value read as the double it is).
+std::vector<std::string> plausibility_warnings(const float* joints, std::size_t frames,
+                                               const Skeleton& skel,
+                                               const PlausibilityLimits& lim = {});
 
 }  // namespace h3d::converters

@@ -8,6 +8,7 @@
 
 #include "converters/motion_ops.hpp"
 #include "converters/plausibility.hpp"
+#include "converters/src/finite.hpp"
 #include "formats/error.hpp"
 #include "formats/files.hpp"
 
@@ -47,37 +48,74 @@ ClipShape classify(const std::vector<std::size_t>& shape_in) {
 }
 
 namespace {
-// Branch-free test of the exponent bits (all ones for NaN and infinity), so that the loop
-// vectorises: adding 1 at the lowest exponent bit carries into the sign bit, and only then. Adds,
-// ands and ors of whole lanes (a comparison per value does not vectorise with SSE2). AVX2 where
-// the processor has it (4x on the clips of a Python loop, whose whole input is checked before
-// decoding), SSE2 otherwise; the same bits either way.
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__SANITIZE_ADDRESS__)
-__attribute__((target_clones("avx2", "default")))
-#endif
-bool all_finite(const double* v, std::size_t n) {
-  constexpr std::uint64_t kExp = 0x7FF0000000000000ull, kExpLow = 0x0010000000000000ull;
-  std::uint64_t bad = 0;
-  for (std::size_t i = 0; i < n; ++i) {
-    std::uint64_t bits;
-    std::memcpy(&bits, v + i, 8);
-    bad |= (bits & kExp) + kExpLow;
-  }
-  return (bad >> 63) == 0;
+
+// The error on the first value that is not finite, in[k].
+template <class V>
+[[noreturn]] void not_finite(const V* in, std::size_t k, std::size_t row) {
+  throw Error(std::string(std::isnan(in[k]) ? "contains NaN" : "contains infinity") +
+              " (first at frame " + std::to_string(k / row) + ")");
 }
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__SANITIZE_ADDRESS__)
-__attribute__((target_clones("avx2", "default")))
-#endif
-bool all_finite(const float* v, std::size_t n) {
-  constexpr std::uint32_t kExp = 0x7F800000u, kExpLow = 0x00800000u;
-  std::uint32_t bad = 0;
-  for (std::size_t i = 0; i < n; ++i) {
-    std::uint32_t bits;
-    std::memcpy(&bits, v + i, 4);
-    bad |= (bits & kExp) + kExpLow;
+// The checks every clip passes: frames, finite values (unless `values` is false: the caller
+// checks them). Its shape, frames kept and row length.
+struct CheckedClip {
+  ClipShape cs;
+  std::size_t T = 0, row = 0, size = 0;
+};
+
+template <class V>
+CheckedClip check_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape, const V* in,
+                       bool values = true) {
+  CheckedClip c;
+  c.cs = classify(shape);
+  c.size = 1;
+  for (std::size_t d : shape) c.size *= d;
+  if (c.cs.frames == 0) throw Error("empty clip (0 frames)");
+  c.row = c.size / c.cs.frames;
+  if (values && !detail::all_finite(in, c.size)) {
+    std::size_t k = 0;
+    while (std::isfinite(in[k])) ++k;
+    not_finite(in, k, c.row);
   }
-  return (bad >> 31) == 0;
+  c.T = c.cs.frames;
+  if (opt.length > 0 && opt.length < c.T) c.T = opt.length;
+  return c;
+}
+
+// A plain decode of a clip into float32 joints `dst` (T x J x 3), its values checked on the way
+// (with denorm, before it); its warnings.
+template <class V>
+std::vector<std::string> decode_checked(const ClipOptions& opt,
+                                        const std::vector<std::size_t>& shape, const V* in,
+                                        ClipWorkspace& ws, float* dst) {
+  const CheckedClip c = check_clip(opt, shape, in, opt.denorm.has_value());
+  const std::size_t J = c.cs.joints;
+  if (opt.denorm) {
+    ws.features.assign(in, in + c.T * c.row);
+    denormalize(ws.features.data(), c.T, c.row, *opt.denorm);
+    decode(ws.features.data(), c.T, J, dst);
+  } else {
+    const std::size_t bad = decode_finite(in, c.T, J, dst);
+    if (bad != kAllFinite) not_finite(in, bad, c.row);
+    const std::size_t done = c.T * c.row;  // frames past opt.length are checked too
+    if (!detail::all_finite(in + done, c.size - done)) {
+      std::size_t k = done;
+      while (std::isfinite(in[k])) ++k;
+      not_finite(in, k, c.row);
+    }
+  }
+  const Skeleton& skel = Skeleton::humanml3d();
+  if (opt.check_plausibility && J == skel.joints()) return plausibility_warnings(dst, c.T, skel);
+  return {};
+}
+
+template <class V>
+std::vector<std::string> decode_clip_impl(const ClipOptions& opt,
+                                          const std::vector<std::size_t>& shape, const V* in,
+                                          ClipWorkspace& ws, float* out) {
+  if (!is_plain_decode(opt, classify(shape)))
+    throw Error("decode_clip: not a plain decode (features to joints, no mirror or smoothing)");
+  return decode_checked(opt, shape, in, ws, out);
 }
 
 // convert_clip() of float or double input: float values are converted to double where they are
@@ -86,21 +124,17 @@ template <class V>
 void convert_clip_impl(const ClipOptions& opt, const std::vector<std::size_t>& shape, const V* in,
                        ClipWorkspace& ws, ClipOutput& out) {
   const Skeleton& skel = Skeleton::humanml3d();
-  const ClipShape cs = classify(shape);
-  std::size_t size = 1;
-  for (std::size_t d : shape) size *= d;
   out.warnings.clear();
-  if (cs.frames == 0) throw Error("empty clip (0 frames)");
-  const std::size_t J = cs.joints;
-  const std::size_t row = size / cs.frames;
-  if (!all_finite(in, size)) {
-    std::size_t k = 0;
-    while (std::isfinite(in[k])) ++k;
-    throw Error(std::string(std::isnan(in[k]) ? "contains NaN" : "contains infinity") +
-                " (first at frame " + std::to_string(k / row) + ")");
+  if (!opt.keep_joints && is_plain_decode(opt, classify(shape))) {
+    const CheckedClip c = check_clip(opt, shape, in, false);  // (the values: on the way)
+    out.shape = {c.T, c.cs.joints, 3};
+    out.data.resize(c.T * c.cs.joints * 3);
+    out.warnings = decode_checked(opt, shape, in, ws, out.data.data());
+    return;
   }
-  std::size_t T = cs.frames;
-  if (opt.length > 0 && opt.length < T) T = opt.length;
+  const CheckedClip checked = check_clip(opt, shape, in);
+  const ClipShape& cs = checked.cs;
+  const std::size_t J = cs.joints, T = checked.T, row = checked.row;
 
   if (cs.features) {
     if (J != skel.joints() && (opt.to == Target::kFeatures || opt.mirror))
@@ -129,7 +163,10 @@ void convert_clip_impl(const ClipOptions& opt, const std::vector<std::size_t>& s
 
   if (opt.to == Target::kJoints) {
     out.shape = {T, J, 3};
-    out.data.assign(ws.joints.begin(), ws.joints.begin() + static_cast<long>(T * J * 3));
+    out.data.resize(T * J * 3);
+    const double* src = ws.joints.data();
+    float* dst = out.data.data();
+    for (std::size_t k = 0; k < T * J * 3; ++k) dst[k] = static_cast<float>(src[k]);
     return;
   }
   const std::size_t D = feature_dim(J);
@@ -152,6 +189,20 @@ void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
 void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape, const float* in,
                   ClipWorkspace& ws, ClipOutput& out) {
   convert_clip_impl(opt, shape, in, ws, out);
+}
+
+bool is_plain_decode(const ClipOptions& opt, const ClipShape& cs) {
+  return cs.features && opt.to == Target::kJoints && !opt.mirror && !(opt.smooth_sigma > 0);
+}
+
+std::vector<std::string> decode_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
+                                     const double* in, ClipWorkspace& ws, float* out) {
+  return decode_clip_impl(opt, shape, in, ws, out);
+}
+
+std::vector<std::string> decode_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
+                                     const float* in, ClipWorkspace& ws, float* out) {
+  return decode_clip_impl(opt, shape, in, ws, out);
 }
 
 void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out) {
@@ -274,13 +325,15 @@ batch::Summary run_convert(const ConvertJob& job, ConvertPlan plan) {
   std::vector<ClipWorkspace> ws(static_cast<std::size_t>(batch::thread_count(job.threads)));
   std::vector<ClipOutput> clips(ws.size());
   const std::vector<std::string> roots = plan.roots;
+  ClipOptions clip = job.clip;
+  clip.keep_joints = false;  // only the output is written
   return batch::run(
       ro, std::move(plan.jobs),
       [&](const batch::Job& j, int w, batch::Output& out) {
         ClipWorkspace& cw = ws[static_cast<std::size_t>(w)];
         ClipOutput& co = clips[static_cast<std::size_t>(w)];
         npy::load(j.input, cw.input, cw.file);
-        convert_clip(job.clip, cw, co);
+        convert_clip(clip, cw, co);
         out.shape = co.shape;
         out.data.swap(co.data);
         out.warnings = co.warnings;

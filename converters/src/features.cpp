@@ -20,53 +20,6 @@ using detail::qmul;
 using detail::store3;
 using detail::V3;
 
-// --- Decoding (humanml3d.md, "Decoding: features -> 22 joint positions")
-// -------------------------------
-
-namespace {
-
-// Features stored as F (float or double), each value read as the double it is exactly.
-template <class F>
-void decode_impl(const F* f, std::size_t frames, std::size_t joints, double* out) {
-  const std::size_t D = feature_dim(joints);
-  double theta = 0, px = 0, pz = 0;
-  for (std::size_t t = 0; t < frames; ++t) {
-    const F* row = f + t * D;
-    if (t > 0) theta += f[(t - 1) * D];  // theta[t] = sum_{k<t} f[k,0]
-    // q[t] = (cos theta, 0, sin theta, 0); rotating by q^-1 is a rotation about Y by -2 theta:
-    // x' = C x - S z, z' = S x + C z with C = 1 - 2 sin^2, S = 2 sin cos (the reference's qrot,
-    // expanded).
-    const double c = std::cos(theta), s = std::sin(theta);
-    const double C = 1.0 - 2.0 * s * s, S = 2.0 * c * s;
-    if (t > 0) {
-      const double vx = f[(t - 1) * D + 1], vz = f[(t - 1) * D + 2];
-      px += C * vx - S * vz;
-      pz += S * vx + C * vz;
-    }
-    double* o = out + t * joints * 3;
-    o[0] = px;
-    o[1] = row[3];
-    o[2] = pz;
-    const F* ric = row + 4;
-    for (std::size_t j = 1; j < joints; ++j) {
-      const double x = ric[3 * (j - 1)], y = ric[3 * (j - 1) + 1], z = ric[3 * (j - 1) + 2];
-      o[3 * j] = C * x - S * z + px;
-      o[3 * j + 1] = y;
-      o[3 * j + 2] = S * x + C * z + pz;
-    }
-  }
-}
-
-}  // namespace
-
-void decode(const double* f, std::size_t frames, std::size_t joints, double* out) {
-  decode_impl(f, frames, joints, out);
-}
-
-void decode(const float* f, std::size_t frames, std::size_t joints, double* out) {
-  decode_impl(f, frames, joints, out);
-}
-
 // --- Encoding (humanml3d.md, "Encoding: 22 joint positions -> features")
 // -------------------------------
 

@@ -1,7 +1,9 @@
 // Unit tests of the converters: decoding, encoding, their invariants, smoothing, mirroring, the
 // per-clip pipeline, plausibility warnings and the synthetic motions.
 
+#include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <random>
 #include <set>
 #include <string>
@@ -327,6 +329,39 @@ TEST(ConvertClip, DenormalisesFeatures) {
   EXPECT_TRUE(out.warnings.empty());
 }
 
+// decode()'s vector path (x86 AVX) against the portable loop, bit for bit, on random features
+// of several skeletons (signed zeros, large and tiny values), into double and float32 joints; the
+// float32 joints are the double ones rounded.
+TEST(Decode, VectorPathHasThePortableBits) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (std::size_t J : {2, 3, 5, 6, 21, 22, 23, 40}) {
+    for (std::size_t T : {0, 1, 2, 7, 64}) {
+      const std::size_t D = feature_dim(J);
+      std::vector<double> f(T * D);
+      for (std::size_t k = 0; k < f.size(); ++k) {
+        const int kind = static_cast<int>(k % 7);
+        f[k] = kind == 0 ? -0.0 : kind == 1 ? 1e6 * u(rng) : kind == 2 ? 1e-30 * u(rng) : u(rng);
+      }
+      const std::vector<float> ff(f.begin(), f.end());
+      std::vector<double> a(T * J * 3, 7.0), b(T * J * 3, 7.0), c(T * J * 3, 7.0);
+      std::vector<float> af(T * J * 3, 7.0f), bf(T * J * 3, 7.0f);
+      decode(f.data(), T, J, a.data());
+      detail::decode_portable(f.data(), T, J, b.data());
+      decode(ff.data(), T, J, af.data());
+      detail::decode_portable(ff.data(), T, J, bf.data());
+      decode(ff.data(), T, J, c.data());
+      if (T == 0) continue;  // (nothing written: a and b hold no values)
+      ASSERT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(double)), 0) << J << " " << T;
+      ASSERT_EQ(std::memcmp(af.data(), bf.data(), af.size() * sizeof(float)), 0) << J << " " << T;
+      for (std::size_t k = 0; k < c.size(); ++k) {
+        const float want = static_cast<float>(c[k]);
+        ASSERT_EQ(std::memcmp(&af[k], &want, sizeof(float)), 0) << J << " " << T << " at " << k;
+      }
+    }
+  }
+}
+
 TEST(Plausibility, FlagsWrongScaleAndHeight) {
   std::size_t T = 0;
   const std::vector<double> j = synth_clip("h3d_boxing", T);
@@ -337,6 +372,88 @@ TEST(Plausibility, FlagsWrongScaleAndHeight) {
   const auto w = plausibility_warnings(high.data(), T, sk());
   ASSERT_EQ(w.size(), 1u);
   EXPECT_NE(w[0].find("root height"), std::string::npos);
+}
+
+namespace {
+// The plausibility rule written out: medians over 64 evenly spaced frames (element n/2), the worst
+// bone's relative error and the root height against the limits. The number of warnings it gives.
+std::size_t warnings_by_medians(const std::vector<double>& j, std::size_t T) {
+  const std::size_t n = std::min<std::size_t>(T, 64), J = 22;
+  auto median = [n](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v[n / 2];
+  };
+  std::vector<std::size_t> fr(n);
+  for (std::size_t i = 0; i < n; ++i) fr[i] = n == T ? i : i * (T - 1) / (n - 1);
+  double worst = 0;
+  for (std::size_t b = 1; b < J; ++b) {
+    std::vector<double> len(n);
+    const std::size_t p = static_cast<std::size_t>(sk().parents[b]);
+    for (std::size_t i = 0; i < n; ++i) {
+      const double* x = &j[(fr[i] * J + b) * 3];
+      const double* y = &j[(fr[i] * J + p) * 3];
+      len[i] = (x[0] - y[0]) * (x[0] - y[0]) + (x[1] - y[1]) * (x[1] - y[1]) +
+               (x[2] - y[2]) * (x[2] - y[2]);
+    }
+    worst = std::max(worst, std::fabs(std::sqrt(median(len)) / sk().target_lengths[b] - 1.0));
+  }
+  std::vector<double> h(n);
+  for (std::size_t i = 0; i < n; ++i) h[i] = j[fr[i] * J * 3 + 1];
+  const double m = median(h);
+  return (worst <= 0.30 ? 0u : 1u) + (m >= -0.10 && m <= 2.00 ? 0u : 1u);
+}
+}  // namespace
+
+// Clips at and around every limit (whole clips and some of their frames scaled, raised or
+// lowered): the warnings are those the medians give, to the last rounding.
+TEST(Plausibility, WarnsExactlyWhereTheMediansPassALimit) {
+  std::size_t T = 0;
+  const std::vector<double> base = synth_clip("h3d_walk_and_turn", T);
+  ASSERT_GT(T, 64u);
+  int warned = 0, cases = 0;
+  for (double edge : {1.3, 0.7}) {
+    for (double d : {-1e-3, -1e-9, -1e-14, 0.0, 1e-14, 1e-9, 1e-3}) {
+      for (std::size_t every : {1, 2, 3}) {  // every frame, or every 2nd / 3rd frame scaled
+        std::vector<double> j = base;
+        const double s = edge + d;
+        for (std::size_t t = 0; t < T; t += every)
+          for (std::size_t k = 0; k < 22; ++k)
+            for (int c = 0; c < 3; ++c) {
+              double& v = j[(t * 22 + k) * 3 + c];
+              const double r = base[t * 66 + c];  // scaled about the frame's root
+              v = r + s * (v - r);
+            }
+        const std::size_t got = plausibility_warnings(j.data(), T, sk()).size();
+        EXPECT_EQ(got, warnings_by_medians(j, T)) << "scale " << s << " every " << every;
+        const std::vector<float> jf(j.begin(), j.end());  // float32 joints: their own medians
+        EXPECT_EQ(plausibility_warnings(jf.data(), T, sk()).size(),
+                  warnings_by_medians(std::vector<double>(jf.begin(), jf.end()), T))
+            << "float32, scale " << s << " every " << every;
+        warned += got > 0;
+        ++cases;
+      }
+    }
+  }
+  for (double y : {-0.1, 2.0}) {
+    for (double d : {-1e-3, -1e-15, 0.0, 1e-15, 1e-3}) {
+      std::vector<double> j = base;
+      for (std::size_t t = 0; t < T; ++t) {
+        const double dy = y + d - base[t * 66 + 1];
+        for (std::size_t k = 0; k < 22; ++k) j[(t * 22 + k) * 3 + 1] += dy;
+      }
+      const std::size_t got = plausibility_warnings(j.data(), T, sk()).size();
+      EXPECT_EQ(got, warnings_by_medians(j, T)) << "root at " << y + d;
+      const std::vector<float> jf(j.begin(), j.end());
+      EXPECT_EQ(plausibility_warnings(jf.data(), T, sk()).size(),
+                warnings_by_medians(std::vector<double>(jf.begin(), jf.end()), T))
+          << "float32, root at " << y + d;
+      warned += got > 0;
+      ++cases;
+    }
+  }
+  // Both outcomes occur, so that the comparison covers both paths.
+  EXPECT_GT(warned, 0);
+  EXPECT_LT(warned, cases);
 }
 
 TEST(Synth, RestPoseAndMotionsAreOnTheTargetSkeleton) {

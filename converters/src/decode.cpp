@@ -1,0 +1,226 @@
+// Decoding (humanml3d.md, "Decoding: features -> 22 joint positions"): the root's heading and
+// position integrated frame by frame, then every joint's root-relative position rotated into the
+// world. The rotation of the joints is the work: on x86 with AVX it runs four values per
+// instruction, in the same operations as the portable loop (hence the same bits; see
+// rotate_avx()).
+
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define H3D_DECODE_AVX 1
+#endif
+
+#include "converters/features.hpp"
+#include "converters/src/finite.hpp"
+
+namespace h3d::converters {
+
+namespace {
+
+// The rotation of a frame: x' = C x - S z + px, y' = y, z' = S x + C z + pz.
+struct FrameRotation {
+  double C, S, px, pz;
+};
+
+// Rotates n joints (3n values) of `ric` into `o`, each value read as the double it is exactly.
+template <class F, class O>
+void rotate_portable(const F* ric, std::size_t n, const FrameRotation& r, O* o) {
+  for (std::size_t j = 0; j < n; ++j) {
+    const double x = ric[3 * j], y = ric[3 * j + 1], z = ric[3 * j + 2];
+    o[3 * j] = static_cast<O>(r.C * x - r.S * z + r.px);
+    o[3 * j + 1] = static_cast<O>(y);
+    o[3 * j + 2] = static_cast<O>(r.S * x + r.C * z + r.pz);
+  }
+}
+
+#ifdef H3D_DECODE_AVX
+template <class F>
+__attribute__((target("avx"))) inline __m256d load4(const F* p) {
+  if constexpr (sizeof(F) == 4)
+    return _mm256_cvtps_pd(_mm_loadu_ps(p));
+  else
+    return _mm256_loadu_pd(p);
+}
+
+template <class O>
+__attribute__((target("avx"))) inline void store4(O* p, __m256d v) {
+  if constexpr (sizeof(O) == 4)
+    _mm_storeu_ps(p, _mm256_cvtpd_ps(v));
+  else
+    _mm256_storeu_pd(p, v);
+}
+
+// Four values of the interleaved (x, y, z) layout at a time, k0 = 0, 4, 8, ...: lane k's partner
+// is its joint's z (k + 2) where k is an x, its x (k - 2) where k is a z, so
+//   out = C v + s S partner + P,  s = -1 for x lanes, +1 for z lanes, P = px or pz,
+// and y lanes keep v (a blend, so that -0 stays -0). C x + (-S) z is C x - S z exactly and
+// C z + S x is S x + C z (IEEE addition commutes), and AVX without FMA contracts nothing, so
+// every value has the bits of rotate_portable(). The k - 2 and k + 2 loads stay inside the
+// feature row (ric starts at column 4 and is followed by the rotations).
+template <int kZLanes, int kYLanes, class F, class O>
+__attribute__((target("avx"))) inline void rotate4(const F* v, __m256d C, __m256d sS, __m256d P,
+                                                     O* o) {
+  const __m256d x = load4(v);
+  const __m256d partner = _mm256_blend_pd(load4(v + 2), load4(v - 2), kZLanes);
+  const __m256d r = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(C, x), _mm256_mul_pd(sS, partner)), P);
+  store4(o, _mm256_blend_pd(r, x, kYLanes));
+}
+
+// Float32 features into float32 joints, four joints (12 values) at a time: their x and z
+// gathered into lanes by shuffles, rotated in double as rotate_portable() does (the same
+// operations in the same order: the same bits), rounded, and put back around the y values
+// (copied as they are). Fewer operations than rotate4(), whose y lanes are computed for nothing.
+__attribute__((target("avx"))) inline void rotate4_joints(const float* v, __m256d C, __m256d S,
+                                                          __m256d px, __m256d pz, float* o) {
+  const __m128 a = _mm_loadu_ps(v), b = _mm_loadu_ps(v + 4), c = _mm_loadu_ps(v + 8);
+  // a = x0 y0 z0 x1, b = y1 z1 x2 y2, c = z2 x3 y3 z3
+  const __m128 x012 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(2, 2, 3, 0));           // x0 x1 x2 x2
+  const __m128 X = _mm_blend_ps(x012, _mm_permute_ps(c, _MM_SHUFFLE(1, 1, 1, 1)), 0b1000);
+  const __m128 z01 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(1, 1, 2, 2));            // z0 z0 z1 z1
+  const __m128 z23 = _mm_shuffle_ps(c, c, _MM_SHUFFLE(3, 3, 0, 0));            // z2 z2 z3 z3
+  const __m128 Z = _mm_shuffle_ps(z01, z23, _MM_SHUFFLE(2, 0, 2, 0));          // z0 z1 z2 z3
+  const __m256d x = _mm256_cvtps_pd(X), z = _mm256_cvtps_pd(Z);
+  const __m128 xo = _mm256_cvtpd_ps(
+      _mm256_add_pd(_mm256_sub_pd(_mm256_mul_pd(C, x), _mm256_mul_pd(S, z)), px));
+  const __m128 zo = _mm256_cvtpd_ps(
+      _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(S, x), _mm256_mul_pd(C, z)), pz));
+  const __m128 lo = _mm_unpacklo_ps(xo, zo);                                    // x0 z0 x1 z1
+  const __m128 hi = _mm_unpackhi_ps(zo, xo);                                    // z2 x2 z3 x3
+  const __m128 ao = _mm_blend_ps(_mm_permute_ps(lo, _MM_SHUFFLE(2, 1, 0, 0)), a, 0b0010);
+  const __m128 bo = _mm_blend_ps(b, _mm_shuffle_ps(zo, xo, _MM_SHUFFLE(2, 2, 1, 1)), 0b0110);
+  const __m128 co = _mm_blend_ps(_mm_permute_ps(hi, _MM_SHUFFLE(2, 0, 3, 0)), c, 0b0100);
+  _mm_storeu_ps(o, ao);
+  _mm_storeu_ps(o + 4, bo);
+  _mm_storeu_ps(o + 8, co);
+}
+
+// Rotates the joints of n frames (features rows `stride` apart, ric at column 4 of each; joints
+// rows `out_stride` apart, from joint 1), frame i by rot[i].
+template <class F, class O>
+__attribute__((target("avx"))) void rotate_frames_avx(const F* ric, std::size_t stride,
+                                                      std::size_t frames, std::size_t n,
+                                                      const FrameRotation* rot, O* o,
+                                                      std::size_t out_stride) {
+  for (std::size_t i = 0; i < frames; ++i, ric += stride, o += out_stride) {
+    const FrameRotation& r = rot[i];
+    const __m256d C = _mm256_set1_pd(r.C);
+    // Lanes of the three 4-value blocks of 4 joints: (x y z x) (y z x y) (z x y z).
+    const __m256d s0 = _mm256_setr_pd(-r.S, 0, r.S, -r.S), p0 = _mm256_setr_pd(r.px, 0, r.pz, r.px);
+    const __m256d s1 = _mm256_setr_pd(0, r.S, -r.S, 0), p1 = _mm256_setr_pd(0, r.pz, r.px, 0);
+    const __m256d s2 = _mm256_setr_pd(r.S, -r.S, 0, r.S), p2 = _mm256_setr_pd(r.pz, r.px, 0, r.pz);
+    std::size_t j = 0;
+    if constexpr (sizeof(F) == 4 && sizeof(O) == 4) {
+      const __m256d S = _mm256_set1_pd(r.S), px = _mm256_set1_pd(r.px), pz = _mm256_set1_pd(r.pz);
+      for (; j + 4 <= n; j += 4) rotate4_joints(ric + 3 * j, C, S, px, pz, o + 3 * j);
+    }
+    for (; j + 4 <= n; j += 4) {
+      const F* v = ric + 3 * j;
+      O* w = o + 3 * j;
+      rotate4<0b0100, 0b0010>(v, C, s0, p0, w);
+      rotate4<0b0010, 0b1001>(v + 4, C, s1, p1, w + 4);
+      rotate4<0b1001, 0b0100>(v + 8, C, s2, p2, w + 8);
+    }
+    rotate_portable(ric + 3 * j, n - j, r, o + 3 * j);
+  }
+}
+
+bool have_avx() {
+  static const bool avx = __builtin_cpu_supports("avx");
+  return avx;
+}
+#endif
+
+// F: the features' type (float or double); O: the joints'. Frames go in blocks: first their
+// rotations (the heading and root position integrated in order), then their joints. kCheck: each
+// block's rows are checked to be finite first, while they come into the cache anyway; returns the
+// index of the first value that is not (kAllFinite when none).
+template <bool kCheck = false, class F, class O>
+std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* out,
+                        bool portable) {
+  const std::size_t D = feature_dim(joints);
+#ifdef H3D_DECODE_AVX
+  const bool avx = !portable && have_avx() && D >= 3 * joints + 3;
+#else
+  (void)portable;
+#endif
+  constexpr std::size_t kBlock = 16;
+  FrameRotation rot[kBlock];
+  double theta = 0, px = 0, pz = 0;
+  for (std::size_t t0 = 0; t0 < frames; t0 += kBlock) {
+    const std::size_t n = std::min(kBlock, frames - t0);
+    if constexpr (kCheck) {
+      const F* b = f + t0 * D;
+      if (!detail::all_finite(b, n * D)) {
+        std::size_t k = 0;
+        while (std::isfinite(b[k])) ++k;
+        return t0 * D + k;
+      }
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::size_t t = t0 + i;
+      if (t > 0) theta += f[(t - 1) * D];  // theta[t] = sum_{k<t} f[k,0]
+      // q[t] = (cos theta, 0, sin theta, 0); rotating by q^-1 is a rotation about Y by -2 theta:
+      // x' = C x - S z, z' = S x + C z with C = 1 - 2 sin^2, S = 2 sin cos (the reference's
+      // qrot, expanded).
+      const double c = std::cos(theta), s = std::sin(theta);
+      const double C = 1.0 - 2.0 * s * s, S = 2.0 * c * s;
+      if (t > 0) {
+        const double vx = f[(t - 1) * D + 1], vz = f[(t - 1) * D + 2];
+        px += C * vx - S * vz;
+        pz += S * vx + C * vz;
+      }
+      rot[i] = {C, S, px, pz};
+      O* o = out + t * joints * 3;
+      o[0] = static_cast<O>(px);
+      o[1] = static_cast<O>(static_cast<double>(f[t * D + 3]));
+      o[2] = static_cast<O>(pz);
+    }
+    if (joints < 2) continue;
+    const F* ric = f + t0 * D + 4;
+    O* o = out + t0 * joints * 3 + 3;
+#ifdef H3D_DECODE_AVX
+    if (avx) {
+      rotate_frames_avx(ric, D, n, joints - 1, rot, o, joints * 3);
+      continue;
+    }
+#endif
+    for (std::size_t i = 0; i < n; ++i) rotate_portable(ric + i * D, joints - 1, rot[i], o + i * joints * 3);
+  }
+  return kAllFinite;
+}
+
+}  // namespace
+
+void decode(const double* f, std::size_t frames, std::size_t joints, double* out) {
+  decode_impl(f, frames, joints, out, false);
+}
+void decode(const float* f, std::size_t frames, std::size_t joints, double* out) {
+  decode_impl(f, frames, joints, out, false);
+}
+void decode(const double* f, std::size_t frames, std::size_t joints, float* out) {
+  decode_impl(f, frames, joints, out, false);
+}
+void decode(const float* f, std::size_t frames, std::size_t joints, float* out) {
+  decode_impl(f, frames, joints, out, false);
+}
+
+std::size_t decode_finite(const double* f, std::size_t frames, std::size_t joints, float* out) {
+  return decode_impl<true>(f, frames, joints, out, false);
+}
+std::size_t decode_finite(const float* f, std::size_t frames, std::size_t joints, float* out) {
+  return decode_impl<true>(f, frames, joints, out, false);
+}
+
+namespace detail {
+void decode_portable(const double* f, std::size_t frames, std::size_t joints, double* out) {
+  decode_impl(f, frames, joints, out, true);
+}
+void decode_portable(const float* f, std::size_t frames, std::size_t joints, float* out) {
+  decode_impl(f, frames, joints, out, true);
+}
+}  // namespace detail
+
+}  // namespace h3d::converters
