@@ -177,22 +177,38 @@ void run_clips(ClipBatch& batch, int threads, const std::function<void(Clip&, in
                         one);
 }
 
+void issue_warnings(const std::vector<std::string>& warnings, const std::string& label) {
+  for (const std::string& w : warnings)
+    if (PyErr_WarnEx(PyExc_UserWarning, (label + w).c_str(), 1) != 0)
+      throw py::error_already_set();  // warnings turned into errors
+}
+
 std::string clip_label(const ClipBatch& batch, std::size_t i) {
   return batch.form == ClipBatch::Form::kOne ? std::string() : "clip " + std::to_string(i) + ": ";
 }
 
-py::object results(const ClipBatch& batch, long frames_delta) {
+namespace {
+
+// A float32 array of `shape` that owns `data` (moved, no copy).
+py::array owning_float32(const std::vector<std::size_t>& shape, std::vector<float>&& data) {
+  auto* held = new std::vector<float>(std::move(data));
+  py::capsule owner(held, [](void* p) { delete static_cast<std::vector<float>*>(p); });
+  const std::vector<py::ssize_t> s(shape.begin(), shape.end());
+  return py::array_t<float>(s, held->data(), owner);
+}
+
+}  // namespace
+
+py::object results(ClipBatch& batch, long frames_delta) {
   for (std::size_t i = 0; i < batch.clips.size(); ++i)
     if (!batch.clips[i].error.empty()) throw py::value_error(clip_label(batch, i) + batch.clips[i].error);
   for (std::size_t i = 0; i < batch.clips.size(); ++i)
-    for (const std::string& w : batch.clips[i].warnings)
-      if (PyErr_WarnEx(PyExc_UserWarning, (clip_label(batch, i) + w).c_str(), 1) != 0)
-        throw py::error_already_set();  // warnings turned into errors
+    issue_warnings(batch.clips[i].warnings, clip_label(batch, i));
   if (batch.form == ClipBatch::Form::kOne)
-    return to_float32(batch.clips[0].out_shape, batch.clips[0].out.data());
+    return owning_float32(batch.clips[0].out_shape, std::move(batch.clips[0].out));
   if (batch.form == ClipBatch::Form::kList) {
     py::list l;
-    for (const Clip& c : batch.clips) l.append(to_float32(c.out_shape, c.out.data()));
+    for (Clip& c : batch.clips) l.append(owning_float32(c.out_shape, std::move(c.out)));
     return std::move(l);
   }
   // Padded: (N, T', rest...) with zeros past each clip's frames.

@@ -83,11 +83,14 @@ ClipBatch read_clips(const py::handle& obj, const py::object& lengths, LayoutOf 
 /// into clip.error.
 void run_clips(ClipBatch& batch, int threads, const std::function<void(Clip&, int)>& fn);
 
+/// Issues the library's warnings as UserWarning, each after `label` ("clip 3: " in a batch).
+void issue_warnings(const std::vector<std::string>& warnings, const std::string& label);
+
 /// The results, as given: one array, a list of arrays, or a zero-padded (N, T', ...) float32
 /// array (T' = padded_frames + frames_delta, e.g. -1 for encode); the clips' warnings are issued
 /// as UserWarning. @throws py::value_error naming the first clip that failed ("clip 3: ..." in a
-/// batch).
-py::object results(const ClipBatch& batch, long frames_delta = 0);
+/// batch). The arrays of single clips and lists take the clips' `out` buffers (no copy).
+py::object results(ClipBatch& batch, long frames_delta = 0);
 
 /// Names the clip in an error of a batch call.
 std::string clip_label(const ClipBatch& batch, std::size_t i);

@@ -45,12 +45,43 @@ std::optional<corpus::Normalization> normalization(const py::object& denorm) {
 constexpr const char* kMotion = "(T, 263) features or (T, 22, 3) joints";
 
 // Runs convert_clip() on every clip of a call (as h3d convert does). A single clip runs on the
-// calling thread's own workspace, kept between calls (two input buffers take turns with the
-// thread's spare_input()), so that a loop over clips neither allocates nor clears memory.
+// calling thread's own workspace, kept between calls, so that a loop over clips allocates only
+// the array it returns: a plain decode of an array read in place writes into that array
+// (converters::decode_clip), the others give it the clip's output buffer.
 py::object convert(ClipBatch batch, const converters::ClipOptions& opt, int threads,
                    long frames_delta) {
   const bool single = batch.form == ClipBatch::Form::kOne;
   static thread_local converters::ClipWorkspace own_ws;
+  if (single && (batch.clips[0].view || batch.clips[0].view32)) {
+    // A plain decode of the caller's array goes straight into the array returned.
+    const Clip& c = batch.clips[0];
+    converters::ClipShape cs;
+    try {
+      cs = converters::classify(c.in.shape);
+    } catch (const Error& e) {
+      throw py::value_error(e.what());
+    }
+    if (converters::is_plain_decode(opt, cs) && cs.frames > 0) {
+      const std::size_t T = opt.length > 0 && opt.length < cs.frames ? opt.length : cs.frames;
+      py::array_t<float> r({static_cast<py::ssize_t>(T),
+                            static_cast<py::ssize_t>(cs.joints), py::ssize_t{3}});
+      float* dst = r.mutable_data();
+      std::vector<std::string> warnings;
+      std::string error;
+      {
+        py::gil_scoped_release nogil;
+        try {
+          warnings = c.view32 ? converters::decode_clip(opt, c.in.shape, c.view32, own_ws, dst)
+                              : converters::decode_clip(opt, c.in.shape, c.view, own_ws, dst);
+        } catch (const Error& e) {
+          error = e.what();
+        }
+      }
+      if (!error.empty()) throw py::value_error(error);
+      issue_warnings(warnings, "");
+      return std::move(r);
+    }
+  }
   static thread_local converters::ClipOutput own_out;
   const int n = single ? 0 : batch::thread_count(threads);
   std::vector<converters::ClipWorkspace> ws(static_cast<std::size_t>(n));
@@ -83,9 +114,7 @@ py::object convert(ClipBatch batch, const converters::ClipOptions& opt, int thre
     c.out.swap(co.data);
     c.warnings.swap(co.warnings);
   });
-  py::object r = results(batch, frames_delta);
-  if (single) own_out.data.swap(batch.clips[0].out);  // the thread's buffer, kept
-  return r;
+  return results(batch, frames_delta);
 }
 
 py::array read_npy(const std::string& path) {
@@ -191,6 +220,7 @@ void bind_convert(py::module_& m) {
          int threads) {
         converters::ClipOptions opt;
         opt.to = converters::Target::kJoints;
+        opt.keep_joints = false;
         opt.denorm = normalization(denorm);
         return convert(read_clips(features, lengths, features_layout, "(T, 263) features", "features", true), opt, threads, 0);
       },
