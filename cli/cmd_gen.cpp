@@ -137,7 +137,7 @@ struct TrainGenArgs {
       kernel = 3, heads = 4, word_dim = 64, jobs = 0, every = 100, checkpoint_every = 500,
       min_word_count = 1, distill_grid = 50;
   double lr = 3e-4, distill_lr = 1e-4, cond_drop = 0.1, validation = 0.1, max_seconds = 0,
-         ema = 0.95, distill_guidance = 2.0, still_pad = 0;
+         ema = 0.95, distill_guidance = 2.0, still_pad = 0, word_drop = 0;
   std::size_t max_frames = 196;
   std::vector<double> speeds{1.0};
   std::string text_embeddings, text_pool = "attention";
@@ -174,6 +174,7 @@ int run_train_gen(const TrainGenArgs& a) {
   o.ema = a.ema;
   o.distill_guidance = a.distill_guidance;
   o.still_pad = a.still_pad;
+  o.word_drop = a.word_drop;
   o.threads = a.jobs;
   o.validate_every = a.every;
   o.checkpoint_every = a.checkpoint_every;
@@ -340,6 +341,9 @@ void add_gen(CLI::App& app, Registry& reg) {
   tc->add_option("--still-pad", t->still_pad,
                  "Half of the draws get up to F x the clip's length of standing still around it\n"
                  "(clips that start and end at rest: a motion not tied to one length; default 0)");
+  tc->add_option("--word-drop", t->word_drop,
+                 "Each word of a training caption is left out with probability P (at least one\n"
+                 "kept): the text encoder learns from parts of captions too (default 0)");
   tc->add_option("--ema", t->ema, "Rate of the target network's moving average (default 0.95)");
   tc->add_option("--validation", t->validation, "Fraction of clips held out (default 0.1)");
   tc->add_option("--max-frames", t->max_frames, "Longer clips are cut (default 196)");

@@ -73,7 +73,8 @@ Mat<S> eps_from_x0(const Mat<S>& x, const Mat<S>& x0, double alpha, double sigma
 template <class S>
 Mat<S> x0_from_eps(const Mat<S>& x, const Mat<S>& eps, double alpha, double sigma);
 
-/// @brief Fills m with N(0, 1) numbers from rng, column by column.
+/// @brief Fills m with N(0, 1) numbers from rng, column by column (float: Rng::fill_normal over
+/// the storage, vectorised; double: Rng::normal).
 template <class S>
 void fill_normal(Mat<S>& m, nn::Rng& rng);
 

@@ -49,6 +49,11 @@ struct TrainGenOptions {
   /// motion is not tied to its one length (for clips that start and end at rest, such as the
   /// bundled keyframed motions; 0 = off, HumanML3D's clips do not rest).
   double still_pad = 0;
+  /// Each word of a training caption is left out with this probability (at least one kept), so
+  /// that the text encoder learns from the parts of a caption as well as from the whole: a short
+  /// paraphrase ("a person raises the right arm") lies among the captions' subsets instead of
+  /// between whole captions of other motions (0 = off).
+  double word_drop = 0;
 
   int threads = 0;  ///< 0: all cores (at most 2 shards per batch on 2 cores, ...)
   int validate_every = 100;

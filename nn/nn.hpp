@@ -27,6 +27,10 @@ class Rng {
   std::uint64_t next();
   double uniform();  ///< [0, 1)
   double normal();   ///< N(0, 1)
+  /// @brief n values N(0, 1) as float32, in bulk: Box-Muller on pairs of uniforms with vectorised
+  /// log (double), sine and cosine (float). Not the values normal() gives (and normal()'s spare is
+  /// left alone), but the same for a seed; several times faster for noise arrays.
+  void fill_normal(float* out, std::size_t n);
 
   /// @brief The complete generator state (for checkpoints): the counter and Box-Muller's spare.
   struct State {

@@ -97,6 +97,34 @@ __attribute__((target("avx"))) inline void rotate4_joints(const float* v, __m256
   _mm_storeu_ps(o + 8, co);
 }
 
+// rotate4_joints() of float64 features: the pairs of values gathered into x, y and z lanes, the
+// y values rounded to float32 as they are.
+__attribute__((target("avx"))) inline void rotate4_joints(const double* v, __m256d C, __m256d S,
+                                                          __m256d px, __m256d pz, float* o) {
+  // (x0 y0) (z0 x1) (y1 z1) (x2 y2) (z2 x3) (y3 z3)
+  const __m128d p0 = _mm_loadu_pd(v), p1 = _mm_loadu_pd(v + 2), p2 = _mm_loadu_pd(v + 4);
+  const __m128d p3 = _mm_loadu_pd(v + 6), p4 = _mm_loadu_pd(v + 8), p5 = _mm_loadu_pd(v + 10);
+  const __m256d x = _mm256_set_m128d(_mm_shuffle_pd(p3, p4, 2), _mm_shuffle_pd(p0, p1, 2));
+  const __m256d z = _mm256_set_m128d(_mm_shuffle_pd(p4, p5, 2), _mm_shuffle_pd(p1, p2, 2));
+  const __m128 y = _mm256_cvtpd_ps(
+      _mm256_set_m128d(_mm_shuffle_pd(p3, p5, 1), _mm_shuffle_pd(p0, p2, 1)));  // y0 y1 y2 y3
+  const __m128 xo = _mm256_cvtpd_ps(
+      _mm256_add_pd(_mm256_sub_pd(_mm256_mul_pd(C, x), _mm256_mul_pd(S, z)), px));
+  const __m128 zo = _mm256_cvtpd_ps(
+      _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(S, x), _mm256_mul_pd(C, z)), pz));
+  const __m128 lo = _mm_unpacklo_ps(xo, zo);  // x0 z0 x1 z1
+  const __m128 hi = _mm_unpackhi_ps(zo, xo);  // z2 x2 z3 x3
+  const __m128 ao = _mm_blend_ps(_mm_permute_ps(lo, _MM_SHUFFLE(2, 1, 0, 0)),
+                                 _mm_permute_ps(y, _MM_SHUFFLE(0, 0, 0, 0)), 0b0010);
+  const __m128 bo = _mm_blend_ps(_mm_permute_ps(y, _MM_SHUFFLE(2, 0, 0, 1)),
+                                 _mm_shuffle_ps(zo, xo, _MM_SHUFFLE(2, 2, 1, 1)), 0b0110);
+  const __m128 co = _mm_blend_ps(_mm_permute_ps(hi, _MM_SHUFFLE(2, 0, 3, 0)),
+                                 _mm_permute_ps(y, _MM_SHUFFLE(3, 3, 3, 3)), 0b0100);
+  _mm_storeu_ps(o, ao);
+  _mm_storeu_ps(o + 4, bo);
+  _mm_storeu_ps(o + 8, co);
+}
+
 // Rotates the joints of n frames (features rows `stride` apart, ric at column 4 of each; joints
 // rows `out_stride` apart, from joint 1), frame i by rot[i].
 template <class F, class O>
@@ -112,7 +140,7 @@ __attribute__((target("avx"))) void rotate_frames_avx(const F* ric, std::size_t 
     const __m256d s1 = _mm256_setr_pd(0, r.S, -r.S, 0), p1 = _mm256_setr_pd(0, r.pz, r.px, 0);
     const __m256d s2 = _mm256_setr_pd(r.S, -r.S, 0, r.S), p2 = _mm256_setr_pd(r.pz, r.px, 0, r.pz);
     std::size_t j = 0;
-    if constexpr (sizeof(F) == 4 && sizeof(O) == 4) {
+    if constexpr (sizeof(O) == 4) {
       const __m256d S = _mm256_set1_pd(r.S), px = _mm256_set1_pd(r.px), pz = _mm256_set1_pd(r.pz);
       for (; j + 4 <= n; j += 4) rotate4_joints(ric + 3 * j, C, S, px, pz, o + 3 * j);
     }

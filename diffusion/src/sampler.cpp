@@ -1,6 +1,7 @@
 #include "diffusion/sampler.hpp"
 
 #include <cmath>
+#include <type_traits>
 
 #include "formats/error.hpp"
 
@@ -112,8 +113,12 @@ std::vector<double> consistency_times(const Schedule& sch, int steps) {
 
 template <class S>
 void fill_normal(Mat<S>& m, nn::Rng& rng) {
-  for (Eigen::Index j = 0; j < m.cols(); ++j)
-    for (Eigen::Index i = 0; i < m.rows(); ++i) m(i, j) = static_cast<S>(rng.normal());
+  if constexpr (std::is_same_v<S, float>) {
+    rng.fill_normal(m.data(), static_cast<std::size_t>(m.size()));  // (vectorised)
+  } else {
+    for (Eigen::Index j = 0; j < m.cols(); ++j)
+      for (Eigen::Index i = 0; i < m.rows(); ++i) m(i, j) = static_cast<S>(rng.normal());
+  }
 }
 
 template <class S>

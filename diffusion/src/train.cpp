@@ -33,6 +33,7 @@ bool TrainGenOptions::IsValid(std::string* why) const {
   if (distill_grid < 2 || distill_grid > 1000) return fail("--distill-grid must be in [2, 1000]");
   if (!(ema >= 0 && ema < 1)) return fail("--ema must be in [0, 1)");
   if (!(still_pad >= 0 && still_pad <= 4)) return fail("--still-pad must be in [0, 4]");
+  if (!(word_drop >= 0 && word_drop < 1)) return fail("--word-drop must be in [0, 1)");
   if (!(distill_guidance >= 0 && distill_guidance <= 20))
     return fail("--distill-guidance must be in [0, 20]");
   if (validate_every < 1 || checkpoint_every < 1) return fail("record and checkpoint intervals must be >= 1");
@@ -66,6 +67,7 @@ struct Draw {
   double t = 0;
   bool drop = false;
   std::uint64_t noise_seed = 0;
+  std::uint64_t word_seed = 0;  // the caption's words left out (word_drop > 0)
 };
 
 struct Shard {
@@ -190,6 +192,7 @@ std::vector<Draw> Trainer::draw(bool distill) {
     }
     x.drop = rng_.uniform() < o_.cond_drop;
     x.noise_seed = rng_.next();
+    if (o_.word_drop > 0) x.word_seed = rng_.next();  // (runs without it draw as before)
   }
   return d;
 }
@@ -220,17 +223,27 @@ Shard Trainer::make_shard(const std::vector<Draw>& d, std::size_t b0, std::size_
         std::fill(still.begin() + 259, still.end(), 1.0f);
         f = still.data();
       }
-      for (int k = 0; k < D; ++k) {
+      for (int k = 0; k < D; ++k)
         s.x0(k, col0 + t) = static_cast<float>((f[k] - mean_[static_cast<std::size_t>(k)]) /
                                                std_[static_cast<std::size_t>(k)]);
-        s.eps(k, col0 + t) = static_cast<float>(noise.normal());
-      }
     }
+    noise.fill_normal(s.eps.data() + col0 * D, static_cast<std::size_t>(L) * D);  // L columns
     s.lengths.push_back(L);
-    if (external_ == 0)
-      s.words.push_back(x.drop ? std::vector<int>{}
-                               : words_[static_cast<std::size_t>(x.clip)]
-                                       [static_cast<std::size_t>(x.caption)]);
+    if (external_ == 0) {
+      std::vector<int> w;
+      if (!x.drop) {
+        w = words_[static_cast<std::size_t>(x.clip)][static_cast<std::size_t>(x.caption)];
+        if (o_.word_drop > 0 && w.size() > 1) {
+          nn::Rng r(x.word_seed);
+          const std::size_t keep = r.next() % w.size();  // kept whatever the draws
+          std::vector<int> kept;
+          for (std::size_t i = 0; i < w.size(); ++i)
+            if (i == keep || !(r.uniform() < o_.word_drop)) kept.push_back(w[i]);
+          w.swap(kept);
+        }
+      }
+      s.words.push_back(std::move(w));
+    }
   }
   if (external_ > 0) {
     s.external = MatF::Zero(external_, B);
@@ -457,7 +470,8 @@ std::string Trainer::fingerprint() const {
                       {"max_frames", o_.data.max_frames},
                       {"text_embeddings", o_.data.text_embeddings},
                       {"speeds", o_.data.speeds},
-                      {"still_pad", o_.still_pad}};
+                      {"still_pad", o_.still_pad},
+                      {"word_drop", o_.word_drop}};
   return j.dump();
 }
 

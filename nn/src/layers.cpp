@@ -347,10 +347,6 @@ void LayerNorm<S>::load_state(const std::vector<Tensor>& tensors, const std::str
 
 namespace {
 template <class S>
-S sigmoid(S x) {
-  return S(1) / (S(1) + std::exp(-x));
-}
-template <class S>
 S gelu(S x) {
   return static_cast<S>(0.5) * x * (S(1) + std::erf(x * static_cast<S>(M_SQRT1_2)));
 }
@@ -369,17 +365,19 @@ const Mat<S>& Silu<S>::forward(const Mat<S>& X) {
   return Y_;
 }
 
+// x sigmoid(x) = x / (1 + exp(-x)), with Eigen's vectorised exp (a whole packet of values per
+// instruction; libm's exp, one value a call, was a quarter of a generator's sampling time).
+// (Aliasing is safe: each value is read before it is written.)
 template <class S>
 void Silu<S>::predict(const Eigen::Ref<const Mat<S>>& X, Mat<S>& out) const {
-  out = X.unaryExpr([](S x) { return x * sigmoid(x); });
+  out = X;  // contiguous: Eigen vectorises over the whole array (a strided Ref it would not)
+  out.array() = out.array() / (S(1) + (-out.array()).exp());
 }
 
 template <class S>
 Mat<S> Silu<S>::backward(const Mat<S>& dY) const {
-  return dY.binaryExpr(X_, [](S d, S x) {
-    const S s = sigmoid(x);
-    return d * s * (S(1) + x * (S(1) - s));
-  });
+  const Eigen::Array<S, Eigen::Dynamic, Eigen::Dynamic> s = (S(1) + (-X_.array()).exp()).inverse();
+  return (dY.array() * s * (S(1) + X_.array() * (S(1) - s))).matrix();
 }
 
 template <class S>
@@ -711,7 +709,8 @@ void SelfAttention<S>::attend(const Mat<S>& qkv, int T, const std::vector<int>& 
       A.noalias() = qkv.block(C + h * dh, c, dh, L).transpose() * qkv.block(h * dh, c, dh, T);
       A *= scale;
       const Eigen::Matrix<S, 1, Eigen::Dynamic> mx = A.colwise().maxCoeff();
-      A = (A.rowwise() - mx).array().exp();
+      A.rowwise() -= mx;
+      A.array() = A.array().exp();  // (in place: vectorised; a row-wise expression was not)
       const Eigen::Array<S, 1, Eigen::Dynamic> sum = A.colwise().sum().array();
       A.array().rowwise() /= sum;
       ctx.block(h * dh, c, dh, T).noalias() = qkv.block(2 * C + h * dh, c, dh, L) * A;

@@ -1,5 +1,6 @@
 #include "nn/nn.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "formats/error.hpp"
@@ -33,6 +34,28 @@ double Rng::normal() {
   spare_ = r * std::sin(t);
   have_spare_ = true;
   return r * std::cos(t);
+}
+
+void Rng::fill_normal(float* out, std::size_t n) {
+  constexpr std::size_t kPairs = 512;
+  Eigen::ArrayXd u1(kPairs);
+  Eigen::ArrayXf u2(kPairs), r(kPairs), t(kPairs), c(kPairs), s(kPairs);
+  for (std::size_t i0 = 0; i0 < n; i0 += 2 * kPairs) {
+    const std::size_t m = std::min(2 * kPairs, n - i0), h = (m + 1) / 2;
+    const Eigen::Index H = static_cast<Eigen::Index>(h);
+    for (Eigen::Index k = 0; k < H; ++k) {
+      u1[k] = static_cast<double>((next() >> 11) + 1) * (1.0 / 9007199254740992.0);  // (0, 1]
+      u2[k] = static_cast<float>(next() >> 40) * (1.0f / 16777216.0f);              // [0, 1)
+    }
+    r.head(H) = (-2.0 * u1.head(H).log()).sqrt().cast<float>();
+    t.head(H) = static_cast<float>(2 * M_PI) * u2.head(H);
+    c.head(H) = r.head(H) * t.head(H).cos();
+    s.head(H) = r.head(H) * t.head(H).sin();
+    for (std::size_t k = 0; k < h; ++k) {
+      out[i0 + 2 * k] = c[static_cast<Eigen::Index>(k)];
+      if (2 * k + 1 < m) out[i0 + 2 * k + 1] = s[static_cast<Eigen::Index>(k)];
+    }
+  }
 }
 
 // --- Param, spec

@@ -330,8 +330,8 @@ TEST(ConvertClip, DenormalisesFeatures) {
 }
 
 // decode()'s vector path (x86 AVX) against the portable loop, bit for bit, on random features
-// of several skeletons (signed zeros, large and tiny values), into double and float32 joints; the
-// float32 joints are the double ones rounded.
+// of several skeletons (signed zeros, large and tiny values), float64 and float32, into double
+// and float32 joints; the float32 joints are the double ones rounded.
 TEST(Decode, VectorPathHasThePortableBits) {
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> u(-1, 1);
@@ -345,18 +345,20 @@ TEST(Decode, VectorPathHasThePortableBits) {
       }
       const std::vector<float> ff(f.begin(), f.end());
       std::vector<double> a(T * J * 3, 7.0), b(T * J * 3, 7.0), c(T * J * 3, 7.0);
-      std::vector<float> af(T * J * 3, 7.0f), bf(T * J * 3, 7.0f);
+      std::vector<float> af(T * J * 3, 7.0f), bf(T * J * 3, 7.0f), df(T * J * 3, 7.0f);
       decode(f.data(), T, J, a.data());
       detail::decode_portable(f.data(), T, J, b.data());
       decode(ff.data(), T, J, af.data());
       detail::decode_portable(ff.data(), T, J, bf.data());
       decode(ff.data(), T, J, c.data());
+      decode(f.data(), T, J, df.data());
       if (T == 0) continue;  // (nothing written: a and b hold no values)
       ASSERT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(double)), 0) << J << " " << T;
       ASSERT_EQ(std::memcmp(af.data(), bf.data(), af.size() * sizeof(float)), 0) << J << " " << T;
       for (std::size_t k = 0; k < c.size(); ++k) {
-        const float want = static_cast<float>(c[k]);
+        const float want = static_cast<float>(c[k]), want_d = static_cast<float>(a[k]);
         ASSERT_EQ(std::memcmp(&af[k], &want, sizeof(float)), 0) << J << " " << T << " at " << k;
+        ASSERT_EQ(std::memcmp(&df[k], &want_d, sizeof(float)), 0) << J << " " << T << " at " << k;
       }
     }
   }

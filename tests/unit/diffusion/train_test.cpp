@@ -157,8 +157,33 @@ TEST(DiffusionTrain, RefusesMixedRunsAndBadOptions) {
   bad.corpora.clear();
   EXPECT_FALSE(bad.IsValid(&why));
   bad = tiny("bad");
+  bad.word_drop = 1;
+  EXPECT_FALSE(bad.IsValid(&why));
+  bad = tiny("bad");
   bad.corpora = {base() + "/no_such_root"};
   EXPECT_THROW(train_generator(bad), Error);
+}
+
+// Word dropout changes what the text encoder sees (so the run), the same way for a seed.
+TEST(DiffusionTrain, WordDropIsDeterministicAndChangesTheRun) {
+  auto run = [](const std::string& name, double p) {
+    TrainGenOptions o = tiny(name);
+    o.iterations = 30;
+    o.distill_iterations = 0;
+    o.validate_every = 10;
+    o.word_drop = p;
+    return train_generator(o);
+  };
+  const TrainGenResult off = run("off", 0), a = run("a", 0.4), b = run("b", 0.4);
+  ASSERT_EQ(a.log.size(), b.log.size());
+  bool differs = false;
+  for (std::size_t i = 0; i < a.log.size(); ++i) {
+    EXPECT_EQ(a.log[i].loss, b.log[i].loss) << i;
+    differs |= a.log[i].loss != off.log[i].loss;
+  }
+  EXPECT_TRUE(differs);
+  const auto ta = a.generator.net().state(), tb = b.generator.net().state();
+  for (std::size_t i = 0; i < ta.size(); ++i) EXPECT_EQ(ta[i].data, tb[i].data) << ta[i].name;
 }
 
 TEST(DiffusionTrain, DamagedModelFilesAreNamed) {

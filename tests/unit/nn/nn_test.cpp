@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 #include <cmath>
+#include <vector>
 
 #include "nn/nn.hpp"
 
@@ -165,4 +166,37 @@ TEST(Nn, StateNamesFollowPyTorch) {
   Mlp<float> other(MlpSpec{});
   other.load_state(st, "test");
   EXPECT_THROW(other.load_state({}, "empty"), std::exception);
+}
+
+// Rng::fill_normal: the moments of N(0, 1) (mean, variance, skew, kurtosis, tails) on a million
+// values, the same values for a seed, other values for another seed, an odd count filled to the
+// last value.
+TEST(Rng, FillNormalIsStandardNormalAndDeterministic) {
+  const std::size_t n = 1000001;
+  std::vector<float> a(n), b(n, 7.0f);
+  h3d::nn::Rng ra(5), rb(5);
+  ra.fill_normal(a.data(), n);
+  rb.fill_normal(b.data(), n);
+  EXPECT_EQ(a, b);
+  double m = 0, m2 = 0, m3 = 0, m4 = 0;
+  std::size_t beyond2 = 0;
+  for (float v : a) {
+    ASSERT_TRUE(std::isfinite(v));
+    m += v;
+    m2 += double(v) * v;
+    m3 += double(v) * v * v;
+    m4 += double(v) * v * v * v;
+    beyond2 += std::fabs(v) > 2;
+  }
+  m /= n, m2 /= n, m3 /= n, m4 /= n;
+  EXPECT_NEAR(m, 0, 0.005);
+  EXPECT_NEAR(m2, 1, 0.005);
+  EXPECT_NEAR(m3, 0, 0.02);
+  EXPECT_NEAR(m4, 3, 0.03);
+  EXPECT_NEAR(double(beyond2) / n, 0.0455, 0.001);  // P(|z| > 2)
+  EXPECT_NE(b[n - 1], 7.0f);                       // the odd last value is written
+  std::vector<float> c(1000);
+  h3d::nn::Rng rc(6);
+  rc.fill_normal(c.data(), c.size());
+  EXPECT_NE(std::vector<float>(a.begin(), a.begin() + 1000), c);
 }
