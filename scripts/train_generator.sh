@@ -5,7 +5,7 @@
 # at 0.9x and 1.1x speed (246 clips), half of the draws padded with standing still around the
 # motion (up to 0.6x its length). Denoising score matching, then consistency distillation
 # (4-step sampling). Writes data/diffusion/generator.{npz,csv,png} and prints what the model does
-# on paraphrased captions (scripts/check_generator.py). About 19 minutes on 2 cores.
+# on paraphrased captions (scripts/check_generator.py). About 11 minutes on 2 cores.
 #
 #   bash scripts/train_generator.sh [ITERATIONS] [DISTILL_ITERATIONS]
 set -euo pipefail

@@ -1,8 +1,8 @@
 // Decoding (humanml3d.md, "Decoding: features -> 22 joint positions"): the root's heading and
 // position integrated frame by frame, then every joint's root-relative position rotated into the
 // world. The rotation of the joints is the work: on x86 with AVX it runs four values per
-// instruction, in the same operations as the portable loop (hence the same bits; see
-// rotate_avx()).
+// instruction, in the same operations as the portable loop (hence the same bits; see rotate4()
+// and rotate4_joints()).
 
 #include <algorithm>
 #include <cmath>
