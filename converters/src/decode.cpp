@@ -69,32 +69,44 @@ __attribute__((target("avx"))) inline void rotate4(const F* v, __m256d C, __m256
   store4(o, _mm256_blend_pd(r, x, kYLanes));
 }
 
-// Float32 features into float32 joints, four joints (12 values) at a time: their x and z
-// gathered into lanes by shuffles, rotated in double as rotate_portable() does (the same
-// operations in the same order: the same bits), rounded, and put back around the y values
-// (copied as they are). Fewer operations than rotate4(), whose y lanes are computed for nothing.
+// Four joints' x and z lanes rotated in double as rotate_portable() does (the same operations in
+// the same order: the same bits) and rounded to float32.
+struct RotatedXZ {
+  __m128 x, z;
+};
+__attribute__((target("avx"))) inline RotatedXZ rotate_xz(__m256d x, __m256d z, __m256d C,
+                                                         __m256d S, __m256d px, __m256d pz) {
+  return {_mm256_cvtpd_ps(
+              _mm256_add_pd(_mm256_sub_pd(_mm256_mul_pd(C, x), _mm256_mul_pd(S, z)), px)),
+          _mm256_cvtpd_ps(
+              _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(S, x), _mm256_mul_pd(C, z)), pz))};
+}
+
+// Stores four joints (12 float32 values x y z ...): the rotated x and z put back around the y
+// values, which ya holds in lane 1, yb in lanes 0 and 3, yc in lane 2 (the lanes of the y values
+// in the three 4-value blocks x0 y0 z0 x1 | y1 z1 x2 y2 | z2 x3 y3 z3).
+__attribute__((target("avx"))) inline void store_joints(const RotatedXZ& r, __m128 ya, __m128 yb,
+                                                        __m128 yc, float* o) {
+  const __m128 lo = _mm_unpacklo_ps(r.x, r.z);  // x0 z0 x1 z1
+  const __m128 hi = _mm_unpackhi_ps(r.z, r.x);  // z2 x2 z3 x3
+  _mm_storeu_ps(o, _mm_blend_ps(_mm_permute_ps(lo, _MM_SHUFFLE(2, 1, 0, 0)), ya, 0b0010));
+  _mm_storeu_ps(o + 4, _mm_blend_ps(yb, _mm_shuffle_ps(r.z, r.x, _MM_SHUFFLE(2, 2, 1, 1)), 0b0110));
+  _mm_storeu_ps(o + 8, _mm_blend_ps(_mm_permute_ps(hi, _MM_SHUFFLE(2, 0, 3, 0)), yc, 0b0100));
+}
+
+// Float32 features into float32 joints, four joints (12 values) at a time: their x and z gathered
+// into lanes by shuffles, rotated, and put back around the y values (copied as they are). Fewer
+// operations than rotate4(), whose y lanes are computed for nothing.
 __attribute__((target("avx"))) inline void rotate4_joints(const float* v, __m256d C, __m256d S,
                                                           __m256d px, __m256d pz, float* o) {
   const __m128 a = _mm_loadu_ps(v), b = _mm_loadu_ps(v + 4), c = _mm_loadu_ps(v + 8);
   // a = x0 y0 z0 x1, b = y1 z1 x2 y2, c = z2 x3 y3 z3
-  const __m128 x012 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(2, 2, 3, 0));           // x0 x1 x2 x2
+  const __m128 x012 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(2, 2, 3, 0));  // x0 x1 x2 x2
   const __m128 X = _mm_blend_ps(x012, _mm_permute_ps(c, _MM_SHUFFLE(1, 1, 1, 1)), 0b1000);
-  const __m128 z01 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(1, 1, 2, 2));            // z0 z0 z1 z1
-  const __m128 z23 = _mm_shuffle_ps(c, c, _MM_SHUFFLE(3, 3, 0, 0));            // z2 z2 z3 z3
-  const __m128 Z = _mm_shuffle_ps(z01, z23, _MM_SHUFFLE(2, 0, 2, 0));          // z0 z1 z2 z3
-  const __m256d x = _mm256_cvtps_pd(X), z = _mm256_cvtps_pd(Z);
-  const __m128 xo = _mm256_cvtpd_ps(
-      _mm256_add_pd(_mm256_sub_pd(_mm256_mul_pd(C, x), _mm256_mul_pd(S, z)), px));
-  const __m128 zo = _mm256_cvtpd_ps(
-      _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(S, x), _mm256_mul_pd(C, z)), pz));
-  const __m128 lo = _mm_unpacklo_ps(xo, zo);                                    // x0 z0 x1 z1
-  const __m128 hi = _mm_unpackhi_ps(zo, xo);                                    // z2 x2 z3 x3
-  const __m128 ao = _mm_blend_ps(_mm_permute_ps(lo, _MM_SHUFFLE(2, 1, 0, 0)), a, 0b0010);
-  const __m128 bo = _mm_blend_ps(b, _mm_shuffle_ps(zo, xo, _MM_SHUFFLE(2, 2, 1, 1)), 0b0110);
-  const __m128 co = _mm_blend_ps(_mm_permute_ps(hi, _MM_SHUFFLE(2, 0, 3, 0)), c, 0b0100);
-  _mm_storeu_ps(o, ao);
-  _mm_storeu_ps(o + 4, bo);
-  _mm_storeu_ps(o + 8, co);
+  const __m128 z01 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(1, 1, 2, 2));   // z0 z0 z1 z1
+  const __m128 z23 = _mm_shuffle_ps(c, c, _MM_SHUFFLE(3, 3, 0, 0));   // z2 z2 z3 z3
+  const __m128 Z = _mm_shuffle_ps(z01, z23, _MM_SHUFFLE(2, 0, 2, 0)); // z0 z1 z2 z3
+  store_joints(rotate_xz(_mm256_cvtps_pd(X), _mm256_cvtps_pd(Z), C, S, px, pz), a, b, c, o);
 }
 
 // rotate4_joints() of float64 features: the pairs of values gathered into x, y and z lanes, the
@@ -108,21 +120,9 @@ __attribute__((target("avx"))) inline void rotate4_joints(const double* v, __m25
   const __m256d z = _mm256_set_m128d(_mm_shuffle_pd(p4, p5, 2), _mm_shuffle_pd(p1, p2, 2));
   const __m128 y = _mm256_cvtpd_ps(
       _mm256_set_m128d(_mm_shuffle_pd(p3, p5, 1), _mm_shuffle_pd(p0, p2, 1)));  // y0 y1 y2 y3
-  const __m128 xo = _mm256_cvtpd_ps(
-      _mm256_add_pd(_mm256_sub_pd(_mm256_mul_pd(C, x), _mm256_mul_pd(S, z)), px));
-  const __m128 zo = _mm256_cvtpd_ps(
-      _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(S, x), _mm256_mul_pd(C, z)), pz));
-  const __m128 lo = _mm_unpacklo_ps(xo, zo);  // x0 z0 x1 z1
-  const __m128 hi = _mm_unpackhi_ps(zo, xo);  // z2 x2 z3 x3
-  const __m128 ao = _mm_blend_ps(_mm_permute_ps(lo, _MM_SHUFFLE(2, 1, 0, 0)),
-                                 _mm_permute_ps(y, _MM_SHUFFLE(0, 0, 0, 0)), 0b0010);
-  const __m128 bo = _mm_blend_ps(_mm_permute_ps(y, _MM_SHUFFLE(2, 0, 0, 1)),
-                                 _mm_shuffle_ps(zo, xo, _MM_SHUFFLE(2, 2, 1, 1)), 0b0110);
-  const __m128 co = _mm_blend_ps(_mm_permute_ps(hi, _MM_SHUFFLE(2, 0, 3, 0)),
-                                 _mm_permute_ps(y, _MM_SHUFFLE(3, 3, 3, 3)), 0b0100);
-  _mm_storeu_ps(o, ao);
-  _mm_storeu_ps(o + 4, bo);
-  _mm_storeu_ps(o + 8, co);
+  store_joints(rotate_xz(x, z, C, S, px, pz), _mm_permute_ps(y, _MM_SHUFFLE(0, 0, 0, 0)),
+               _mm_permute_ps(y, _MM_SHUFFLE(2, 0, 0, 1)),
+               _mm_permute_ps(y, _MM_SHUFFLE(3, 3, 3, 3)), o);
 }
 
 // Rotates the joints of n frames (features rows `stride` apart, ric at column 4 of each; joints
