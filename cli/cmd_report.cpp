@@ -203,14 +203,7 @@ int run_report(const ReportArgs& a) {
           npy::load(p.human, w.clip.input, w.clip.file);
           std::size_t T = 0;
           if (mapper::is_spec_shape(w.clip.input.shape, &T) && T > 0) {
-            if (clip_opt.denorm || a.mirror || a.smooth > 0)
-              throw Error(
-                  "--denorm, --mirror and --smooth apply to joints or features, but this "
-                  "file holds a limb specification " +
-                  npy::shape_str(w.clip.input.shape));
-            if (a.length > 0 && a.length < T) T = a.length;
-            in.spec.assign(w.clip.input.data.begin(),
-                           w.clip.input.data.begin() + static_cast<long>(T * 28));
+            T = mapper::take_spec_clip(clip_opt, w.clip.input, T, in.spec);
           } else {
             T = converters::convert_human_clip(clip_opt, w.clip, w.decoded,
                              "(T, 22, 3) joints, (T, 263) features or (T, 4, 7) limb specifications");

@@ -53,6 +53,13 @@ struct MapClip {
 /// true, with T in *frames.
 bool is_spec_shape(std::vector<std::size_t> shape, std::size_t* frames);
 
+/// @brief The limb specification a clip of is_spec_shape() holds, as `h3d map` and `h3d report`
+/// take it: its first opt.length frames (all without), copied into `spec` (T x 28). @return T.
+/// @throws h3d::Error when opt asks for --denorm, --mirror or --smooth (they apply to joints and
+/// features), on 0 frames, and on a NaN or infinite value (naming its frame).
+std::size_t take_spec_clip(const converters::ClipOptions& opt, const npy::Array<double>& input,
+                           std::size_t frames, std::vector<double>& spec);
+
 /// @brief Maps clips for one thread. The model and the network must outlive it.
 class ClipMapper {
  public:

@@ -150,24 +150,30 @@ bool is_spec_shape(std::vector<std::size_t> s, std::size_t* frames) {
   return false;
 }
 
+std::size_t take_spec_clip(const converters::ClipOptions& opt, const npy::Array<double>& input,
+                           std::size_t frames, std::vector<double>& spec) {
+  if (opt.denorm || opt.mirror || opt.smooth_sigma > 0)
+    throw Error(
+        "--denorm, --mirror and --smooth apply to joints or features, but this file holds a "
+        "limb specification " +
+        npy::shape_str(input.shape));
+  std::size_t T = frames;
+  if (opt.length > 0 && opt.length < T) T = opt.length;
+  if (T == 0) throw Error("empty clip (0 frames)");
+  for (std::size_t k = 0; k < T * 28; ++k)
+    if (!std::isfinite(input.data[k]))
+      throw Error(std::string(std::isnan(input.data[k]) ? "contains NaN" : "contains infinity") +
+                  " (first at frame " + std::to_string(k / 28) + ")");
+  spec.assign(input.data.begin(), input.data.begin() + static_cast<long>(T * 28));
+  return T;
+}
+
 std::size_t ClipMapper::map_clip(const converters::ClipOptions& clip, const SpecOptions& spec,
                                  MapClip& c) {
   std::size_t T = 0;
   c.warnings.clear();
   if (is_spec_shape(c.clip.input.shape, &T)) {
-    if (clip.denorm || clip.mirror || clip.smooth_sigma > 0)
-      throw Error(
-          "--denorm, --mirror and --smooth apply to joints or features, but this file holds a "
-          "limb specification " +
-          npy::shape_str(c.clip.input.shape));
-    if (clip.length > 0 && clip.length < T) T = clip.length;
-    if (T == 0) throw Error("empty clip (0 frames)");
-    for (std::size_t k = 0; k < T * 28; ++k)
-      if (!std::isfinite(c.clip.input.data[k]))
-        throw Error(std::string(std::isnan(c.clip.input.data[k]) ? "contains NaN"
-                                                                  : "contains infinity") +
-                    " (first at frame " + std::to_string(k / 28) + ")");
-    c.spec.assign(c.clip.input.data.begin(), c.clip.input.data.begin() + static_cast<long>(T * 28));
+    T = take_spec_clip(clip, c.clip.input, T, c.spec);
   } else {
     T = converters::convert_human_clip(
         clip, c.clip, c.decoded,
