@@ -41,7 +41,7 @@ struct MapArgs {
   // the objective and the solver
   double w_trans = 1, w_quat = 1, rotation_smoothing = 1, smooth_weight = 0.05;
   std::vector<double> limb_position, limb_rotation;
-  int max_iterations = 200, random_starts = 4, refine = 0, guard = 200;
+  int max_iterations = 200, random_starts = 4, refine = 0, guard = 400;
   double reseed_cost = -1, collision_weight = 10, collision_margin_mm = 5;
   bool no_warm = false, autodiff = false, ceres_box = false, per_frame = false;
 };
@@ -296,7 +296,7 @@ void add_map(CLI::App& app, Registry& reg) {
                 "net: frames whose angles put a pair in contact are re-solved by the IK from the "
                 "network's angles (and from the frame before where that ends in contact or worse "
                 "than the network), with at most this many evaluations per limb group and start "
-                "(default 200; 0 = off)")
+                "(default 400; 0 = off)")
       ->check(CLI::NonNegativeNumber);
   c->add_flag("--per-frame", a->per_frame,
               "Per-frame records in NAME.npy.ik.json (converged, iterations, NPR, errors, "

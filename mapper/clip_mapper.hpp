@@ -32,8 +32,11 @@ struct MappingSetup {
   /// frame is written in contact. The network is trained with the same collision term: the guard
   /// is a safety net for the few frames it misses, and the summary counts them. Started from the
   /// network's angles, and also from the frame before where that ends in contact or further from
-  /// the target than the network was; the lower objective is kept.
-  int guard_iterations = 200;
+  /// the target than the network was; the lower objective is kept. 400: deep contacts (sitting on
+  /// the floor) need up to about 460 evaluations over a frame's groups and starts; cut at 200, the
+  /// IK's end point moved with float32 rounding of the input (a clip turned by 180 degrees mapped
+  /// up to 0.26 rad apart on 3 frames of a reference clip), at 400 it does not.
+  int guard_iterations = 400;
   /// Write the per-frame records in the .ik.json (summary_json()); off, it holds the clip's
   /// figures only.
   bool per_frame_json = false;
