@@ -56,18 +56,18 @@ template <class V>
               " (first at frame " + std::to_string(k / row) + ")");
 }
 
-// The checks every clip passes: frames, finite values (unless `values` is false: the caller
-// checks them). Its shape, frames kept and row length.
+// The checks every clip of shape `shape` (classified as cs) passes: frames, finite values (unless
+// `values` is false: the caller checks them). Its shape, frames kept and row length.
 struct CheckedClip {
   ClipShape cs;
   std::size_t T = 0, row = 0, size = 0;
 };
 
 template <class V>
-CheckedClip check_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape, const V* in,
-                       bool values = true) {
+CheckedClip check_clip(const ClipOptions& opt, const ClipShape& cs,
+                       const std::vector<std::size_t>& shape, const V* in, bool values) {
   CheckedClip c;
-  c.cs = classify(shape);
+  c.cs = cs;
   c.size = 1;
   for (std::size_t d : shape) c.size *= d;
   if (c.cs.frames == 0) throw Error("empty clip (0 frames)");
@@ -82,13 +82,11 @@ CheckedClip check_clip(const ClipOptions& opt, const std::vector<std::size_t>& s
   return c;
 }
 
-// A plain decode of a clip into float32 joints `dst` (T x J x 3), its values checked on the way
-// (with denorm, before it); its warnings.
+// A plain decode of a clip into float32 joints `dst` (T x J x 3); its warnings. Its values are
+// checked on the way, or, with denorm, before (by check_clip(): `values` = opt.denorm).
 template <class V>
-std::vector<std::string> decode_checked(const ClipOptions& opt,
-                                        const std::vector<std::size_t>& shape, const V* in,
+std::vector<std::string> decode_checked(const ClipOptions& opt, const CheckedClip& c, const V* in,
                                         ClipWorkspace& ws, float* dst) {
-  const CheckedClip c = check_clip(opt, shape, in, opt.denorm.has_value());
   const std::size_t J = c.cs.joints;
   if (opt.denorm) {
     ws.features.assign(in, in + c.T * c.row);
@@ -113,9 +111,10 @@ template <class V>
 std::vector<std::string> decode_clip_impl(const ClipOptions& opt,
                                           const std::vector<std::size_t>& shape, const V* in,
                                           ClipWorkspace& ws, float* out) {
-  if (!is_plain_decode(opt, classify(shape)))
+  const ClipShape cs = classify(shape);
+  if (!is_plain_decode(opt, cs))
     throw Error("decode_clip: not a plain decode (features to joints, no mirror or smoothing)");
-  return decode_checked(opt, shape, in, ws, out);
+  return decode_checked(opt, check_clip(opt, cs, shape, in, opt.denorm.has_value()), in, ws, out);
 }
 
 // convert_clip() of float or double input: float values are converted to double where they are
@@ -125,15 +124,15 @@ void convert_clip_impl(const ClipOptions& opt, const std::vector<std::size_t>& s
                        ClipWorkspace& ws, ClipOutput& out) {
   const Skeleton& skel = Skeleton::humanml3d();
   out.warnings.clear();
-  if (!opt.keep_joints && is_plain_decode(opt, classify(shape))) {
-    const CheckedClip c = check_clip(opt, shape, in, false);  // (the values: on the way)
-    out.shape = {c.T, c.cs.joints, 3};
-    out.data.resize(c.T * c.cs.joints * 3);
-    out.warnings = decode_checked(opt, shape, in, ws, out.data.data());
+  const ClipShape cs = classify(shape);
+  if (!opt.keep_joints && is_plain_decode(opt, cs)) {
+    const CheckedClip c = check_clip(opt, cs, shape, in, opt.denorm.has_value());
+    out.shape = {c.T, cs.joints, 3};
+    out.data.resize(c.T * cs.joints * 3);
+    out.warnings = decode_checked(opt, c, in, ws, out.data.data());
     return;
   }
-  const CheckedClip checked = check_clip(opt, shape, in);
-  const ClipShape& cs = checked.cs;
+  const CheckedClip checked = check_clip(opt, cs, shape, in, true);
   const std::size_t J = cs.joints, T = checked.T, row = checked.row;
 
   if (cs.features) {
