@@ -137,7 +137,8 @@ struct TrainGenArgs {
       kernel = 3, heads = 4, word_dim = 64, jobs = 0, every = 100, checkpoint_every = 500,
       min_word_count = 1, distill_grid = 50;
   double lr = 3e-4, distill_lr = 1e-4, cond_drop = 0.1, validation = 0.1, max_seconds = 0,
-         ema = 0.95, distill_guidance = 2.0, still_pad = 0, word_drop = 0;
+         ema = 0.95, distill_guidance = 2.0, still_pad = 0, word_drop = 0, lr_final = 0.05;
+  std::string lr_decay = "constant";
   std::size_t max_frames = 196;
   std::vector<double> speeds{1.0};
   std::string text_embeddings, text_pool = "attention";
@@ -175,6 +176,8 @@ int run_train_gen(const TrainGenArgs& a) {
   o.distill_guidance = a.distill_guidance;
   o.still_pad = a.still_pad;
   o.word_drop = a.word_drop;
+  o.lr_decay = a.lr_decay;
+  o.lr_final = a.lr_final;
   o.threads = a.jobs;
   o.validate_every = a.every;
   o.checkpoint_every = a.checkpoint_every;
@@ -344,6 +347,12 @@ void add_gen(CLI::App& app, Registry& reg) {
   tc->add_option("--word-drop", t->word_drop,
                  "Each word of a training caption is left out with probability P (at least one\n"
                  "kept): the text encoder learns from parts of captions too (default 0)");
+  tc->add_option("--lr-decay", t->lr_decay,
+                 "Learning rate of the denoising stage: constant (default) or cosine (down to\n"
+                 "--lr-final x --lr at the last iteration)")
+      ->check(CLI::IsMember({"constant", "cosine"}));
+  tc->add_option("--lr-final", t->lr_final,
+                 "With --lr-decay cosine: the last iteration's rate as a fraction of --lr (default 0.05)");
   tc->add_option("--ema", t->ema, "Rate of the target network's moving average (default 0.95)");
   tc->add_option("--validation", t->validation, "Fraction of clips held out (default 0.1)");
   tc->add_option("--max-frames", t->max_frames, "Longer clips are cut (default 196)");

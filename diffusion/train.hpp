@@ -42,6 +42,11 @@ struct TrainGenOptions {
   int distill_iterations = 1000;  ///< stage 2 (0: a diffusion model, sampled with ODE solvers)
   int batch = 16;
   double lr = 3e-4, distill_lr = 1e-4, grad_clip = 1.0, cond_drop = 0.1;
+  /// Learning rate of the denoising stage over its iterations: "constant" (lr throughout) or
+  /// "cosine" (from lr down to lr_final x lr at the last iteration, half a cosine period): the
+  /// late iterations settle into the minimum that a constant rate keeps stepping around.
+  std::string lr_decay = "constant";
+  double lr_final = 0.05;
   int distill_grid = 50;
   double ema = 0.95, distill_guidance = 2.0;
   /// Half of the training draws get up to still_pad x the clip's length of standing still (the
@@ -93,6 +98,9 @@ struct TrainGenResult {
 /// checkpoint of another run, or files that cannot be written.
 TrainGenResult train_generator(const TrainGenOptions& opt,
                                const std::function<void(const TrainGenRecord&)>& on_record = {});
+
+/// @brief The denoising stage's learning rate at iteration `it` (1-based) of `iterations`.
+double dsm_learning_rate(const TrainGenOptions& opt, int it);
 
 /// @brief The log as CSV (stage,iteration,loss,val_loss,lr,seconds).
 std::string train_log_csv(const std::vector<TrainGenRecord>& log);

@@ -34,6 +34,9 @@ bool TrainGenOptions::IsValid(std::string* why) const {
   if (!(ema >= 0 && ema < 1)) return fail("--ema must be in [0, 1)");
   if (!(still_pad >= 0 && still_pad <= 4)) return fail("--still-pad must be in [0, 4]");
   if (!(word_drop >= 0 && word_drop < 1)) return fail("--word-drop must be in [0, 1)");
+  if (lr_decay != "constant" && lr_decay != "cosine")
+    return fail("--lr-decay must be constant or cosine, not '" + lr_decay + "'");
+  if (!(lr_final > 0 && lr_final <= 1)) return fail("--lr-final must be in (0, 1]");
   if (!(distill_guidance >= 0 && distill_guidance <= 20))
     return fail("--distill-guidance must be in [0, 20]");
   if (validate_every < 1 || checkpoint_every < 1) return fail("record and checkpoint intervals must be >= 1");
@@ -44,6 +47,13 @@ bool TrainGenOptions::IsValid(std::string* why) const {
   DenoiserSpec s = spec;
   if (s.vocab < 1) s.vocab = 1;
   return s.IsValid(why);
+}
+
+double dsm_learning_rate(const TrainGenOptions& opt, int it) {
+  if (opt.lr_decay != "cosine" || opt.iterations <= 1) return opt.lr;
+  const double x = static_cast<double>(std::clamp(it, 1, opt.iterations) - 1) / (opt.iterations - 1);
+  const double lo = opt.lr * opt.lr_final;
+  return lo + (opt.lr - lo) * 0.5 * (1 + std::cos(3.14159265358979323846 * x));
 }
 
 std::string train_log_csv(const std::vector<TrainGenRecord>& log) {
@@ -471,7 +481,9 @@ std::string Trainer::fingerprint() const {
                       {"text_embeddings", o_.data.text_embeddings},
                       {"speeds", o_.data.speeds},
                       {"still_pad", o_.still_pad},
-                      {"word_drop", o_.word_drop}};
+                      {"word_drop", o_.word_drop},
+                      {"lr_decay", o_.lr_decay},
+                      {"lr_final", o_.lr_final}};
   return j.dump();
 }
 
@@ -664,6 +676,7 @@ TrainGenResult Trainer::run() {
   int n = 0;
   if (stage == 1) {
     for (int it = start + 1; it <= o_.iterations; ++it) {
+      adam_->set_lr(dsm_learning_rate(o_, it));
       sum += step(false);
       ++n;
       const bool last = it == o_.iterations, stop = out_of_time();

@@ -186,6 +186,44 @@ TEST(DiffusionTrain, WordDropIsDeterministicAndChangesTheRun) {
   for (std::size_t i = 0; i < ta.size(); ++i) EXPECT_EQ(ta[i].data, tb[i].data) << ta[i].name;
 }
 
+// The cosine decay starts at lr, ends at lr_final x lr, falls monotonically; constant is flat.
+TEST(DiffusionTrain, CosineLearningRateDecay) {
+  TrainGenOptions o;
+  o.iterations = 101;
+  o.lr = 4e-4;
+  EXPECT_EQ(dsm_learning_rate(o, 1), 4e-4);
+  EXPECT_EQ(dsm_learning_rate(o, 101), 4e-4);
+  o.lr_decay = "cosine";
+  o.lr_final = 0.1;
+  EXPECT_NEAR(dsm_learning_rate(o, 1), 4e-4, 1e-18);
+  EXPECT_NEAR(dsm_learning_rate(o, 51), 0.5 * (4e-4 + 4e-5), 1e-15);
+  EXPECT_NEAR(dsm_learning_rate(o, 101), 4e-5, 1e-18);
+  for (int it = 2; it <= 101; ++it) EXPECT_LT(dsm_learning_rate(o, it), dsm_learning_rate(o, it - 1));
+  std::string why;
+  TrainGenOptions bad = tiny("bad_decay");
+  bad.lr_decay = "linear";
+  EXPECT_FALSE(bad.IsValid(&why));
+  EXPECT_NE(why.find("--lr-decay"), std::string::npos) << why;
+  bad = tiny("bad_decay");
+  bad.lr_decay = "cosine";
+  bad.lr_final = 0;
+  EXPECT_FALSE(bad.IsValid(&why));
+  // In a run: the log's rates follow the schedule, and the run differs from a constant rate's.
+  TrainGenOptions c = tiny("cosine");
+  c.iterations = 30;
+  c.distill_iterations = 0;
+  c.validate_every = 10;
+  TrainGenOptions k = c;
+  k.output = tiny("constant").output;
+  c.lr_decay = "cosine";
+  const TrainGenResult rc = train_generator(c), rk = train_generator(k);
+  ASSERT_EQ(rc.log.size(), 3u);
+  EXPECT_EQ(rc.log[1].lr, dsm_learning_rate(c, 20));
+  EXPECT_EQ(rc.log[2].lr, dsm_learning_rate(c, 30));
+  EXPECT_EQ(rk.log[2].lr, k.lr);
+  EXPECT_NE(rc.log[0].loss, rk.log[0].loss);
+}
+
 TEST(DiffusionTrain, DamagedModelFilesAreNamed) {
   const std::string dir = base() + "/diffusion_damaged_model";
   fs::create_directories(dir);
