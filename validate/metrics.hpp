@@ -221,6 +221,10 @@ struct ClipEntry {
   std::string page;     ///< the clip's page relative to the report root ("" = none)
   ClipSummary summary;  ///< when ok
   std::vector<std::string> warnings;
+  /// The summary as JSON text (summary_json()), made with the entry by ok_entry() in the worker
+  /// that measured the clip, so that corpus_json() does not serialise every clip on one thread
+  /// at the end; "" = made by corpus_json(). Set it again after changing `summary`.
+  std::string summary_text;
 };
 
 /// @brief A failed clip. @param error the reason, shown in the report.

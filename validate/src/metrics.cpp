@@ -736,30 +736,55 @@ std::vector<std::size_t> worst_first(const std::vector<ClipEntry>& entries) {
   return idx;
 }
 
-std::string corpus_json(const std::vector<ClipEntry>& entries, const CorpusMetrics& totals) {
-  json j;
-  j["tool"] = "h3d report";
-  j["format"] = 1;
-  j["limbs"] = kLimbNames;
-  j["corpus"] = corpus_to_json(totals);
-  json clips = json::array();
-  for (std::size_t i : worst_first(entries)) {
-    const ClipEntry& e = entries[i];
-    json c;
-    if (e.ok) {
-      c = summary_to_json(e.summary);
-      c["status"] = "ok";
-    } else {
-      c["name"] = e.name;
-      c["status"] = "failed";
-      c["error"] = e.error;
-    }
-    c["page"] = e.page;
-    if (!e.warnings.empty()) c["report_warnings"] = e.warnings;
-    clips.push_back(c);
+namespace {
+
+// Text with every line after the first indented by n more spaces: a value dumped on its own
+// (nlohmann's dump(1)) as it is dumped n levels deeper. JSON strings hold no raw newline.
+void append_indented(std::string& out, const std::string& text, std::size_t n) {
+  std::size_t from = 0;
+  for (std::size_t nl; (nl = text.find('\n', from)) != std::string::npos; from = nl + 1) {
+    out.append(text, from, nl + 1 - from);
+    out.append(n, ' ');
   }
-  j["clips"] = clips;
-  return j.dump(1) + "\n";
+  out.append(text, from, std::string::npos);
+}
+
+}  // namespace
+
+std::string corpus_json(const std::vector<ClipEntry>& entries, const CorpusMetrics& totals) {
+  // The text nlohmann's dump(1) gives for {tool, format, limbs, corpus, clips: [...]}, put
+  // together from each clip's summary text (made in the workers; ClipEntry::summary_text).
+  json head;
+  head["tool"] = "h3d report";
+  head["format"] = 1;
+  head["limbs"] = kLimbNames;
+  head["corpus"] = corpus_to_json(totals);
+  std::string out = head.dump(1);
+  out.resize(out.size() - 2);  // the closing "\n}"
+  const std::vector<std::size_t> order = worst_first(entries);
+  if (order.empty()) return out + ",\n \"clips\": []\n}\n";
+  out += ",\n \"clips\": [";
+  std::string clip, made;
+  for (std::size_t n = 0; n < order.size(); ++n) {
+    const ClipEntry& e = entries[order[n]];
+    if (e.ok) {
+      const std::string& text = e.summary_text.empty() ? (made = summary_json(e.summary)) : e.summary_text;
+      clip.assign(text, 0, text.size() - 2);  // the summary's members, without "\n}"
+      clip += ",\n \"status\": \"ok\"";
+    } else {
+      clip = "{\n \"name\": " + json(e.name).dump() + ",\n \"status\": \"failed\",\n \"error\": " +
+             json(e.error).dump();
+    }
+    clip += ",\n \"page\": " + json(e.page).dump();
+    if (!e.warnings.empty()) {
+      clip += ",\n \"report_warnings\": ";
+      append_indented(clip, json(e.warnings).dump(1), 1);
+    }
+    clip += "\n}";
+    out += n == 0 ? "\n  " : ",\n  ";
+    append_indented(out, clip, 2);
+  }
+  return out + "\n ]\n}\n";
 }
 
 }  // namespace h3d::validate

@@ -371,6 +371,7 @@ ClipEntry ok_entry(const ClipMetrics& m, const std::string& page) {
   e.ok = true;
   e.page = page;
   e.summary = m.summary;
+  e.summary_text = summary_json(m.summary);
   return e;
 }
 

@@ -510,3 +510,56 @@ TEST(Metrics, CorpusTotalsAreFrameWeightedAndWorstFirst) {
   EXPECT_EQ(j["corpus"]["failed"], 1);
   EXPECT_DOUBLE_EQ(j["corpus"]["npr"]["total"].get<double>(), c.npr.total);
 }
+
+// metrics.json is put together from each clip's summary text (made in the workers): it is the text
+// nlohmann's dump(1) gives for its own content (parsed and dumped again: the same bytes), and that
+// content is each clip's summary followed by status, page and report warnings, worst first; with
+// and without the workers' texts, with odd characters, and for no clips at all.
+TEST(Metrics, CorpusJsonIsNlohmannsTextOfTheClipsSummaries) {
+  std::vector<ClipEntry> entries;
+  for (std::uint64_t seed : {21, 22, 23}) {
+    const std::size_t T = 3 + seed % 5;
+    const auto q = random_angles(T, seed);
+    ClipInput c = spec_clip(q, fk_spec(random_angles(T, seed + 7), T), T);
+    c.name = "clip \"" + std::to_string(seed) + "\"\n\\x";
+    const ClipMetrics m = compute_clip_metrics(c);
+    ClipEntry e;
+    e.name = c.name;
+    e.ok = true;
+    e.summary = m.summary;
+    e.page = "clips/c" + std::to_string(seed) + "/index.html";
+    if (seed != 22) e.summary_text = summary_json(m.summary);  // the worker's text, or none
+    if (seed == 23) e.warnings = {"first \"warning\"", "second\twarning"};
+    entries.push_back(e);
+  }
+  ClipEntry bad = failed_entry("broken\u00e9", "broken.npy: truncated \"data\"\n");
+  bad.page = "clips/broken/index.html";
+  bad.warnings = {"w"};
+  entries.push_back(bad);
+  const CorpusMetrics c = CorpusMetrics::from(entries);
+  const std::string text = corpus_json(entries, c);
+  const auto j = nlohmann::ordered_json::parse(text);
+  EXPECT_EQ(j.dump(1) + "\n", text);
+  const auto order = worst_first(entries);
+  ASSERT_EQ(j["clips"].size(), entries.size());
+  for (std::size_t n = 0; n < order.size(); ++n) {
+    const ClipEntry& e = entries[order[n]];
+    nlohmann::ordered_json want;
+    if (e.ok) {
+      want = nlohmann::ordered_json::parse(summary_json(e.summary));
+      want["status"] = "ok";
+    } else {
+      want["name"] = e.name;
+      want["status"] = "failed";
+      want["error"] = e.error;
+    }
+    want["page"] = e.page;
+    if (!e.warnings.empty()) want["report_warnings"] = e.warnings;
+    EXPECT_EQ(j["clips"][n].dump(), want.dump()) << n;
+  }
+  EXPECT_EQ(j["corpus"].dump(), nlohmann::ordered_json::parse(c.to_json()).dump());
+  const std::string none = corpus_json({}, CorpusMetrics::from({}));
+  const auto k = nlohmann::ordered_json::parse(none);
+  EXPECT_EQ(k.dump(1) + "\n", none);
+  EXPECT_TRUE(k["clips"].is_array() && k["clips"].empty());
+}
