@@ -468,12 +468,18 @@ ControllerClip ClipExporter::make(const double* q_in, std::size_t T) const {
         const double ratio = std::abs(R[k][d] - R[k - 1][d]) / (step_[d] + kStepMargin);
         if (ratio > worst) worst = ratio, worst_k = k, worst_d = d;
       }
-    for (std::size_t d = 0; d < dof_; ++d) {
-      const double c = step_[d];
-      for (std::size_t k = 1; k < R.size(); ++k)
-        R[k][d] = std::clamp(R[k][d], R[k - 1][d] - c, R[k - 1][d] + c);
-      for (std::size_t k = R.size() - 1; k-- > 0;)
-        R[k][d] = std::clamp(R[k][d], R[k + 1][d] - c, R[k + 1][d] + c);
+    // Row by row, all joints at once: each joint's chain of clamps is the same as joint by joint
+    // (the same operations in the same order), but the joints' independent chains run side by side.
+    const double* c = step_.data();
+    for (std::size_t k = 1; k < R.size(); ++k) {
+      double* r = R[k];
+      const double* p = R[k - 1];
+      for (std::size_t d = 0; d < dof_; ++d) r[d] = std::clamp(r[d], p[d] - c[d], p[d] + c[d]);
+    }
+    for (std::size_t k = R.size() - 1; k-- > 0;) {
+      double* r = R[k];
+      const double* n = R[k + 1];
+      for (std::size_t d = 0; d < dof_; ++d) r[d] = std::clamp(r[d], n[d] - c[d], n[d] + c[d]);
     }
     for (std::size_t k = 0; k < R.size(); ++k)
       for (std::size_t d = 0; d < dof_; ++d)
