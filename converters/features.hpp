@@ -43,6 +43,9 @@ namespace detail {
 void decode_portable(const double* features, std::size_t frames, std::size_t joints, double* out);
 /// @brief decode_portable() of float32 features into float32 joints.
 void decode_portable(const float* features, std::size_t frames, std::size_t joints, float* out);
+/// @brief The sine and cosine of the root's heading as decode() computes them (every path the same
+/// bits; within 2^-52 of libm's); for tests.
+void heading_sin_cos(double angle, double& sine, double& cosine);
 }  // namespace detail
 
 /// @brief Options of the encoder. Defaults reproduce the reference encoder (feet threshold 0.002).

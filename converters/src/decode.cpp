@@ -25,6 +25,45 @@ struct FrameRotation {
   double C, S, px, pz;
 };
 
+// sin and cos of the heading, in the same operations on every path (scalar and four lanes at a
+// time below: the same bits): the angle reduced by the nearest multiple k of pi/2 (pi/2 in three
+// parts, the first two of 33 bits, so that k * part is exact for |k| < 2^20), then the Taylor
+// series of sin and cos to the 15th and 16th power on |r| <= pi/4 (truncation below 0.5 ulp),
+// the quadrant k mod 4 choosing and negating. Within 2 ulp of libm's; |angle| >= 2^20 (and NaN,
+// infinity) go to libm.
+constexpr double kTwoOverPi = 0.6366197723675814;
+constexpr double kPio2a = 1.5707963267341256, kPio2b = 6.077100506303966e-11,
+                 kPio2c = 2.0222662487959506e-21;
+constexpr double kSinLimit = 1048576.0;  // 2^20
+constexpr double kS3 = 0.16666666666666666, kS5 = 0.008333333333333333,
+                 kS7 = 0.0001984126984126984, kS9 = 2.7557319223985893e-06,
+                 kS11 = 2.505210838544172e-08, kS13 = 1.6059043836821613e-10,
+                 kS15 = 7.647163731819816e-13;
+constexpr double kC4 = 0.041666666666666664, kC6 = 0.001388888888888889,
+                 kC8 = 2.48015873015873e-05, kC10 = 2.755731922398589e-07,
+                 kC12 = 2.08767569878681e-09, kC14 = 1.1470745597729725e-11,
+                 kC16 = 4.779477332387385e-14;
+
+void sin_cos(double a, double& s, double& c) {
+  if (!(std::fabs(a) < kSinLimit)) {
+    s = std::sin(a);
+    c = std::cos(a);
+    return;
+  }
+  const double k = std::nearbyint(a * kTwoOverPi);
+  const double r = ((a - k * kPio2a) - k * kPio2b) - k * kPio2c;
+  const double r2 = r * r;
+  const double ps =
+      r + r * r2 * (-kS3 + r2 * (kS5 + r2 * (-kS7 + r2 * (kS9 + r2 * (-kS11 + r2 * (kS13 - r2 * kS15))))));
+  const double pc =
+      (1.0 - 0.5 * r2) +
+      r2 * r2 * (kC4 + r2 * (-kC6 + r2 * (kC8 + r2 * (-kC10 + r2 * (kC12 + r2 * (-kC14 + r2 * kC16))))));
+  const int q = static_cast<int>(k) & 3;
+  const double sa = (q & 1) ? pc : ps, ca = (q & 1) ? ps : pc;
+  s = (q & 2) ? -sa : sa;
+  c = ((q + 1) & 2) ? -ca : ca;
+}
+
 // Rotates n joints (3n values) of `ric` into `o`, each value read as the double it is exactly.
 template <class F, class O>
 void rotate_portable(const F* ric, std::size_t n, const FrameRotation& r, O* o) {
@@ -51,6 +90,52 @@ __attribute__((target("avx"))) inline void store4(O* p, __m256d v) {
     _mm_storeu_ps(p, _mm256_cvtpd_ps(v));
   else
     _mm256_storeu_pd(p, v);
+}
+
+__attribute__((target("avx"))) inline __m256d mul(__m256d u, __m256d v) { return _mm256_mul_pd(u, v); }
+__attribute__((target("avx"))) inline __m256d add(__m256d u, __m256d v) { return _mm256_add_pd(u, v); }
+__attribute__((target("avx"))) inline __m256d sub(__m256d u, __m256d v) { return _mm256_sub_pd(u, v); }
+__attribute__((target("avx"))) inline __m256d k1(double v) { return _mm256_set1_pd(v); }
+// Integer lanes 0 or not -> 64-bit lanes all zero or all one.
+__attribute__((target("avx"))) inline __m256d lanes(__m128i bits) {
+  return _mm256_cmp_pd(_mm256_cvtepi32_pd(bits), _mm256_setzero_pd(), _CMP_NEQ_OQ);
+}
+
+// sin_cos() of four angles, lane by lane the same operations.
+__attribute__((target("avx"))) void sin_cos4(const double* a, double* s, double* c) {
+  const __m256d x = _mm256_loadu_pd(a);
+  const __m256d lim = _mm256_set1_pd(kSinLimit);
+  const __m256d ax = _mm256_andnot_pd(_mm256_set1_pd(-0.0), x);
+  if (_mm256_movemask_pd(_mm256_cmp_pd(ax, lim, _CMP_LT_OQ)) != 0xF) {
+    for (int i = 0; i < 4; ++i) sin_cos(a[i], s[i], c[i]);
+    return;
+  }
+  const __m256d k = _mm256_round_pd(mul(x, k1(kTwoOverPi)), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  const __m256d r = sub(sub(sub(x, mul(k, k1(kPio2a))), mul(k, k1(kPio2b))), mul(k, k1(kPio2c)));
+  const __m256d r2 = mul(r, r);
+  // -kS3 + ... as in sin_cos(): a + (-b) is a - b exactly, so negated constants stand for minus.
+  __m256d ps = sub(k1(kS13), mul(r2, k1(kS15)));
+  ps = add(k1(-kS11), mul(r2, ps));
+  ps = add(k1(kS9), mul(r2, ps));
+  ps = add(k1(-kS7), mul(r2, ps));
+  ps = add(k1(kS5), mul(r2, ps));
+  ps = add(k1(-kS3), mul(r2, ps));
+  ps = add(r, mul(mul(r, r2), ps));
+  __m256d pc = add(k1(-kC14), mul(r2, k1(kC16)));
+  pc = add(k1(kC12), mul(r2, pc));
+  pc = add(k1(-kC10), mul(r2, pc));
+  pc = add(k1(kC8), mul(r2, pc));
+  pc = add(k1(-kC6), mul(r2, pc));
+  pc = add(k1(kC4), mul(r2, pc));
+  pc = add(sub(k1(1.0), mul(k1(0.5), r2)), mul(mul(r2, r2), pc));
+  const __m128i q = _mm256_cvtpd_epi32(k);  // k is whole: exact
+  const __m256d swap = lanes(_mm_and_si128(q, _mm_set1_epi32(1)));
+  const __m256d neg_s = lanes(_mm_and_si128(q, _mm_set1_epi32(2)));
+  const __m256d neg_c = lanes(_mm_and_si128(_mm_add_epi32(q, _mm_set1_epi32(1)), _mm_set1_epi32(2)));
+  const __m256d sa = _mm256_blendv_pd(ps, pc, swap), ca = _mm256_blendv_pd(pc, ps, swap);
+  const __m256d sign = _mm256_set1_pd(-0.0);
+  _mm256_storeu_pd(s, _mm256_xor_pd(sa, _mm256_and_pd(neg_s, sign)));
+  _mm256_storeu_pd(c, _mm256_xor_pd(ca, _mm256_and_pd(neg_c, sign)));
 }
 
 // Four values of the interleaved (x, y, z) layout at a time, k0 = 0, 4, 8, ...: lane k's partner
@@ -176,6 +261,7 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
 #endif
   constexpr std::size_t kBlock = 16;
   FrameRotation rot[kBlock];
+  double thetas[kBlock], sines[kBlock], cosines[kBlock];
   double theta = 0, px = 0, pz = 0;
   for (std::size_t t0 = 0; t0 < frames; t0 += kBlock) {
     const std::size_t n = std::min(kBlock, frames - t0);
@@ -190,10 +276,20 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
     for (std::size_t i = 0; i < n; ++i) {
       const std::size_t t = t0 + i;
       if (t > 0) theta += f[(t - 1) * D];  // theta[t] = sum_{k<t} f[k,0]
+      thetas[i] = theta;
+    }
+    std::size_t i0 = 0;
+#ifdef H3D_DECODE_AVX
+    if (avx)
+      for (; i0 + 4 <= n; i0 += 4) sin_cos4(thetas + i0, sines + i0, cosines + i0);
+#endif
+    for (std::size_t i = i0; i < n; ++i) sin_cos(thetas[i], sines[i], cosines[i]);
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::size_t t = t0 + i;
       // q[t] = (cos theta, 0, sin theta, 0); rotating by q^-1 is a rotation about Y by -2 theta:
       // x' = C x - S z, z' = S x + C z with C = 1 - 2 sin^2, S = 2 sin cos (the reference's
       // qrot, expanded).
-      const double c = std::cos(theta), s = std::sin(theta);
+      const double c = cosines[i], s = sines[i];
       const double C = 1.0 - 2.0 * s * s, S = 2.0 * c * s;
       if (t > 0) {
         const double vx = f[(t - 1) * D + 1], vz = f[(t - 1) * D + 2];
@@ -248,6 +344,9 @@ void decode_portable(const double* f, std::size_t frames, std::size_t joints, do
 }
 void decode_portable(const float* f, std::size_t frames, std::size_t joints, float* out) {
   decode_impl(f, frames, joints, out, true);
+}
+void heading_sin_cos(double angle, double& sine, double& cosine) {
+  sin_cos(angle, sine, cosine);
 }
 }  // namespace detail
 

@@ -3,7 +3,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
+#include <limits>
 #include <random>
 #include <set>
 #include <string>
@@ -362,6 +364,41 @@ TEST(Decode, VectorPathHasThePortableBits) {
       }
     }
   }
+}
+
+// The heading's sine and cosine (decode()'s own, vectorised) against libm's: within 2^-52 from
+// tiny angles to 2^20 rad, at and around multiples of pi/2, of both signs, and libm's itself
+// beyond (and for infinity and NaN).
+TEST(Decode, HeadingSineAndCosineAreLibmsWithin2ToTheMinus52) {
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(0, 1);
+  double worst = 0;
+  auto check = [&](double a) {
+    double s = 0, c = 0;
+    detail::heading_sin_cos(a, s, c);
+    worst = std::max({worst, std::abs(s - std::sin(a)), std::abs(c - std::cos(a))});
+  };
+  for (int i = 0; i < 400000; ++i) {
+    const double mag = std::pow(10.0, -12 + 18.3 * u(rng));  // 1e-12 .. 2e6
+    check(i % 2 ? mag : -mag);
+  }
+  for (int k = -3000; k <= 3000; ++k)
+    for (double d : {-1e-9, -1e-15, 0.0, 1e-15, 1e-9}) check(k * 1.5707963267948966 + d);
+  for (double a : {0.0, -0.0, 0.7853981633974483, 1048575.9999999999, -1048575.9999999999})
+    check(a);
+  EXPECT_LE(worst, 0x1p-52);
+  for (double a : {1048576.0, -3e7, 1e300}) {
+    double s = 0, c = 0;
+    detail::heading_sin_cos(a, s, c);
+    EXPECT_EQ(s, std::sin(a));
+    EXPECT_EQ(c, std::cos(a));
+  }
+  double s = 0, c = 0;
+  detail::heading_sin_cos(std::numeric_limits<double>::infinity(), s, c);
+  EXPECT_TRUE(std::isnan(s) && std::isnan(c));
+  detail::heading_sin_cos(std::nan(""), s, c);
+  EXPECT_TRUE(std::isnan(s) && std::isnan(c));
+  std::printf("largest difference from libm: %.3g (2^-52 = %.3g)\n", worst, 0x1p-52);
 }
 
 TEST(Plausibility, FlagsWrongScaleAndHeight) {
