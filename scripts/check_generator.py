@@ -28,6 +28,7 @@ BONES = [(1, 0), (2, 0), (3, 0), (4, 1), (5, 2), (6, 3), (7, 4), (8, 5), (9, 6),
 # head" belong to raising both arms and reaching up): they are reported, not asserted, and show
 # where a bag-of-words text encoder stops.
 CASES = [
+    ("right_arm", "a person raises the right arm", True),
     ("right_arm", "a person raises his right arm", True),
     ("right_arm", "a person lifts the right arm", True),
     ("right_arm", "the man raises the right hand", True),
@@ -130,6 +131,30 @@ def main():
         report("bone lengths constant over time (bones fixed, the default)", bone_spread(fixed[0]) < 1e-4,
                f"largest bone-length std {bone_spread(fixed[0]) * 1000:.4f} mm "
                f"(as generated: {bone_spread(raw[0]) * 1000:.1f} mm)")
+        # Reported, not asserted: the first training caption of each bundled motion, generated at
+        # the motion's length, against every motion's clip (root-relative poses, symmetric
+        # nearest-frame distance): does it come out closest to its own?
+        subprocess.run([H3D, "synth", "-o", os.path.join(tmp, "synth")], capture_output=True, check=True)
+        synth = os.path.join(tmp, "synth")
+        ids = open(os.path.join(synth, "all.txt")).read().split()
+        clips = {i: np.load(os.path.join(synth, "new_joints", i + ".npy")) for i in ids}
+
+        def poses(j):
+            return (j - j[:, :1]).reshape(len(j), -1)
+
+        def chamfer(a, b):
+            d = ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
+            return d.min(1).mean() + d.min(0).mean()
+
+        own = 0
+        for i in ids:
+            caption = open(os.path.join(synth, "texts", i + ".txt")).readline().split("#")[0].strip()
+            (g,), _ = generate(model, [caption], os.path.join(tmp, "own_" + i), frames=len(clips[i]) - 1)
+            best = min(ids, key=lambda o: chamfer(poses(g), poses(clips[o])))
+            own += best == i
+        rows.append({"check": "training captions whose motion is closest to its own clip [reported]",
+                     "passed": True, "value": f"{own}/{len(ids)}"})
+        print(f"info training captions whose motion is closest to its own clip: {own}/{len(ids)}")
     if out_json:
         with open(out_json, "w") as f:
             json.dump({"model": model or "bundled", "checks": rows}, f, indent=2)

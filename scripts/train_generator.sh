@@ -5,14 +5,14 @@
 # at 0.9x and 1.1x speed (246 clips), half of the draws padded with standing still around the
 # motion (up to 0.6x its length). Denoising score matching, then consistency distillation
 # (4-step sampling). Writes data/diffusion/generator.{npz,csv,png} and prints what the model does
-# on paraphrased captions (scripts/check_generator.py). About 11 minutes on 2 cores.
+# on paraphrased captions (scripts/check_generator.py). About 30 minutes on 2 cores.
 #
 #   bash scripts/train_generator.sh [ITERATIONS] [DISTILL_ITERATIONS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/build.sh --target h3d >/dev/null
 H3D=build/release/cli/h3d
-ITERS=${1:-6000}
+ITERS=${1:-16000}
 DISTILL=${2:-2000}
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT

@@ -72,34 +72,26 @@ if r.returncode == 0:
         print(f"'{caption}' -> closest {best} ({d[best]:.3f} m; own {d[m]:.3f} m)")
         check(best == m, f"'{caption}': its motion is closest to {m}, not {best} ({d})")
 
-# 3. The whole seed in one command. The caption is one the bundled generator follows ("a person
-# raises the right arm", the issue's own example, is a known miss of the bundled generator: its
-# arms stay down; measured and printed below, not asserted; see docs/diffusion.md).
+# 3. The whole seed in one command, on the issue's own example caption.
 out = os.path.join(TMP, "pipe")
-r = h3d("pipeline", "--text", "a person raises his right arm", "--text", "a person squats down",
+r = h3d("pipeline", "--text", "a person raises the right arm", "--text", "a person squats down",
         "-o", out, "-q", "--no-figures")
 check(r.returncode == 0, f"pipeline --text: {r.returncode} {r.stderr}")
 angles = os.path.join(out, "nao_angles", "gen000_00.npy")
 if check(os.path.exists(angles), "pipeline --text wrote NAO angles for the first caption"):
     q = np.load(angles)
     rsp, lsp = q[:, 5], q[:, 0]  # RShoulderPitch, LShoulderPitch (the joint map's order)
-    print(f"NAO RShoulderPitch {rsp.max():.2f} -> {rsp.min():.2f} rad, LShoulderPitch min {lsp.min():.2f}")
+    print(f"'a person raises the right arm' -> NAO RShoulderPitch {rsp.max():.2f} -> {rsp.min():.2f} rad, "
+          f"LShoulderPitch min {lsp.min():.2f}")
     check(rsp.min() < rsp.max() - 0.8, "NAO's right arm rises (RShoulderPitch falls by > 0.8 rad)")
     check(lsp.min() > rsp.min() + 0.5, "NAO's left arm stays lower than the right")
 report = os.path.join(out, "report", "index.html")
 if check(os.path.exists(report), "pipeline --text wrote the corpus report"):
     html = open(report, encoding="utf-8").read()
-    check("a person raises his right arm" in html and "caption" in html, "the captions are in the report")
+    check("a person raises the right arm" in html and "caption" in html, "the captions are in the report")
 clips_dir = os.path.join(out, "clips")
 check(os.path.isdir(clips_dir) and any(f.startswith("gen000_00") for f in os.listdir(clips_dir)),
       "a controller clip was exported")
-
-miss = os.path.join(TMP, "pipe_miss")
-r = h3d("pipeline", "--text", "a person raises the right arm", "-o", miss, "-q", "--no-figures")
-if check(r.returncode == 0, f"pipeline --text (the issue's caption): {r.stderr}"):
-    q = np.load(os.path.join(miss, "nao_angles", "gen000_00.npy"))
-    print(f"known miss: 'a person raises the right arm' -> NAO RShoulderPitch {q[:, 5].max():.2f} -> "
-          f"{q[:, 5].min():.2f} rad (not asserted)")
 
 # 4. Usage and damaged models.
 bad = os.path.join(TMP, "bad.npz")
