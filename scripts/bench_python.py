@@ -121,7 +121,10 @@ def main():
             np.save(path, x)
             tn = float(subprocess.run([sys.executable, "-c", numpy_timer, path], capture_output=True,
                                       text=True, check=True).stdout)
-            th = statistics.median(best(lambda: h3dkit.decode(x), 1, 200) for _ in range(7))
+            # Warmed up first (0.1-0.2 s of calls): the first few milliseconds after the NumPy
+            # process ran are up to 2x slower on this VM, whichever function is timed.
+            best(lambda: h3dkit.decode(x), 1, 5000)
+            th = statistics.median(best(lambda: h3dkit.decode(x), 1, 200) for _ in range(15))
             rows.append((f"200 frames, {label}", f"h3dkit.decode, {np.dtype(dt).name}",
                          f"{th * 1e6:.0f} us, {tn / th:.1f}x the NumPy decoder ({tn * 1e6:.0f} us)"))
         te = best(lambda: h3dkit.encode(j200), 7, 20)
