@@ -225,6 +225,8 @@ int run_pipeline(const PipelineArgs& args) {
   validate::MetricsOptions mo;
   mo.model = &model;
   mo.spec = so;
+  const mapper::SelfCollision collision(model, mo.collision_exclude_m);  // one for every clip
+  mo.collision = &collision;
   validate::ReportOptions ro;
   if (!captions.empty()) {
     ro.extra_headers.push_back("caption");
@@ -369,7 +371,7 @@ int run_pipeline(const PipelineArgs& args) {
     }
     out.warnings = m.summary.warnings;
     for (const std::string& wm : cc.warnings) out.warnings.push_back("export: " + wm);
-    entries[idx] = validate::ok_entry(m, rf.page);
+    entries[idx] = validate::ok_entry(m, rf.page, std::move(rf.summary_text));
   });
 
   // Clips done by an earlier run: measured again from their angle files (no figures redrawn).

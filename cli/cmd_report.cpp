@@ -83,6 +83,8 @@ int run_report(const ReportArgs& a) {
   validate::MetricsOptions mo;
   mo.model = model;
   mo.collision_tolerance_m = a.collision_tolerance_mm * 1e-3;
+  const mapper::SelfCollision collision(*model, mo.collision_exclude_m);  // one for every clip
+  mo.collision = &collision;
   mapper::parse_spec_mode(a.mode, &mo.spec.mode);
   validate::ReportOptions ro;
   if (!a.title.empty()) ro.title = a.title;
@@ -227,7 +229,7 @@ int run_report(const ReportArgs& a) {
         out.bytes = std::move(f.files.back().second);
         out.shape = {in.frames};
         out.warnings = m.summary.warnings;
-        entries[idx] = validate::ok_entry(m, f.page);
+        entries[idx] = validate::ok_entry(m, f.page, std::move(f.summary_text));
       });
   for (std::size_t i = 0; i < s.results.size(); ++i) {
     const batch::Result& r = s.results[i];

@@ -63,6 +63,10 @@ struct MetricsOptions {
   /// Contacts shallower than this (m) are not counted (0: every overlap of the primitives).
   double collision_tolerance_m = 0;
   double foot_height_m = 0.05;  ///< a foot joint this close (m) to the clip's floor is on it
+  /// The self-collision checker, built once by a caller that measures many clips (it is
+  /// immutable and thread-safe): it must be SelfCollision(model, collision_exclude_m) of the
+  /// same model; nullptr: built for each clip.
+  const mapper::SelfCollision* collision = nullptr;
 
   /// @brief On false, *why (when given) says what is wrong.
   bool IsValid(std::string* why) const;
@@ -202,7 +206,9 @@ struct ClipMetrics {
   std::vector<unsigned char> foot_contact;  ///< T x 2
 
   /// @brief JSON: the summary (as ClipSummary::to_json) and, when `per_frame`, the series.
-  std::string to_json(bool per_frame = true) const;
+  /// @param summary_text when given, also receives summary_json(summary), from the same
+  /// serialisation.
+  std::string to_json(bool per_frame = true, std::string* summary_text = nullptr) const;
 };
 
 /// @brief Measures a clip. Thread-safe (the model is shared, everything else is local).

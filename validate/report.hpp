@@ -49,6 +49,9 @@ struct ReportOptions {
 struct ClipReportFiles {
   std::string page;  ///< the page's path, "clips/NAME/index.html"
   std::vector<std::pair<std::string, std::string>> files;  ///< (path, bytes), the page last
+  /// The clip's summary as JSON text (summary_json()), made with its metrics.json from one
+  /// serialisation, for ok_entry() (the corpus's metrics.json); "" for failed clips' pages.
+  std::string summary_text;
 };
 
 /// @brief "clips/NAME/index.html" for a clip name (see the file comment).
@@ -77,6 +80,9 @@ ClipEntry report_clip(const std::string& dir, const ClipInput& clip,
 
 /// @brief The summary entry of a measured clip whose page is at `page`.
 ClipEntry ok_entry(const ClipMetrics& metrics, const std::string& page);
+/// @brief ok_entry() with the summary text already made (ClipReportFiles::summary_text, or "" to
+/// make it here).
+ClipEntry ok_entry(const ClipMetrics& metrics, const std::string& page, std::string summary_text);
 
 /// @brief The corpus page (index.html) for entries, in memory: totals, and a table of every clip
 /// (worst first; failed clips first, with their errors) sortable by any column, linking to the

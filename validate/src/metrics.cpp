@@ -252,8 +252,16 @@ ClipMetrics compute_clip_metrics(const ClipInput& clip, const MetricsOptions& op
 
   // Forward kinematics, NPR, self-collision.
   const std::array<double, 4> lengths = mapper::limb_lengths(model);
-  std::unique_ptr<SelfCollision> sc;
-  if (opt.collisions) sc = std::make_unique<SelfCollision>(model, opt.collision_exclude_m);
+  std::unique_ptr<SelfCollision> own;
+  const SelfCollision* sc = nullptr;
+  if (opt.collisions) {
+    if (opt.collision != nullptr && &opt.collision->model() == &model) {
+      sc = opt.collision;
+    } else {
+      own = std::make_unique<SelfCollision>(model, opt.collision_exclude_m);
+      sc = own.get();
+    }
+  }
   const std::size_t P = sc ? sc->pairs().size() : 0;
   std::vector<double> dist(P);
   std::vector<ContactPair> pair_stats(P);
@@ -581,10 +589,11 @@ struct SeriesWriter {
 
 }  // namespace
 
-std::string ClipMetrics::to_json(bool per_frame) const {
+std::string ClipMetrics::to_json(bool per_frame, std::string* summary_text) const {
   json j;
   j["limbs"] = kLimbNames;
   j["summary"] = summary_to_json(summary);
+  if (summary_text) *summary_text = j["summary"].dump(1);
   std::string o = j.dump();
   if (!per_frame) return o + "\n";
   o.pop_back();  // the closing brace: the per-frame block follows

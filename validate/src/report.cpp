@@ -334,7 +334,7 @@ ClipReportFiles render_clip_report(const ClipInput& clip, const ClipMetrics& m,
   if (opt.animation)
     out.files.emplace_back(dir + "animation.gif",
                            stick_animation_gif(clip, m, robot, 0, opt.animation_max_frames));
-  out.files.emplace_back(dir + "metrics.json", m.to_json(opt.per_frame_json));
+  out.files.emplace_back(dir + "metrics.json", m.to_json(opt.per_frame_json, &out.summary_text));
   out.files.emplace_back(out.page, clip_body(m, opt, figs, opt.animation));
   return out;
 }
@@ -365,23 +365,27 @@ void write_files(const std::string& dir, const ClipReportFiles& files, bool sync
     files::write_atomic((std::filesystem::path(dir) / rel).string(), bytes, sync);
 }
 
-ClipEntry ok_entry(const ClipMetrics& m, const std::string& page) {
+ClipEntry ok_entry(const ClipMetrics& m, const std::string& page, std::string summary_text) {
   ClipEntry e;
   e.name = m.summary.name;
   e.ok = true;
   e.page = page;
   e.summary = m.summary;
-  e.summary_text = summary_json(m.summary);
+  e.summary_text = summary_text.empty() ? summary_json(m.summary) : std::move(summary_text);
   return e;
+}
+
+ClipEntry ok_entry(const ClipMetrics& m, const std::string& page) {
+  return ok_entry(m, page, std::string());
 }
 
 ClipEntry report_clip(const std::string& dir, const ClipInput& clip, const MetricsOptions& mo,
                       const ReportOptions& ro) {
   try {
     const ClipMetrics m = compute_clip_metrics(clip, mo);
-    const ClipReportFiles f = render_clip_report(clip, m, ro, mo.model);
+    ClipReportFiles f = render_clip_report(clip, m, ro, mo.model);
     write_files(dir, f);
-    return ok_entry(m, f.page);
+    return ok_entry(m, f.page, std::move(f.summary_text));
   } catch (const Error& e) {
     return failed_entry(clip.name, e.what());
   } catch (const std::bad_alloc&) {

@@ -563,3 +563,23 @@ TEST(Metrics, CorpusJsonIsNlohmannsTextOfTheClipsSummaries) {
   EXPECT_EQ(k.dump(1) + "\n", none);
   EXPECT_TRUE(k["clips"].is_array() && k["clips"].empty());
 }
+
+// The summary text made with a clip's metrics.json is summary_json()'s, and a self-collision
+// checker shared by many clips (MetricsOptions::collision) measures what one built per clip does.
+TEST(Metrics, SharedSummaryTextAndCollisionCheckerGiveTheSameResults) {
+  const std::size_t T = 9;
+  const auto q = random_angles(T, 31);
+  ClipInput c = spec_clip(q, fk_spec(random_angles(T, 32), T), T);
+  c.name = "shared";
+  const ClipMetrics own = compute_clip_metrics(c);
+  MetricsOptions mo;
+  const SelfCollision shared(nao(), mo.collision_exclude_m);
+  mo.model = &nao();
+  mo.collision = &shared;
+  const ClipMetrics with = compute_clip_metrics(c, mo);
+  std::string text;
+  EXPECT_EQ(with.to_json(true, &text), own.to_json(true));
+  EXPECT_EQ(text, summary_json(own.summary));
+  EXPECT_EQ(with.contacts, own.contacts);
+  EXPECT_EQ(with.penetration, own.penetration);
+}
