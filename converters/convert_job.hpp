@@ -73,6 +73,13 @@ void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
 void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
                   const float* data, ClipWorkspace& ws, ClipOutput& out);
 
+/// @brief The check every clip from outside passes: values[begin, end) finite, or h3d::Error
+/// "contains NaN (first at frame F)" ("contains infinity ...") naming the first bad value's frame
+/// (rows of `row` values from values[0]).
+void check_finite(const double* values, std::size_t begin, std::size_t end, std::size_t row);
+/// @brief check_finite() of float32 values.
+void check_finite(const float* values, std::size_t begin, std::size_t end, std::size_t row);
+
 /// @brief Whether convert_clip(opt) of a clip of this kind is a plain decode: features to joints,
 /// neither mirror nor smoothing.
 bool is_plain_decode(const ClipOptions& opt, const ClipShape& cs);

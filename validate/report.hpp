@@ -78,11 +78,10 @@ ClipEntry report_clip(const std::string& dir, const ClipInput& clip,
                       const MetricsOptions& metrics_options = {},
                       const ReportOptions& report_options = {});
 
-/// @brief The summary entry of a measured clip whose page is at `page`.
-ClipEntry ok_entry(const ClipMetrics& metrics, const std::string& page);
-/// @brief ok_entry() with the summary text already made (ClipReportFiles::summary_text, or "" to
-/// make it here).
-ClipEntry ok_entry(const ClipMetrics& metrics, const std::string& page, std::string summary_text);
+/// @brief The summary entry of a measured clip whose page is at `page`. @param summary_text its
+/// summary's text when already made (ClipReportFiles::summary_text); "": made here.
+ClipEntry ok_entry(const ClipMetrics& metrics, const std::string& page,
+                   std::string summary_text = {});
 
 /// @brief The corpus page (index.html) for entries, in memory: totals, and a table of every clip
 /// (worst first; failed clips first, with their errors) sortable by any column, linking to the

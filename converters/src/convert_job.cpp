@@ -56,6 +56,14 @@ template <class V>
               " (first at frame " + std::to_string(k / row) + ")");
 }
 
+template <class V>
+void check_finite_impl(const V* in, std::size_t begin, std::size_t end, std::size_t row) {
+  if (detail::all_finite(in + begin, end - begin)) return;
+  std::size_t k = begin;
+  while (std::isfinite(in[k])) ++k;
+  not_finite(in, k, row);
+}
+
 // The checks every clip of shape `shape` (classified as cs) passes: frames, finite values (unless
 // `values` is false: the caller checks them). Its shape, frames kept and row length.
 struct CheckedClip {
@@ -72,11 +80,7 @@ CheckedClip check_clip(const ClipOptions& opt, const ClipShape& cs,
   for (std::size_t d : shape) c.size *= d;
   if (c.cs.frames == 0) throw Error("empty clip (0 frames)");
   c.row = c.size / c.cs.frames;
-  if (values && !detail::all_finite(in, c.size)) {
-    std::size_t k = 0;
-    while (std::isfinite(in[k])) ++k;
-    not_finite(in, k, c.row);
-  }
+  if (values) check_finite_impl(in, 0, c.size, c.row);
   c.T = c.cs.frames;
   if (opt.length > 0 && opt.length < c.T) c.T = opt.length;
   return c;
@@ -95,12 +99,7 @@ std::vector<std::string> decode_checked(const ClipOptions& opt, const CheckedCli
   } else {
     const std::size_t bad = decode_finite(in, c.T, J, dst);
     if (bad != kAllFinite) not_finite(in, bad, c.row);
-    const std::size_t done = c.T * c.row;  // frames past opt.length are checked too
-    if (!detail::all_finite(in + done, c.size - done)) {
-      std::size_t k = done;
-      while (std::isfinite(in[k])) ++k;
-      not_finite(in, k, c.row);
-    }
+    check_finite_impl(in, c.T * c.row, c.size, c.row);  // frames past opt.length are checked too
   }
   const Skeleton& skel = Skeleton::humanml3d();
   if (opt.check_plausibility && J == skel.joints()) return plausibility_warnings(dst, c.T, skel);
@@ -188,6 +187,14 @@ void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape,
 void convert_clip(const ClipOptions& opt, const std::vector<std::size_t>& shape, const float* in,
                   ClipWorkspace& ws, ClipOutput& out) {
   convert_clip_impl(opt, shape, in, ws, out);
+}
+
+void check_finite(const double* values, std::size_t begin, std::size_t end, std::size_t row) {
+  check_finite_impl(values, begin, end, row);
+}
+
+void check_finite(const float* values, std::size_t begin, std::size_t end, std::size_t row) {
+  check_finite_impl(values, begin, end, row);
 }
 
 bool is_plain_decode(const ClipOptions& opt, const ClipShape& cs) {

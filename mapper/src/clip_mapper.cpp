@@ -160,10 +160,7 @@ std::size_t take_spec_clip(const converters::ClipOptions& opt, const npy::Array<
   std::size_t T = frames;
   if (opt.length > 0 && opt.length < T) T = opt.length;
   if (T == 0) throw Error("empty clip (0 frames)");
-  for (std::size_t k = 0; k < T * 28; ++k)
-    if (!std::isfinite(input.data[k]))
-      throw Error(std::string(std::isnan(input.data[k]) ? "contains NaN" : "contains infinity") +
-                  " (first at frame " + std::to_string(k / 28) + ")");
+  converters::check_finite(input.data.data(), 0, T * 28, 28);
   spec.assign(input.data.begin(), input.data.begin() + static_cast<long>(T * 28));
   return T;
 }

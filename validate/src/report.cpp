@@ -375,9 +375,6 @@ ClipEntry ok_entry(const ClipMetrics& m, const std::string& page, std::string su
   return e;
 }
 
-ClipEntry ok_entry(const ClipMetrics& m, const std::string& page) {
-  return ok_entry(m, page, std::string());
-}
 
 ClipEntry report_clip(const std::string& dir, const ClipInput& clip, const MetricsOptions& mo,
                       const ReportOptions& ro) {
