@@ -91,9 +91,13 @@ void add_sim(CLI::App& app, Registry& reg) {
   ct->add_flag("--sequence", t->sequence, "Targets: each clip played as a sequence");
   ct->add_option("--action-base", t->action_base,
                  "What the action (x 0.2 rad) is added to: default (the crouch, the seed's),\n"
-                 "target (the episode's target: a = 0 plays it open loop) or arms (the target for\n"
-                 "the arms, the crouch for the legs)")
-      ->check(CLI::IsMember({"default", "target", "arms"}));
+                 "target (the episode's target: a = 0 plays it open loop), arms (the target for\n"
+                 "the arms, the crouch for the legs) or balanced (the target made statically\n"
+                 "balanced: symmetric legs, both feet on the floor, the centre of mass over them)")
+      ->check(CLI::IsMember({"default", "target", "arms", "balanced"}));
+  ct->add_flag("--reward-on-base", t->reward_on_base,
+               "The dof_target reward measures the joints against the pose the action base plays\n"
+               "(with --action-base balanced: the balanced target) instead of the clip's target");
   ct->add_option("--target-blend-s", t->target_blend_s,
                  "Move each episode's target from the crouch to the sampled frame over this many\n"
                  "seconds (minimum jerk); 0 (default): the seed's jump at the first step")
@@ -120,8 +124,8 @@ void add_sim(CLI::App& app, Registry& reg) {
                  "RUN folder, checkpoint .npz, policy .onnx (run by OpenCV's dnn), default (the\n"
                  "bundled policy), none (open loop) or zero (zero actions of --action-base)");
   ce->add_option("--action-base", e->action_base,
-                 "With --policy zero: default (hold the crouch), target (= none) or arms")
-      ->check(CLI::IsMember({"default", "target", "arms"}));
+                 "With --policy zero: default (hold the crouch), target (= none), arms or balanced")
+      ->check(CLI::IsMember({"default", "target", "arms", "balanced"}));
   ce->add_option("--clips", e->clips, "Clips or folders (default: the bundled clips)");
   ce->add_option("-o,--output", e->output, "Output folder")->required();
   ce->add_option("--episodes", e->episodes, "Episodes per clip (default 1)")

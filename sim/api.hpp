@@ -41,6 +41,7 @@ struct TrainArgs {
   bool sequence = false;           ///< targets: the clip played as a sequence, not one frame
   std::string action_base = "default";  ///< "default" (the seed's) or "target" (residual)
   double target_blend_s = 0;       ///< the target blended in from the crouch (0: the seed's jump)
+  bool reward_on_base = false;     ///< dof_target against the action base's pose, not the target
   bool randomize = true;           ///< domain randomisation
   double episode_s = 15;
   bool quiet = false;

@@ -111,13 +111,25 @@ enum class TargetMode {
 /// 0.2 a), the episode's current target (residual: q_cmd = q_target + 0.2 a, so that a = 0 plays
 /// the target open loop and the policy learns the corrections), or the target for the arm joints
 /// (Shoulder, Elbow, Wrist) and the default pose for the legs (a = 0 plays the arms and holds the
-/// legs crouched, where balance lives). The last two are h3dkit's options.
-enum class ActionBase { kDefaultPose, kTarget, kTargetArms };
+/// legs crouched, where balance lives), or the target made statically balanced (residual around
+/// VecEnv::action_origin(): the arms on the target; the legs left-right symmetric
+/// (symmetric_legs()), so that both feet stay on the floor; the hips' yaw-pitch within +-0.1 rad;
+/// both ankle pitch joints turned by the same angle so that the pose's centre of mass, with the
+/// model's nominal masses and the feet flat, lies above the middle of the foot boxes). The last
+/// three are h3dkit's options.
+enum class ActionBase { kDefaultPose, kTarget, kTargetArms, kTargetBalanced };
 
-/// @brief "default", "target", "arms".
+/// @brief "default", "target", "arms", "balanced".
 const char* action_base_name(ActionBase b);
 /// @brief The inverse of action_base_name(); false for an unknown name.
 bool parse_action_base(const std::string& name, ActionBase* b);
+
+/// @brief The legs of `pose` (robot.dof() values, joint map order) made left-right symmetric, in
+/// place: for every pair of leg joints L<X>/R<X> (Hip, Knee, Ankle), pitch joints both take the
+/// pair's mean, roll joints (mirrored: R = -L in a symmetric pose) take +-(L - R) / 2; joints
+/// without a partner (LHipYawPitch, which drives both hips) and the arms are kept. A pose whose
+/// legs are already symmetric is unchanged; a step or a kick becomes both knees half bent.
+void symmetric_legs(const mapper::RobotModel& robot, float* pose);
 
 struct EnvOptions {
   int decimation = 3;           ///< physics steps per policy step (physics dt is the model's)
@@ -129,6 +141,10 @@ struct EnvOptions {
   bool scale_by_dt = true;            ///< rewards x policy dt (IsaacLab)
   TargetMode target_mode = TargetMode::kFrame;
   ActionBase action_base = ActionBase::kDefaultPose;
+  /// @brief The dof_target reward measures the joints against the action base's pose (for
+  /// kTargetBalanced the balanced target, what the robot can play) instead of the target; the
+  /// joint error of StepInfo stays the target's. h3dkit's option (the seed: false).
+  bool reward_on_origin = false;
   /// @brief s over which an episode's target moves from the crouch to the sampled frame (or to
   /// the clip's first frame in sequence mode, whose clock starts after it), minimum jerk, as a
   /// controller starts a clip; 0: the seed's jump to the target at the first step (which the
@@ -244,6 +260,10 @@ class VecEnv {
   const EnvParams& params(std::size_t i) const;
   /// @brief Environment i's current joint target (21 values).
   const float* target(std::size_t i) const;
+  /// @brief What environment i's action is added to now (21 values, before the soft limits): the
+  /// default pose, its target, or the target's arms and the default legs, or the balanced pose of
+  /// its target (see ActionBase).
+  void action_origin(std::size_t i, float* q21);
   /// @brief Replaces environment i's target until its next reset (clipped to the soft limits; in
   /// sequence mode the clip stops advancing). The next observation shows it.
   void set_target(std::size_t i, const float* q21);

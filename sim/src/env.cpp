@@ -47,6 +47,7 @@ const char* kTermNames[kRewardTerms] = {"dof_torque", "ankle_torque",       "dof
 
 struct EnvState {
   MjData data;
+  MjData scratch;
   Rng rng;
   std::array<float, kA> target{}, last_action{};
   std::array<float, kA> goal{};  // the sampled frame (frame mode) before the blend in
@@ -60,18 +61,65 @@ struct EnvState {
   EpisodeRecord record;
 };
 
+// ActionBase::kTargetBalanced: the hips' yaw-pitch is held within +-0.1 rad (larger values, which
+// the mapping gives to turned-out feet, threw the servo-played poses over), and the ankles turn by
+// at most 1.6 rad to bring the centre of mass over the feet.
+constexpr float kBalancedHipYawPitch = 0.1f;
+constexpr double kBalancedAnkleTurn = 1.6;
+
+// A leg joint L<X> and its partner R<X>; roll joints mirror (R = -L in a symmetric pose).
+struct LegPair {
+  std::size_t l = 0, r = 0;
+  bool mirrored = false;
+};
+
+std::vector<LegPair> leg_pairs(const mapper::RobotModel& robot) {
+  std::vector<LegPair> pairs;
+  const auto name = [&](std::size_t i) -> const std::string& {
+    return robot.joints()[static_cast<std::size_t>(robot.dof_joint(i))].name;
+  };
+  for (std::size_t i = 0; i < robot.dof(); ++i) {
+    const std::string& n = name(i);
+    const bool leg = n.find("Hip") != std::string::npos || n.find("Knee") != std::string::npos ||
+                     n.find("Ankle") != std::string::npos;
+    if (!leg || n.empty() || n[0] != 'L') continue;
+    for (std::size_t j = 0; j < robot.dof(); ++j)
+      if (name(j) == "R" + n.substr(1))
+        pairs.push_back({i, j, n.find("Roll") != std::string::npos});
+  }
+  return pairs;
+}
+
+void apply_symmetric(const std::vector<LegPair>& pairs, float* pose) {
+  for (const LegPair& p : pairs) {
+    const float l = pose[p.l], r = pose[p.r];
+    if (p.mirrored) {
+      pose[p.l] = 0.5f * (l - r);
+      pose[p.r] = -pose[p.l];
+    } else {
+      pose[p.l] = pose[p.r] = 0.5f * (l + r);
+    }
+  }
+}
+
 }  // namespace
+
+void symmetric_legs(const mapper::RobotModel& robot, float* pose) {
+  apply_symmetric(leg_pairs(robot), pose);
+}
 
 const char* action_base_name(ActionBase b) {
   switch (b) {
     case ActionBase::kTarget: return "target";
     case ActionBase::kTargetArms: return "arms";
+    case ActionBase::kTargetBalanced: return "balanced";
     default: return "default";
   }
 }
 
 bool parse_action_base(const std::string& name, ActionBase* b) {
-  for (ActionBase x : {ActionBase::kDefaultPose, ActionBase::kTarget, ActionBase::kTargetArms})
+  for (ActionBase x : {ActionBase::kDefaultPose, ActionBase::kTarget, ActionBase::kTargetArms,
+                       ActionBase::kTargetBalanced})
     if (name == action_base_name(x)) {
       *b = x;
       return true;
@@ -181,6 +229,15 @@ struct VecEnv::Impl {
   double dt = 0;
   std::array<float, kA> q_default{}, lo{}, hi{};
   std::array<bool, kA> arm{};  // Shoulder, Elbow, Wrist joints (ActionBase::kTargetArms)
+  // ActionBase::kTargetBalanced: the leg pairs, the hip yaw-pitch and ankle pitch joints, the
+  // driven RHipYawPitch's qpos, and how far the foot boxes' centres lie ahead of the sole sites.
+  std::vector<LegPair> legs;
+  std::array<int, 2> ankle_pitch{-1, -1};  // left, right
+  std::array<int, 2> hip_roll{-1, -1}, ankle_roll{-1, -1};  // left, right
+  int hyp_dof = -1, rhyp_adr = -1;
+  double sole_centre_ahead = 0;
+  void balance(mjData* scratch, float* pose) const;
+  void action_origin(EnvState& e, float* q21) const;
   std::array<int, kA> qadr{}, vadr{};
   std::vector<int> ankle_dofs, touch_adr, held_actuators;
   int torso = -1, lfoot_site = -1, rfoot_site = -1, lhand = -1, rhand = -1;
@@ -236,6 +293,34 @@ void VecEnv::Impl::init(const mapper::RobotModel& robot, std::size_t count, int 
   lfoot_site = base.id(mjOBJ_SITE, "l_sole");
   rfoot_site = base.id(mjOBJ_SITE, "r_sole");
   if (lfoot_site < 0 || rfoot_site < 0) throw Error("nao.xml", "the model has no l_sole / r_sole");
+  legs = leg_pairs(robot);
+  for (int k = 0; k < kA; ++k) {
+    const std::string& jn = robot.joints()[robot.dof_joint(static_cast<std::size_t>(k))].name;
+    if (jn == "LAnklePitch") ankle_pitch[0] = k;
+    if (jn == "RAnklePitch") ankle_pitch[1] = k;
+    if (jn == "LHipYawPitch") hyp_dof = k;
+    if (jn == "LHipRoll") hip_roll[0] = k;
+    if (jn == "RHipRoll") hip_roll[1] = k;
+    if (jn == "LAnkleRoll") ankle_roll[0] = k;
+    if (jn == "RAnkleRoll") ankle_roll[1] = k;
+  }
+  if (const int rj = base.id(mjOBJ_JOINT, "RHipYawPitch"); rj >= 0) rhyp_adr = m->jnt_qposadr[rj];
+  if (opt.action_base == ActionBase::kTargetBalanced) {
+    for (int k : {hyp_dof, ankle_pitch[0], ankle_pitch[1], hip_roll[0], hip_roll[1], ankle_roll[0],
+                  ankle_roll[1]})
+      if (k < 0)
+        throw Error("nao.xml", "the balanced action base needs NAO's hip and ankle joints");
+    // The foot boxes' centres (the support's middle) relative to the sole sites, along the feet.
+    MjData d0(base);
+    mj_kinematics(m, d0.get());
+    const mjData* d = d0.get();
+    const int foot = m->site_bodyid[lfoot_site];
+    for (int g = 0; g < m->ngeom; ++g)
+      if (m->geom_bodyid[g] == foot && m->geom_type[g] == mjGEOM_BOX)
+        for (int x = 0; x < 3; ++x)
+          sole_centre_ahead += (d->geom_xpos[3 * g + x] - d->site_xpos[3 * lfoot_site + x]) *
+                               d->site_xmat[9 * lfoot_site + 3 * x];
+  }
   lhand = base.id(mjOBJ_BODY, "l_wrist");
   rhand = base.id(mjOBJ_BODY, "r_wrist");
   auto keep = [&](int b, double& mass, std::array<double, 3>& I) {
@@ -254,7 +339,81 @@ void VecEnv::Impl::init(const mapper::RobotModel& robot, std::size_t count, int 
   for (int w = 0; w < workers; ++w) models.push_back(base.copy());
   pool = std::make_unique<WorkerPool>(workers);
   envs.resize(n);
-  for (auto& e : envs) e.data = MjData(base);
+  for (auto& e : envs) {
+    e.data = MjData(base);
+    if (opt.action_base == ActionBase::kTargetBalanced) e.scratch = MjData(base);
+  }
+}
+
+void VecEnv::Impl::action_origin(EnvState& e, float* q) const {
+  switch (opt.action_base) {
+    case ActionBase::kTarget: std::copy(e.target.begin(), e.target.end(), q); return;
+    case ActionBase::kTargetArms:
+      for (int k = 0; k < kA; ++k) q[k] = arm[k] ? e.target[k] : q_default[k];
+      return;
+    case ActionBase::kTargetBalanced:
+      std::copy(e.target.begin(), e.target.end(), q);
+      balance(e.scratch.get(), q);
+      return;
+    default: std::copy(q_default.begin(), q_default.end(), q);
+  }
+}
+
+void VecEnv::Impl::balance(mjData* d, float* pose) const {
+  const mjModel* m = base.get();
+  apply_symmetric(legs, pose);
+  pose[hyp_dof] = std::clamp(pose[hyp_dof], -kBalancedHipYawPitch, kBalancedHipYawPitch);
+  // No adduction: legs rolled inward (a stance leaning sideways, made symmetric) put the feet
+  // into each other. The hips' inward roll goes to the ankles, which keeps the feet's tilt.
+  if (pose[hip_roll[0]] < 0) {
+    const float inward = pose[hip_roll[0]];
+    pose[hip_roll[0]] = 0, pose[hip_roll[1]] = 0;
+    pose[ankle_roll[0]] += inward, pose[ankle_roll[1]] -= inward;
+  }
+  // The centre of mass's distance ahead of the soles' centres, along the feet, with `joints`
+  // (both ankle pitch joints) turned by th. The torso is fixed; in the feet's frame this is the
+  // body turning about the ankles, as it does when the feet stand flat on the floor.
+  const auto ahead = [&](const std::array<int, 2>& joints, double th) {
+    mju_zero(d->qpos, m->nq);
+    d->qpos[3] = 1;  // identity quaternion of the free joint
+    for (int k = 0; k < kA; ++k) d->qpos[qadr[k]] = pose[k];
+    for (int k : joints) d->qpos[qadr[k]] += th;
+    if (rhyp_adr >= 0) d->qpos[rhyp_adr] = pose[hyp_dof];
+    mj_kinematics(m, d);
+    double c[3] = {0, 0, 0}, mass = 0;
+    for (int b = 1; b < m->nbody; ++b) {
+      mass += m->body_mass[b];
+      for (int x = 0; x < 3; ++x) c[x] += m->body_mass[b] * d->xipos[3 * b + x];
+    }
+    double s = 0;
+    for (int site : {lfoot_site, rfoot_site}) {
+      const double* p = d->site_xpos + 3 * site;
+      const double* R = d->site_xmat + 9 * site;  // column 0: the sole's forward axis
+      for (int x = 0; x < 3; ++x) s += 0.5 * (c[x] / mass - p[x]) * R[3 * x];
+    }
+    return s - sole_centre_ahead;
+  };
+  // Newton on th with a finite-difference slope, within the joints' soft limits (the servos'
+  // range: a turn they cannot follow balances nothing); 4 steps reach 1e-6 m on the bundled clips.
+  const auto turn = [&](const std::array<int, 2>& joints, double limit) {
+    double lo_th = -limit, hi_th = limit;
+    for (int k : joints) {
+      lo_th = std::max(lo_th, static_cast<double>(lo[k]) - pose[k]);
+      hi_th = std::min(hi_th, static_cast<double>(hi[k]) - pose[k]);
+    }
+    double th = 0;
+    if (lo_th > hi_th) return th;
+    for (int it = 0; it < 4; ++it) {
+      const double e0 = ahead(joints, th);
+      if (std::abs(e0) < 1e-6) break;
+      const double slope = (ahead(joints, th + 1e-4) - e0) / 1e-4;
+      if (std::abs(slope) < 1e-6) break;
+      th = std::clamp(th - e0 / slope, lo_th, hi_th);
+    }
+    for (int k : joints) pose[k] += static_cast<float>(th);
+    return th;
+  };
+  turn(ankle_pitch, kBalancedAnkleTurn);
 }
 
 void VecEnv::Impl::apply_params(mjModel* m, const EnvParams& p) const {
@@ -345,7 +504,8 @@ void VecEnv::Impl::step_env(std::size_t i, EnvState& e, mjModel* m, const float*
   if (r.enabled) apply_params(m, e.params);
 
   // Action -> joint commands.
-  std::array<float, kA> a{}, cmd{};
+  std::array<float, kA> a{}, cmd{}, origin_pose{};
+  if (!commands) action_origin(e, origin_pose.data());
   for (int k = 0; k < kA; ++k) {
     float v = in ? in[k] : (commands ? e.target[k] : 0.0f);
     if (!std::isfinite(v)) v = commands ? q_default[k] : 0.0f;
@@ -354,10 +514,7 @@ void VecEnv::Impl::step_env(std::size_t i, EnvState& e, mjModel* m, const float*
       cmd[k] = v;
     } else {
       a[k] = std::clamp(v, -1e3f, 1e3f);
-      const bool on_target = opt.action_base == ActionBase::kTarget ||
-                             (opt.action_base == ActionBase::kTargetArms && arm[k]);
-      const double origin = on_target ? static_cast<double>(e.target[k]) : q_default[k];
-      cmd[k] = static_cast<float>(origin + opt.action_scale * a[k]);
+      cmd[k] = static_cast<float>(static_cast<double>(origin_pose[k]) + opt.action_scale * a[k]);
     }
     d->ctrl[k] = std::clamp(cmd[k], lo[k], hi[k]);
   }
@@ -408,7 +565,13 @@ void VecEnv::Impl::step_env(std::size_t i, EnvState& e, mjModel* m, const float*
   t[kUndesiredContacts] = contacts;
   double err = 0;
   for (int k = 0; k < kA; ++k) err += std::abs(d->qpos[qadr[k]] - e.target[k]);
-  t[kDofTarget] = std::exp(-err / 5);
+  if (opt.reward_on_origin && !commands) {
+    double err_origin = 0;
+    for (int k = 0; k < kA; ++k) err_origin += std::abs(d->qpos[qadr[k]] - origin_pose[k]);
+    t[kDofTarget] = std::exp(-err_origin / 5);
+  } else {
+    t[kDofTarget] = std::exp(-err / 5);
+  }
 
   const double roll = std::atan2(-gy, -gz), pitch = std::atan2(gx, -gz);
   const bool fallen = unstable || std::abs(roll) > opt.max_tilt || std::abs(pitch) > opt.max_tilt;
@@ -526,6 +689,10 @@ void VecEnv::step_open_loop(const float* joint_cmds, float* obs, float* rewards,
 const StepInfo& VecEnv::info(std::size_t i) const { return impl_->envs.at(i).info; }
 const EnvParams& VecEnv::params(std::size_t i) const { return impl_->envs.at(i).params; }
 const float* VecEnv::target(std::size_t i) const { return impl_->envs.at(i).target.data(); }
+
+void VecEnv::action_origin(std::size_t i, float* q21) {
+  impl_->action_origin(impl_->envs.at(i), q21);
+}
 
 void VecEnv::set_target(std::size_t i, const float* q21) {
   Impl& s = *impl_;

@@ -436,6 +436,15 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
                                             ? std::string("the target")
                                         : pinfo.action_base == ActionBase::kTargetArms
                                             ? std::string("the target (arms) / the default pose (legs)")
+                                        : pinfo.action_base == ActionBase::kTargetBalanced
+                                            ? std::string(
+                                                  "the balanced target (obs [3,24)): arms as "
+                                                  "given; legs left-right symmetric (pitch joints "
+                                                  "the two legs' mean, roll joints +-(L - R) / 2); "
+                                                  "LHipYawPitch within +-0.1 rad; both ankle "
+                                                  "pitches turned by one angle (at most 1.6 rad) that "
+                                                  "puts the static centre of mass, feet flat, over "
+                                                  "the middle of the feet")
                                             : std::string("the default pose")) +
                                        " + " + std::to_string(pinfo.action_scale) + " x actions");
     graph.metadata = {{"h3d_action_base", action_base_name(pinfo.action_base)},

@@ -170,6 +170,7 @@ int run_train(const TrainArgs& a) {
     if (!parse_action_base(a.action_base, &o.env.action_base))
       return fatal("train", "unknown --action-base " + a.action_base);
     o.env.target_blend_s = a.target_blend_s;
+    o.env.reward_on_origin = a.reward_on_base;
     o.env.episode_seconds = a.episode_s;
     o.command = a.command;
     o.ranks.rank = rank;

@@ -13,7 +13,9 @@
 #include "formats/error.hpp"
 #include "formats/npy.hpp"
 #include "mapper/robot_model.hpp"
+#include "formats/files.hpp"
 #include "sim/env.hpp"
+#include "sim/mujoco.hpp"
 #include "tests/support/test_support.hpp"
 
 namespace fs = std::filesystem;
@@ -248,6 +250,136 @@ TEST(SimEnv, OpenLoopPlaybackTracksTheTarget) {
   const auto& jt = nao().joints()[nao().dof_joint(0)];
   const double soft_hi = (jt.lower + jt.upper) / 2 + (jt.upper - jt.lower) / 2 * 0.95;
   EXPECT_NEAR(qn[0], soft_hi, 0.05);
+}
+
+TEST(SimEnv, SymmetricLegsAverageThePitchJointsAndMirrorTheRollJoints) {
+  std::vector<float> q(kActionSize);
+  for (int k = 0; k < kActionSize; ++k) q[k] = 0.01f * static_cast<float>(k + 1);
+  q[10] = 0.3f;                 // LHipYawPitch: no partner, kept
+  q[11] = 0.2f, q[16] = 0.0f;   // LHipRoll, RHipRoll
+  q[13] = 1.0f, q[18] = 0.2f;   // LKneePitch, RKneePitch
+  q[15] = 0.05f, q[20] = 0.05f; // LAnkleRoll, RAnkleRoll: both tilted the same way
+  std::vector<float> s = q;
+  symmetric_legs(nao(), s.data());
+  for (int k = 0; k < 10; ++k) EXPECT_EQ(s[k], q[k]) << "arm joint " << k;
+  EXPECT_EQ(s[10], 0.3f);
+  EXPECT_FLOAT_EQ(s[11], 0.1f);
+  EXPECT_FLOAT_EQ(s[16], -0.1f);
+  EXPECT_FLOAT_EQ(s[13], 0.6f);
+  EXPECT_FLOAT_EQ(s[18], 0.6f);
+  EXPECT_FLOAT_EQ(s[12], 0.5f * (q[12] + q[17]));
+  EXPECT_FLOAT_EQ(s[14], 0.5f * (q[14] + q[19]));
+  EXPECT_FLOAT_EQ(s[15], 0.0f);
+  EXPECT_FLOAT_EQ(s[20], 0.0f);
+  // A symmetric pose is a fixed point: applying it again changes nothing.
+  std::vector<float> t = s;
+  symmetric_legs(nao(), t.data());
+  EXPECT_EQ(t, s);
+}
+
+// The centre of mass of `q` (torso fixed, nominal masses) ahead of the foot boxes' middle, along
+// the feet (m), computed here from the MJCF the environment runs.
+double com_ahead_of_feet(const std::string& mjcf, const float* q) {
+  const MjModel model = MjModel::from_xml_string(mjcf, "nao.xml");
+  const mjModel* m = model.get();
+  MjData data(model);
+  mjData* d = data.get();
+  d->qpos[3] = 1;
+  for (int k = 0; k < kActionSize; ++k) {
+    const std::string& name = nao().joints()[nao().dof_joint(static_cast<std::size_t>(k))].name;
+    d->qpos[m->jnt_qposadr[mj_name2id(m, mjOBJ_JOINT, name.c_str())]] = q[k];
+  }
+  d->qpos[m->jnt_qposadr[mj_name2id(m, mjOBJ_JOINT, "RHipYawPitch")]] = q[10];
+  mj_kinematics(m, d);
+  double c[3] = {0, 0, 0}, mass = 0;
+  for (int b = 1; b < m->nbody; ++b) {
+    mass += m->body_mass[b];
+    for (int x = 0; x < 3; ++x) c[x] += m->body_mass[b] * d->xipos[3 * b + x];
+  }
+  double ahead = 0;
+  for (const char* site : {"l_sole", "r_sole"}) {
+    const int st = mj_name2id(m, mjOBJ_SITE, site);
+    int box = -1;
+    for (int g = 0; g < m->ngeom; ++g)
+      if (m->geom_bodyid[g] == m->site_bodyid[st] && m->geom_type[g] == mjGEOM_BOX) box = g;
+    EXPECT_GE(box, 0) << site;
+    for (int x = 0; x < 3; ++x)
+      ahead += 0.5 * (c[x] / mass - d->geom_xpos[3 * box + x]) * d->site_xmat[9 * st + 3 * x];
+  }
+  return ahead;
+}
+
+TEST(SimEnv, BalancedActionBaseIsSymmetricWithTheCentreOfMassOverTheFeet) {
+  std::vector<double> q = default_pose();
+  q[0] = 0.5;                  // LShoulderPitch
+  q[10] = -0.6;                // LHipYawPitch, beyond the balanced base's +-0.1
+  q[12] = -0.433096 - 0.6;     // LHipPitch: the left leg lifted forward (a kick)
+  q[13] = 0.853201 + 0.5;      // LKneePitch
+  q[11] = 0.15;                // LHipRoll
+  EnvOptions opt;
+  opt.action_base = ActionBase::kTargetBalanced;
+  VecEnv env(nao(), TargetSet::single(q), 1, 1, opt);
+  env.reset(4);
+  float o[kActionSize];
+  env.action_origin(0, o);
+  for (int k = 0; k < 10; ++k) EXPECT_EQ(o[k], env.target(0)[k]) << "arm " << k;
+  EXPECT_FLOAT_EQ(o[10], -0.1f);
+  EXPECT_FLOAT_EQ(o[12], o[17]);
+  EXPECT_FLOAT_EQ(o[13], o[18]);
+  EXPECT_FLOAT_EQ(o[12], static_cast<float>(q[12] + q[17]) / 2);
+  EXPECT_FLOAT_EQ(o[11], -o[16]);
+  EXPECT_FLOAT_EQ(o[11], 0.075f);
+  EXPECT_FLOAT_EQ(o[14], o[19]);  // both ankles turned by the same angle
+  EXPECT_GT(std::abs(o[14] - static_cast<float>(q[14])), 0.01f);
+  // The pose before the ankle turn has its centre of mass off the feet; after it, over them.
+  std::vector<float> before(o, o + kActionSize);
+  before[14] = before[19] = static_cast<float>(q[14]);
+  EXPECT_GT(std::abs(com_ahead_of_feet(env.mjcf(), before.data())), 0.005);
+  EXPECT_LT(std::abs(com_ahead_of_feet(env.mjcf(), o)), 1e-5);
+  // Legs rolled inward after the mirroring: the hips at 0, the ankles take the roll (feet's tilt kept).
+  std::vector<double> in = q;
+  in[11] = -0.3;  // LHipRoll: -0.15 once symmetric
+  VecEnv inward(nao(), TargetSet::single(in), 1, 1, opt);
+  inward.reset(4);
+  float w[kActionSize];
+  inward.action_origin(0, w);
+  EXPECT_EQ(w[11], 0.0f);
+  EXPECT_EQ(w[16], 0.0f);
+  const float ankle_roll = 0.5f * (inward.target(0)[15] - inward.target(0)[20]);
+  EXPECT_FLOAT_EQ(w[15], ankle_roll - 0.15f);
+  EXPECT_FLOAT_EQ(w[20], -ankle_roll + 0.15f);
+  // The crouch itself moves by less than a few hundredths of a radian.
+  VecEnv crouch(nao(), TargetSet::single(default_pose()), 1, 1, opt);
+  crouch.reset(4);
+  crouch.action_origin(0, o);
+  EXPECT_LT(std::abs(o[14] - static_cast<float>(default_pose()[14])), 0.1f);
+  EXPECT_LT(std::abs(com_ahead_of_feet(env.mjcf(), o)), 1e-5);
+  ActionBase b{};
+  ASSERT_TRUE(parse_action_base("balanced", &b));
+  EXPECT_EQ(b, ActionBase::kTargetBalanced);
+  EXPECT_STREQ(action_base_name(b), "balanced");
+}
+
+TEST(SimEnv, ABundledKickFallsPlayedOpenLoopAndStandsOnTheBalancedBase) {
+  const std::string clip = files::data_dir() + "/sim/clips/h3d_kick_left.npy";
+  if (!fs::exists(clip)) GTEST_SKIP() << "no bundled clip " << clip;
+  const auto falls = [&](ActionBase base) {
+    EnvOptions opt;
+    opt.target_mode = TargetMode::kSequence;
+    opt.target_blend_s = 1;
+    opt.action_base = base;
+    VecEnv env(nao(), TargetSet::from_npy_files(nao(), {clip}), 1, 1, opt);
+    env.reset(3);
+    Outputs o(1);
+    std::vector<float> zero(kActionSize, 0.0f);
+    for (int s = 0; s < 600; ++s) {  // 7.2 s: the blend in and the 5 s clip
+      env.step(zero.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+      if (env.info(0).fallen) return true;
+    }
+    return false;
+  };
+  EXPECT_TRUE(falls(ActionBase::kTarget));
+  EXPECT_FALSE(falls(ActionBase::kTargetBalanced));
 }
 
 TEST(SimEnv, SequenceModePlaysTheClipAtItsFrameRate) {
