@@ -145,6 +145,11 @@ struct EnvOptions {
   /// kTargetBalanced the balanced target, what the robot can play) instead of the target; the
   /// joint error of StepInfo stays the target's. h3dkit's option (the seed: false).
   bool reward_on_origin = false;
+  /// @brief reset() gives each environment's first episode a time-out drawn uniformly from 1 ..
+  /// the episode's steps (rsl_rl's init_at_random_ep_len), so that N environments started together
+  /// do not stay in step: otherwise every rollout of a 15 s episode's first 52 iterations holds one
+  /// phase of it, and all time out in the same iteration. Training turns it on.
+  bool stagger_first_episodes = false;
   /// @brief s over which an episode's target moves from the crouch to the sampled frame (or to
   /// the clip's first frame in sequence mode, whose clock starts after it), minimum jerk, as a
   /// controller starts a clip; 0: the seed's jump to the target at the first step (which the

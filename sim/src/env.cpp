@@ -52,6 +52,7 @@ struct EnvState {
   std::array<float, kA> target{}, last_action{};
   std::array<float, kA> goal{};  // the sampled frame (frame mode) before the blend in
   int step = 0;  // policy steps done in the episode
+  int timeout_at = 0;  // policy steps after which the episode times out
   double next_push = 0;
   EnvParams params;
   StepInfo info;
@@ -452,6 +453,7 @@ void VecEnv::Impl::update_target(EnvState& e) {
 
 void VecEnv::Impl::reset_env(std::size_t, EnvState& e, const mjModel* m) {
   mjData* d = e.data.get();
+  e.timeout_at = episode_steps;
   mj_resetDataKeyframe(m, d, key);
   EnvParams p;
   const Randomization& r = opt.randomization;
@@ -575,7 +577,7 @@ void VecEnv::Impl::step_env(std::size_t i, EnvState& e, mjModel* m, const float*
 
   const double roll = std::atan2(-gy, -gz), pitch = std::atan2(gx, -gz);
   const bool fallen = unstable || std::abs(roll) > opt.max_tilt || std::abs(pitch) > opt.max_tilt;
-  const bool timed_out = !fallen && e.step >= episode_steps;
+  const bool timed_out = !fallen && e.step >= e.timeout_at;
   t[kTermination] = fallen ? 1 : 0;
 
   const double scale = opt.scale_by_dt ? dt : 1.0;
@@ -666,6 +668,8 @@ void VecEnv::reset(std::uint64_t seed, float* obs) {
       EnvState& e = s.envs[i];
       e.rng.s = stream_seed(seed, s.opt.first_env_index + i);
       s.reset_env(i, e, s.models[w].get());
+      if (s.opt.stagger_first_episodes)
+        e.timeout_at = 1 + static_cast<int>(e.rng.below(static_cast<std::size_t>(s.episode_steps)));
       mj_forward(s.models[w].get(), e.data.get());
       e.info = StepInfo();
       e.finished = false;

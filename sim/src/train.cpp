@@ -267,6 +267,7 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
   // Environment i of rank r is global environment r * envs + i: its random streams are those of
   // a one-process run with ranks x envs environments.
   opt.env.first_env_index = static_cast<std::size_t>(R.rank) * static_cast<std::size_t>(opt.envs);
+  opt.env.stagger_first_episodes = true;  // rsl_rl: learn(init_at_random_ep_len=True)
 
   if (writer && opt.resume.empty() && fs::is_directory(opt.output)) {
     // A new run must not mix its checkpoints with an earlier run's (--resume of the folder would

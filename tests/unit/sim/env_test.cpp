@@ -382,6 +382,39 @@ TEST(SimEnv, ABundledKickFallsPlayedOpenLoopAndStandsOnTheBalancedBase) {
   EXPECT_FALSE(falls(ActionBase::kTargetBalanced));
 }
 
+TEST(SimVecEnv, StaggeredFirstEpisodesTimeOutApartThenLastTheFullLength) {
+  const auto timeouts = [&](bool stagger) {
+    EnvOptions opt;
+    opt.episode_seconds = 0.6;  // 50 policy steps
+    opt.stagger_first_episodes = stagger;
+    const std::size_t n = 8;
+    VecEnv env(nao(), TargetSet::single(default_pose()), n, 1, opt);
+    env.reset(5);
+    Outputs o(n);
+    std::vector<float> zero(n * kActionSize, 0.0f);
+    std::vector<std::vector<int>> at(n);
+    for (int s = 1; s <= 120; ++s) {
+      env.step(zero.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+      for (std::size_t i = 0; i < n; ++i)
+        if (o.timeout[i]) at[i].push_back(s);
+    }
+    return at;
+  };
+  const auto together = timeouts(false), apart = timeouts(true);
+  std::set<int> first;
+  for (std::size_t i = 0; i < apart.size(); ++i) {
+    ASSERT_GE(together[i].size(), 2u);
+    EXPECT_EQ(together[i][0], 50);
+    EXPECT_EQ(together[i][1], 100);
+    ASSERT_GE(apart[i].size(), 2u);
+    EXPECT_GE(apart[i][0], 1);
+    EXPECT_LE(apart[i][0], 50);
+    EXPECT_EQ(apart[i][1] - apart[i][0], 50) << "the second episode lasts the full length";
+    first.insert(apart[i][0]);
+  }
+  EXPECT_GE(first.size(), 5u) << "the first time-outs are spread out";
+}
+
 TEST(SimEnv, SequenceModePlaysTheClipAtItsFrameRate) {
   std::vector<float> frames(3 * kActionSize);
   for (int f = 0; f < 3; ++f)
