@@ -441,7 +441,8 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
                                             ? std::string(
                                                   "the balanced target (obs [3,24)): arms as "
                                                   "given; legs left-right symmetric (pitch joints "
-                                                  "the two legs' mean, roll joints +-(L - R) / 2); "
+                                                  "the two legs' mean, roll joints +-(L - R) / 2, "
+                                                  "a hip roll inward moved to the ankle roll); "
                                                   "LHipYawPitch within +-0.1 rad; both ankle "
                                                   "pitches turned by one angle (at most 1.6 rad) that "
                                                   "puts the static centre of mass, feet flat, over "

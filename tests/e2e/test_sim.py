@@ -193,6 +193,17 @@ check("sim falls" in page and "sim/eval.html" in page, "the report has the sim c
 for c in ps["clips"]:
     check(f"{c['falls']}/{c['episodes']}" in page, f"the report shows {c['name']}'s falls")
 
+# --- the bundled policy on the bundled clips, randomisation on (issue 12's acceptance) --------------
+bp = os.path.join(TMP, "eval_bundled")
+r = h3d("sim", "eval", "-o", bp, "--episodes", "3", "-q")
+check(r.returncode == 0, f"h3d sim eval of the bundled policy on the bundled clips: {r.stderr}")
+if r.returncode == 0:
+    s = json.load(open(os.path.join(bp, "eval.json")))["summary"]
+    print(f"bundled policy, bundled clips: {s['episodes'] - s['falls']}/{s['episodes']} without a fall, "
+          f"joint error {s['mean_joint_error_rad']:.4f} rad")
+    check(s["no_fall_fraction"] >= 0.9, f"at least 90% of the episodes without a fall: {s}")
+    check(s["mean_joint_error_rad"] < 0.1, f"mean joint error below 0.1 rad: {s}")
+
 # --- controller clips of h3d export play at their own rate -----------------------------------------
 ex = os.path.join(TMP, "exported")
 r = h3d("export", os.path.join(po, "nao_angles"), "-o", ex, "-q")
