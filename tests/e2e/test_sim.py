@@ -154,14 +154,22 @@ check(os.path.exists(strip) and open(strip, "rb").read(8) == b"\x89PNG\r\n\x1a\n
       "--animation draws the simulated robot")
 gif = os.path.join(TMP, "eval2", "figures", "hold_default.gif")
 check(os.path.exists(gif) and open(gif, "rb").read(6) == b"GIF89a", "--animation writes an animated GIF")
-# policy.onnx run by OpenCV's dnn plays as the C++ policy does.
+# policy.onnx run by OpenCV's dnn plays as the C++ policy does: the bundled policy (its action base,
+# balanced, read from the ONNX metadata) on a clip it holds. (A policy that falls, as the CI-sized
+# run's may, diverges after the fall: float-level differences decide when.)
 en, eo = os.path.join(TMP, "eval_npz"), os.path.join(TMP, "eval_onnx")
-r1 = h3d("sim", "eval", "--policy", os.path.join(run, "policy.npz"), "--clips", clips, "-o", en, "-q", "--episodes", "2")
-r2 = h3d("sim", "eval", "--policy", onnx_path, "--clips", clips, "-o", eo, "-q", "--episodes", "2")
-check(r1.returncode == r2.returncode == 1, f"eval with policy.npz and policy.onnx: {r1.stderr} {r2.stderr}")
+hold = os.path.join(clips, "hold_default.npy")
+r1 = h3d("sim", "eval", "--policy", os.path.join(DATA, "sim", "policy.npz"), "--clips", hold, "-o", en, "-q",
+         "--episodes", "2")
+r2 = h3d("sim", "eval", "--policy", os.path.join(DATA, "sim", "policy.onnx"), "--clips", hold, "-o", eo, "-q",
+         "--episodes", "2")
+check(r1.returncode == r2.returncode == 0, f"eval with policy.npz and policy.onnx: {r1.stderr} {r2.stderr}")
+r3 = h3d("sim", "eval", "--policy", onnx_path, "--clips", clips, "-o", os.path.join(TMP, "eval_run_onnx"), "-q")
+check(r3.returncode == 1, f"eval with the run's policy.onnx (a damaged clip: exit 1): {r3.stderr}")
 cn = {c["name"]: c for c in json.load(open(os.path.join(en, "eval.json")))["clips"]}
 co = {c["name"]: c for c in json.load(open(os.path.join(eo, "eval.json")))["clips"]}
 check(cn.keys() == co.keys(), "the same clips")
+check(all(c["falls"] == 0 for c in cn.values()), f"the bundled policy holds the default pose: {cn}")
 for k in cn:
     check(cn[k]["falls"] == co[k]["falls"] and abs(cn[k]["joint_error_rad"] - co[k]["joint_error_rad"]) < 1e-5,
           f"{k}: policy.onnx in OpenCV plays as the C++ policy: {cn[k]} vs {co[k]}")
