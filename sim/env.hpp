@@ -115,7 +115,8 @@ enum class TargetMode {
 /// VecEnv::action_origin(): the arms on the target; the legs left-right symmetric
 /// (symmetric_legs()), so that both feet stay on the floor; the hips' yaw-pitch within +-0.1 rad;
 /// both ankle pitch joints turned by the same angle so that the pose's centre of mass, with the
-/// model's nominal masses and the feet flat, lies above the middle of the foot boxes). The last
+/// model's nominal masses and the feet flat, lies above the middle of the foot boxes; the leg
+/// joints of that pose through a first-order low-pass of 0.1 s, restarted every episode). The last
 /// three are h3dkit's options.
 enum class ActionBase { kDefaultPose, kTarget, kTargetArms, kTargetBalanced };
 
@@ -265,9 +266,9 @@ class VecEnv {
   const EnvParams& params(std::size_t i) const;
   /// @brief Environment i's current joint target (21 values).
   const float* target(std::size_t i) const;
-  /// @brief What environment i's action is added to now (21 values, before the soft limits): the
-  /// default pose, its target, or the target's arms and the default legs, or the balanced pose of
-  /// its target (see ActionBase).
+  /// @brief What environment i's action would be added to at its next step (21 values, before the
+  /// soft limits): the default pose, its target, or the target's arms and the default legs, or the
+  /// balanced pose of its target (see ActionBase; the legs' filter is looked at, not advanced).
   void action_origin(std::size_t i, float* q21);
   /// @brief Replaces environment i's target until its next reset (clipped to the soft limits; in
   /// sequence mode the clip stops advancing). The next observation shows it.

@@ -53,6 +53,8 @@ struct EnvState {
   std::array<float, kA> goal{};  // the sampled frame (frame mode) before the blend in
   int step = 0;  // policy steps done in the episode
   int timeout_at = 0;  // policy steps after which the episode times out
+  std::array<float, kA> legs_lp{};  // ActionBase::kTargetBalanced: the legs' low-passed pose
+  bool legs_smoothed = false;       // legs_lp holds this episode's filter state
   double next_push = 0;
   EnvParams params;
   StepInfo info;
@@ -67,6 +69,8 @@ struct EnvState {
 // at most 1.6 rad to bring the centre of mass over the feet.
 constexpr float kBalancedHipYawPitch = 0.1f;
 constexpr double kBalancedAnkleTurn = 1.6;
+// ... and its legs follow the balanced pose through a first-order low-pass of this time constant (s).
+constexpr double kBalancedLegLag = 0.1;
 
 // A leg joint L<X> and its partner R<X>; roll joints mirror (R = -L in a symmetric pose).
 struct LegPair {
@@ -238,7 +242,8 @@ struct VecEnv::Impl {
   int hyp_dof = -1, rhyp_adr = -1;
   double sole_centre_ahead = 0;
   void balance(mjData* scratch, float* pose) const;
-  void action_origin(EnvState& e, float* q21) const;
+  // commit: advance the balanced base's leg filter (a step), not only look at it.
+  void action_origin(EnvState& e, float* q21, bool commit) const;
   std::array<int, kA> qadr{}, vadr{};
   std::vector<int> ankle_dofs, touch_adr, held_actuators;
   int torso = -1, lfoot_site = -1, rfoot_site = -1, lhand = -1, rhand = -1;
@@ -346,7 +351,7 @@ void VecEnv::Impl::init(const mapper::RobotModel& robot, std::size_t count, int 
   }
 }
 
-void VecEnv::Impl::action_origin(EnvState& e, float* q) const {
+void VecEnv::Impl::action_origin(EnvState& e, float* q, bool commit) const {
   switch (opt.action_base) {
     case ActionBase::kTarget: std::copy(e.target.begin(), e.target.end(), q); return;
     case ActionBase::kTargetArms:
@@ -355,6 +360,18 @@ void VecEnv::Impl::action_origin(EnvState& e, float* q) const {
     case ActionBase::kTargetBalanced:
       std::copy(e.target.begin(), e.target.end(), q);
       balance(e.scratch.get(), q);
+      // The legs through a first-order low-pass (time constant kBalancedLegLag), from the
+      // episode's first balanced pose: a fast squat and extension would throw NAO off its feet.
+      if (!e.legs_smoothed) std::copy(q, q + kA, e.legs_lp.begin());
+      {
+        const float alpha = static_cast<float>(dt / (kBalancedLegLag + dt));
+        for (int k = 0; k < kA; ++k) {
+          if (arm[k]) continue;
+          q[k] = e.legs_lp[k] + alpha * (q[k] - e.legs_lp[k]);
+          if (commit) e.legs_lp[k] = q[k];
+        }
+        if (commit) e.legs_smoothed = true;
+      }
       return;
     default: std::copy(q_default.begin(), q_default.end(), q);
   }
@@ -454,6 +471,7 @@ void VecEnv::Impl::update_target(EnvState& e) {
 void VecEnv::Impl::reset_env(std::size_t, EnvState& e, const mjModel* m) {
   mjData* d = e.data.get();
   e.timeout_at = episode_steps;
+  e.legs_smoothed = false;
   mj_resetDataKeyframe(m, d, key);
   EnvParams p;
   const Randomization& r = opt.randomization;
@@ -507,7 +525,7 @@ void VecEnv::Impl::step_env(std::size_t i, EnvState& e, mjModel* m, const float*
 
   // Action -> joint commands.
   std::array<float, kA> a{}, cmd{}, origin_pose{};
-  if (!commands) action_origin(e, origin_pose.data());
+  if (!commands) action_origin(e, origin_pose.data(), true);
   for (int k = 0; k < kA; ++k) {
     float v = in ? in[k] : (commands ? e.target[k] : 0.0f);
     if (!std::isfinite(v)) v = commands ? q_default[k] : 0.0f;
@@ -695,7 +713,7 @@ const EnvParams& VecEnv::params(std::size_t i) const { return impl_->envs.at(i).
 const float* VecEnv::target(std::size_t i) const { return impl_->envs.at(i).target.data(); }
 
 void VecEnv::action_origin(std::size_t i, float* q21) {
-  impl_->action_origin(impl_->envs.at(i), q21);
+  impl_->action_origin(impl_->envs.at(i), q21, false);
 }
 
 void VecEnv::set_target(std::size_t i, const float* q21) {

@@ -446,7 +446,9 @@ TrainResult train_policy(const mapper::RobotModel& robot, const TargetSet& targe
                                                   "LHipYawPitch within +-0.1 rad; both ankle "
                                                   "pitches turned by one angle (at most 1.6 rad) that "
                                                   "puts the static centre of mass, feet flat, over "
-                                                  "the middle of the feet")
+                                                  "the middle of the feet; the leg joints then "
+                                                  "through a first-order low-pass of 0.1 s "
+                                                  "restarted every episode")
                                             : std::string("the default pose")) +
                                        " + " + std::to_string(pinfo.action_scale) + " x actions");
     graph.metadata = {{"h3d_action_base", action_base_name(pinfo.action_base)},

@@ -360,6 +360,36 @@ TEST(SimEnv, BalancedActionBaseIsSymmetricWithTheCentreOfMassOverTheFeet) {
   EXPECT_STREQ(action_base_name(b), "balanced");
 }
 
+TEST(SimEnv, BalancedActionBaseLowPassesTheLegsAndNotTheArms) {
+  EnvOptions opt;
+  opt.action_base = ActionBase::kTargetBalanced;
+  VecEnv env(nao(), TargetSet::single(default_pose()), 1, 1, opt);
+  env.reset(4);
+  Outputs o(1);
+  std::vector<float> zero(kActionSize, 0.0f);
+  env.step(zero.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+  float before[kActionSize], after[kActionSize];
+  env.action_origin(0, before);
+  // The target jumps: both knees 0.3 rad further bent, the left shoulder raised.
+  std::vector<float> q(env.target(0), env.target(0) + kActionSize);
+  q[13] += 0.3f, q[18] += 0.3f, q[0] = 0.5f;
+  env.set_target(0, q.data());
+  env.action_origin(0, after);  // looking does not advance the filter
+  float again[kActionSize];
+  env.action_origin(0, again);
+  for (int k = 0; k < kActionSize; ++k) EXPECT_EQ(after[k], again[k]) << k;
+  EXPECT_EQ(after[0], 0.5f) << "the arms follow at once";
+  const double alpha = env.dt() / (0.1 + env.dt());
+  // Without the filter the knee would move 0.3 (the ankles turn too, by the balance).
+  EXPECT_NEAR(after[13] - before[13], alpha * 0.3, 1e-4);
+  EXPECT_EQ(after[13], after[18]);
+  // After 0.36 s (30 steps, three time constants and more) within 5% of the step.
+  for (int s = 0; s < 30; ++s)
+    env.step(zero.data(), o.obs.data(), o.rew.data(), o.done.data(), o.timeout.data());
+  env.action_origin(0, after);
+  EXPECT_NEAR(after[13] - before[13], 0.3, 0.015);
+}
+
 TEST(SimEnv, ABundledKickFallsPlayedOpenLoopAndStandsOnTheBalancedBase) {
   const std::string clip = files::data_dir() + "/sim/clips/h3d_kick_left.npy";
   if (!fs::exists(clip)) GTEST_SKIP() << "no bundled clip " << clip;
