@@ -291,6 +291,13 @@ void VecEnv::Impl::init(const mapper::RobotModel& robot, std::size_t count, int 
     lo[i] = static_cast<float>(m->actuator_ctrlrange[2 * i]);
     hi[i] = static_cast<float>(m->actuator_ctrlrange[2 * i + 1]);
     if (jt.name.find("Ankle") != std::string::npos) ankle_dofs.push_back(i);
+    if (jt.name == "LAnklePitch") ankle_pitch[0] = i;
+    if (jt.name == "RAnklePitch") ankle_pitch[1] = i;
+    if (jt.name == "LHipYawPitch") hyp_dof = i;
+    if (jt.name == "LHipRoll") hip_roll[0] = i;
+    if (jt.name == "RHipRoll") hip_roll[1] = i;
+    if (jt.name == "LAnkleRoll") ankle_roll[0] = i;
+    if (jt.name == "RAnkleRoll") ankle_roll[1] = i;
   }
   for (int a = kA; a < m->nu; ++a) held_actuators.push_back(a);
   for (int s = 0; s < m->nsensor; ++s)
@@ -300,16 +307,6 @@ void VecEnv::Impl::init(const mapper::RobotModel& robot, std::size_t count, int 
   rfoot_site = base.id(mjOBJ_SITE, "r_sole");
   if (lfoot_site < 0 || rfoot_site < 0) throw Error("nao.xml", "the model has no l_sole / r_sole");
   legs = leg_pairs(robot);
-  for (int k = 0; k < kA; ++k) {
-    const std::string& jn = robot.joints()[robot.dof_joint(static_cast<std::size_t>(k))].name;
-    if (jn == "LAnklePitch") ankle_pitch[0] = k;
-    if (jn == "RAnklePitch") ankle_pitch[1] = k;
-    if (jn == "LHipYawPitch") hyp_dof = k;
-    if (jn == "LHipRoll") hip_roll[0] = k;
-    if (jn == "RHipRoll") hip_roll[1] = k;
-    if (jn == "LAnkleRoll") ankle_roll[0] = k;
-    if (jn == "RAnkleRoll") ankle_roll[1] = k;
-  }
   if (const int rj = base.id(mjOBJ_JOINT, "RHipYawPitch"); rj >= 0) rhyp_adr = m->jnt_qposadr[rj];
   if (opt.action_base == ActionBase::kTargetBalanced) {
     for (int k : {hyp_dof, ankle_pitch[0], ankle_pitch[1], hip_roll[0], hip_roll[1], ankle_roll[0],
@@ -362,15 +359,15 @@ void VecEnv::Impl::action_origin(EnvState& e, float* q, bool commit) const {
       balance(e.scratch.get(), q);
       // The legs through a first-order low-pass (time constant kBalancedLegLag), from the
       // episode's first balanced pose: a fast squat and extension would throw NAO off its feet.
-      if (!e.legs_smoothed) std::copy(q, q + kA, e.legs_lp.begin());
-      {
+      if (e.legs_smoothed) {
         const float alpha = static_cast<float>(dt / (kBalancedLegLag + dt));
-        for (int k = 0; k < kA; ++k) {
-          if (arm[k]) continue;
-          q[k] = e.legs_lp[k] + alpha * (q[k] - e.legs_lp[k]);
-          if (commit) e.legs_lp[k] = q[k];
-        }
-        if (commit) e.legs_smoothed = true;
+        for (int k = 0; k < kA; ++k)
+          if (!arm[k]) q[k] = e.legs_lp[k] + alpha * (q[k] - e.legs_lp[k]);
+      }
+      if (commit) {
+        for (int k = 0; k < kA; ++k)
+          if (!arm[k]) e.legs_lp[k] = q[k];
+        e.legs_smoothed = true;
       }
       return;
     default: std::copy(q_default.begin(), q_default.end(), q);
@@ -388,14 +385,14 @@ void VecEnv::Impl::balance(mjData* d, float* pose) const {
     pose[hip_roll[0]] = 0, pose[hip_roll[1]] = 0;
     pose[ankle_roll[0]] += inward, pose[ankle_roll[1]] -= inward;
   }
-  // The centre of mass's distance ahead of the soles' centres, along the feet, with `joints`
-  // (both ankle pitch joints) turned by th. The torso is fixed; in the feet's frame this is the
-  // body turning about the ankles, as it does when the feet stand flat on the floor.
-  const auto ahead = [&](const std::array<int, 2>& joints, double th) {
+  // The centre of mass's distance ahead of the soles' centres, along the feet, with both ankle
+  // pitch joints turned by th. The torso is fixed; in the feet's frame this is the body turning
+  // about the ankles, as it does when the feet stand flat on the floor.
+  const auto ahead = [&](double th) {
     mju_zero(d->qpos, m->nq);
     d->qpos[3] = 1;  // identity quaternion of the free joint
     for (int k = 0; k < kA; ++k) d->qpos[qadr[k]] = pose[k];
-    for (int k : joints) d->qpos[qadr[k]] += th;
+    for (int k : ankle_pitch) d->qpos[qadr[k]] += th;
     if (rhyp_adr >= 0) d->qpos[rhyp_adr] = pose[hyp_dof];
     mj_kinematics(m, d);
     double c[3] = {0, 0, 0}, mass = 0;
@@ -413,25 +410,21 @@ void VecEnv::Impl::balance(mjData* d, float* pose) const {
   };
   // Newton on th with a finite-difference slope, within the joints' soft limits (the servos'
   // range: a turn they cannot follow balances nothing); 4 steps reach 1e-6 m on the bundled clips.
-  const auto turn = [&](const std::array<int, 2>& joints, double limit) {
-    double lo_th = -limit, hi_th = limit;
-    for (int k : joints) {
-      lo_th = std::max(lo_th, static_cast<double>(lo[k]) - pose[k]);
-      hi_th = std::min(hi_th, static_cast<double>(hi[k]) - pose[k]);
-    }
-    double th = 0;
-    if (lo_th > hi_th) return th;
-    for (int it = 0; it < 4; ++it) {
-      const double e0 = ahead(joints, th);
-      if (std::abs(e0) < 1e-6) break;
-      const double slope = (ahead(joints, th + 1e-4) - e0) / 1e-4;
-      if (std::abs(slope) < 1e-6) break;
-      th = std::clamp(th - e0 / slope, lo_th, hi_th);
-    }
-    for (int k : joints) pose[k] += static_cast<float>(th);
-    return th;
-  };
-  turn(ankle_pitch, kBalancedAnkleTurn);
+  double lo_th = -kBalancedAnkleTurn, hi_th = kBalancedAnkleTurn;
+  for (int k : ankle_pitch) {
+    lo_th = std::max(lo_th, static_cast<double>(lo[k]) - pose[k]);
+    hi_th = std::min(hi_th, static_cast<double>(hi[k]) - pose[k]);
+  }
+  if (lo_th > hi_th) return;
+  double th = 0;
+  for (int it = 0; it < 4; ++it) {
+    const double e0 = ahead(th);
+    if (std::abs(e0) < 1e-6) break;
+    const double slope = (ahead(th + 1e-4) - e0) / 1e-4;
+    if (std::abs(slope) < 1e-6) break;
+    th = std::clamp(th - e0 / slope, lo_th, hi_th);
+  }
+  for (int k : ankle_pitch) pose[k] += static_cast<float>(th);
 }
 
 void VecEnv::Impl::apply_params(mjModel* m, const EnvParams& p) const {
