@@ -181,7 +181,8 @@ __attribute__((target("avx"))) inline void store_joints(const RotatedXZ& r, __m1
 
 // Float32 features into float32 joints, four joints (12 values) at a time: their x and z gathered
 // into lanes by shuffles, rotated, and put back around the y values (copied as they are). Fewer
-// operations than rotate4(), whose y lanes are computed for nothing.
+// operations than rotate4(), whose y lanes are computed for nothing. (Float64 features go through
+// rotate4(): for them a version of this one, pairs of values shuffled into lanes, was 12% slower.)
 __attribute__((target("avx"))) inline void rotate4_joints(const float* v, __m256d C, __m256d S,
                                                           __m256d px, __m256d pz, float* o) {
   const __m128 a = _mm_loadu_ps(v), b = _mm_loadu_ps(v + 4), c = _mm_loadu_ps(v + 8);
@@ -194,30 +195,71 @@ __attribute__((target("avx"))) inline void rotate4_joints(const float* v, __m256
   store_joints(rotate_xz(_mm256_cvtps_pd(X), _mm256_cvtps_pd(Z), C, S, px, pz), a, b, c, o);
 }
 
-// rotate4_joints() of float64 features: the pairs of values gathered into x, y and z lanes, the
-// y values rounded to float32 as they are.
-__attribute__((target("avx"))) inline void rotate4_joints(const double* v, __m256d C, __m256d S,
-                                                          __m256d px, __m256d pz, float* o) {
-  // (x0 y0) (z0 x1) (y1 z1) (x2 y2) (z2 x3) (y3 z3)
-  const __m128d p0 = _mm_loadu_pd(v), p1 = _mm_loadu_pd(v + 2), p2 = _mm_loadu_pd(v + 4);
-  const __m128d p3 = _mm_loadu_pd(v + 6), p4 = _mm_loadu_pd(v + 8), p5 = _mm_loadu_pd(v + 10);
-  const __m256d x = _mm256_set_m128d(_mm_shuffle_pd(p3, p4, 2), _mm_shuffle_pd(p0, p1, 2));
-  const __m256d z = _mm256_set_m128d(_mm_shuffle_pd(p4, p5, 2), _mm_shuffle_pd(p1, p2, 2));
-  const __m128 y = _mm256_cvtpd_ps(
-      _mm256_set_m128d(_mm_shuffle_pd(p3, p5, 1), _mm_shuffle_pd(p0, p2, 1)));  // y0 y1 y2 y3
-  store_joints(rotate_xz(x, z, C, S, px, pz), _mm_permute_ps(y, _MM_SHUFFLE(0, 0, 0, 0)),
-               _mm_permute_ps(y, _MM_SHUFFLE(2, 0, 0, 1)),
-               _mm_permute_ps(y, _MM_SHUFFLE(3, 3, 3, 3)), o);
+// The finite check of one feature row, a filter interleaved with the row's rotation so that the
+// row's loads overlap the rotation's arithmetic: the sum of the row's values (`d` >= 32 / sizeof(F)
+// of them, in eight sums; the last vector overlapping the one before where d is not a multiple of
+// the lanes) is NaN or infinite if one value is, and finite sums of finite values stay finite
+// unless they overflow, which only sends the clip to the exact check. One addition per vector
+// (reading memory), in chains as long as a row.
+template <class F>
+__attribute__((target("avx"))) inline __m256d row_sum(const F* row, std::size_t d) {
+  if constexpr (sizeof(F) == 8) {
+    std::size_t k = 0;
+    __m256d a[8];
+    for (int u = 0; u < 8; ++u) a[u] = _mm256_setzero_pd();
+    for (; k + 32 <= d; k += 32)
+      for (int u = 0; u < 8; ++u) a[u] = _mm256_add_pd(a[u], _mm256_loadu_pd(row + k + 4 * u));
+    for (int u = 0; k + 4 <= d; k += 4, ++u) a[u] = _mm256_add_pd(a[u], _mm256_loadu_pd(row + k));
+    if (k < d) a[7] = _mm256_add_pd(a[7], _mm256_loadu_pd(row + d - 4));
+    return _mm256_add_pd(_mm256_add_pd(_mm256_add_pd(a[0], a[1]), _mm256_add_pd(a[2], a[3])),
+                         _mm256_add_pd(_mm256_add_pd(a[4], a[5]), _mm256_add_pd(a[6], a[7])));
+  } else {
+    std::size_t k = 0;
+    __m256 a[8];
+    for (int u = 0; u < 8; ++u) a[u] = _mm256_setzero_ps();
+    for (; k + 64 <= d; k += 64)
+      for (int u = 0; u < 8; ++u) a[u] = _mm256_add_ps(a[u], _mm256_loadu_ps(row + k + 8 * u));
+    for (int u = 0; k + 8 <= d; k += 8, ++u) a[u] = _mm256_add_ps(a[u], _mm256_loadu_ps(row + k));
+    if (k < d) a[7] = _mm256_add_ps(a[7], _mm256_loadu_ps(row + d - 8));
+    return _mm256_castps_pd(
+        _mm256_add_ps(_mm256_add_ps(_mm256_add_ps(a[0], a[1]), _mm256_add_ps(a[2], a[3])),
+                      _mm256_add_ps(_mm256_add_ps(a[4], a[5]), _mm256_add_ps(a[6], a[7]))));
+  }
+}
+
+// The sums of row_sum() added lane by lane (float lanes for float32 features).
+template <class F>
+__attribute__((target("avx"))) inline __m256d add_sums(__m256d a, __m256d b) {
+  if constexpr (sizeof(F) == 8)
+    return _mm256_add_pd(a, b);
+  else
+    return _mm256_castps_pd(_mm256_add_ps(_mm256_castpd_ps(a), _mm256_castpd_ps(b)));
+}
+
+// Whether every lane of the sums is finite: |x| < infinity is false for NaN and infinity.
+template <class F>
+__attribute__((target("avx"))) inline bool sums_finite(__m256d a) {
+  if constexpr (sizeof(F) == 8) {
+    const __m256d m = _mm256_andnot_pd(_mm256_set1_pd(-0.0), a);
+    return _mm256_movemask_pd(_mm256_cmp_pd(m, _mm256_set1_pd(HUGE_VAL), _CMP_LT_OQ)) == 0xF;
+  } else {
+    const __m256 m = _mm256_andnot_ps(_mm256_set1_ps(-0.0f), _mm256_castpd_ps(a));
+    return _mm256_movemask_ps(_mm256_cmp_ps(m, _mm256_set1_ps(HUGE_VALF), _CMP_LT_OQ)) == 0xFF;
+  }
 }
 
 // Rotates the joints of n frames (features rows `stride` apart, ric at column 4 of each; joints
-// rows `out_stride` apart, from joint 1), frame i by rot[i].
-template <class F, class O>
-__attribute__((target("avx"))) void rotate_frames_avx(const F* ric, std::size_t stride,
+// rows `out_stride` apart, from joint 1), frame i by rot[i]. kCheck: each frame's whole feature
+// row goes through row_sum() on the way; returns false if a sum is not finite (a value is not, or
+// the sum overflowed: the caller checks the values; the joints are garbage if one is not).
+template <bool kCheck, class F, class O>
+__attribute__((target("avx"))) bool rotate_frames_avx(const F* ric, std::size_t stride,
                                                       std::size_t frames, std::size_t n,
                                                       const FrameRotation* rot, O* o,
                                                       std::size_t out_stride) {
+  __m256d acc = _mm256_setzero_pd();
   for (std::size_t i = 0; i < frames; ++i, ric += stride, o += out_stride) {
+    if constexpr (kCheck) acc = add_sums<F>(acc, row_sum(ric - 4, stride));
     const FrameRotation& r = rot[i];
     const __m256d C = _mm256_set1_pd(r.C);
     // Lanes of the three 4-value blocks of 4 joints: (x y z x) (y z x y) (z x y z).
@@ -225,7 +267,7 @@ __attribute__((target("avx"))) void rotate_frames_avx(const F* ric, std::size_t 
     const __m256d s1 = _mm256_setr_pd(0, r.S, -r.S, 0), p1 = _mm256_setr_pd(0, r.pz, r.px, 0);
     const __m256d s2 = _mm256_setr_pd(r.S, -r.S, 0, r.S), p2 = _mm256_setr_pd(r.pz, r.px, 0, r.pz);
     std::size_t j = 0;
-    if constexpr (sizeof(O) == 4) {
+    if constexpr (sizeof(O) == 4 && sizeof(F) == 4) {
       const __m256d S = _mm256_set1_pd(r.S), px = _mm256_set1_pd(r.px), pz = _mm256_set1_pd(r.pz);
       for (; j + 4 <= n; j += 4) rotate4_joints(ric + 3 * j, C, S, px, pz, o + 3 * j);
     }
@@ -238,6 +280,7 @@ __attribute__((target("avx"))) void rotate_frames_avx(const F* ric, std::size_t 
     }
     rotate_portable(ric + 3 * j, n - j, r, o + 3 * j);
   }
+  return !kCheck || sums_finite<F>(acc);
 }
 
 bool have_avx() {
@@ -248,8 +291,9 @@ bool have_avx() {
 
 // F: the features' type (float or double); O: the joints'. Frames go in blocks: first their
 // rotations (the heading and root position integrated in order), then their joints. kCheck: each
-// block's rows are checked to be finite first, while they come into the cache anyway; returns the
-// index of the first value that is not (kAllFinite when none).
+// block's rows are checked to be finite (on the vector path, row by row inside the rotation, whose
+// arithmetic hides the loads; otherwise the block first); returns the index of the first value
+// that is not (kAllFinite when none).
 template <bool kCheck = false, class F, class O>
 std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* out,
                         bool portable) {
@@ -258,6 +302,7 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
   const bool avx = !portable && have_avx() && D >= 3 * joints + 3;
 #else
   (void)portable;
+  constexpr bool avx = false;
 #endif
   constexpr std::size_t kBlock = 16;
   FrameRotation rot[kBlock];
@@ -265,13 +310,16 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
   double theta = 0, px = 0, pz = 0;
   for (std::size_t t0 = 0; t0 < frames; t0 += kBlock) {
     const std::size_t n = std::min(kBlock, frames - t0);
-    if constexpr (kCheck) {
+    // The index of the first value of the block that is not finite.
+    auto first_bad = [&] {
       const F* b = f + t0 * D;
-      if (!detail::all_finite(b, n * D)) {
-        std::size_t k = 0;
-        while (std::isfinite(b[k])) ++k;
-        return t0 * D + k;
-      }
+      std::size_t k = 0;
+      while (std::isfinite(b[k])) ++k;
+      return t0 * D + k;
+    };
+    const bool checked_in_rotation = avx && joints >= 2 && D >= 8;
+    if constexpr (kCheck) {
+      if (!checked_in_rotation && !detail::all_finite(f + t0 * D, n * D)) return first_bad();
     }
     for (std::size_t i = 0; i < n; ++i) {
       const std::size_t t = t0 + i;
@@ -307,7 +355,10 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
     O* o = out + t0 * joints * 3 + 3;
 #ifdef H3D_DECODE_AVX
     if (avx) {
-      rotate_frames_avx(ric, D, n, joints - 1, rot, o, joints * 3);
+      // A sum that is not finite: a value that is not, or finite values whose sum overflows.
+      if (!rotate_frames_avx<kCheck>(ric, D, n, joints - 1, rot, o, joints * 3) &&
+          !detail::all_finite(f + t0 * D, n * D))
+        return first_bad();
       continue;
     }
 #endif

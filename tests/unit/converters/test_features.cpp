@@ -354,6 +354,11 @@ TEST(Decode, VectorPathHasThePortableBits) {
       detail::decode_portable(ff.data(), T, J, bf.data());
       decode(ff.data(), T, J, c.data());
       decode(f.data(), T, J, df.data());
+      std::vector<float> cf(T * J * 3, 7.0f), cff(T * J * 3, 7.0f);  // the checked decode
+      ASSERT_EQ(decode_finite(f.data(), T, J, cf.data()), kAllFinite);
+      ASSERT_EQ(decode_finite(ff.data(), T, J, cff.data()), kAllFinite);
+      ASSERT_EQ(std::memcmp(cf.data(), df.data(), cf.size() * sizeof(float)), 0) << J << " " << T;
+      ASSERT_EQ(std::memcmp(cff.data(), af.data(), cff.size() * sizeof(float)), 0) << J << " " << T;
       if (T == 0) continue;  // (nothing written: a and b hold no values)
       ASSERT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(double)), 0) << J << " " << T;
       ASSERT_EQ(std::memcmp(af.data(), bf.data(), af.size() * sizeof(float)), 0) << J << " " << T;
@@ -364,6 +369,47 @@ TEST(Decode, VectorPathHasThePortableBits) {
       }
     }
   }
+}
+
+// decode_finite() (the checked decode every clip from outside goes through, which tests each row
+// inside the rotation by a sum) finds the first NaN or infinity wherever it is: any column (those
+// decoding reads and those it does not), any frame of a block of 16 or of the last, partial one,
+// float32 and float64; and finite values whose sums overflow are not taken for infinite.
+template <class V>
+void check_decode_finite() {
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (std::size_t J : {2, 5, 22}) {
+    const std::size_t D = feature_dim(J), T = 37;
+    std::vector<V> clean(T * D);
+    for (V& v : clean) v = static_cast<V>(u(rng));
+    std::vector<float> want(T * J * 3), got(T * J * 3);
+    ASSERT_EQ(decode_finite(clean.data(), T, J, want.data()), kAllFinite);
+    const V bad[] = {std::numeric_limits<V>::quiet_NaN(), std::numeric_limits<V>::infinity(),
+                     -std::numeric_limits<V>::infinity()};
+    for (std::size_t t : {std::size_t{0}, std::size_t{1}, std::size_t{15}, std::size_t{16},
+                          std::size_t{31}, std::size_t{32}, T - 1})
+      for (std::size_t c : {std::size_t{0}, std::size_t{3}, std::size_t{4}, D / 2, D - 2, D - 1})
+        for (V b : bad) {
+          std::vector<V> f = clean;
+          f[t * D + c] = b;
+          if (t + 3 < T) f[(t + 3) * D] = b;  // a later one too: the first is reported
+          ASSERT_EQ(decode_finite(f.data(), T, J, got.data()), t * D + c)
+              << J << " joints, frame " << t << ", column " << c << ", " << b;
+        }
+    // Huge finite values everywhere decoding does not read: every row's sum overflows.
+    std::vector<V> huge = clean;
+    for (std::size_t t = 0; t < T; ++t)
+      for (std::size_t c = 3 * J + 1; c < D; ++c)
+        huge[t * D + c] = (c % 2 ? 1 : -1) * std::numeric_limits<V>::max() * static_cast<V>(c % 3 ? 1 : 0.75);
+    ASSERT_EQ(decode_finite(huge.data(), T, J, got.data()), kAllFinite) << J;
+    ASSERT_EQ(std::memcmp(got.data(), want.data(), got.size() * sizeof(float)), 0) << J;
+  }
+}
+
+TEST(Decode, CheckedDecodeFindsTheFirstValueNotFiniteAnywhere) {
+  check_decode_finite<double>();
+  check_decode_finite<float>();
 }
 
 // The heading's sine and cosine (decode()'s own, vectorised) against libm's: within 2^-52 from
@@ -462,14 +508,18 @@ TEST(Plausibility, WarnsExactlyWhereTheMediansPassALimit) {
               const double r = base[t * 66 + c];  // scaled about the frame's root
               v = r + s * (v - r);
             }
-        const std::size_t got = plausibility_warnings(j.data(), T, sk()).size();
-        EXPECT_EQ(got, warnings_by_medians(j, T)) << "scale " << s << " every " << every;
-        const std::vector<float> jf(j.begin(), j.end());  // float32 joints: their own medians
-        EXPECT_EQ(plausibility_warnings(jf.data(), T, sk()).size(),
-                  warnings_by_medians(std::vector<double>(jf.begin(), jf.end()), T))
-            << "float32, scale " << s << " every " << every;
-        warned += got > 0;
-        ++cases;
+        // The whole clip (64 frames sampled) and its first 37 and 5 frames (all of them:
+        // vectors of 8 frames and a partial one).
+        for (std::size_t len : {T, std::size_t{37}, std::size_t{5}}) {
+          const std::size_t got = plausibility_warnings(j.data(), len, sk()).size();
+          EXPECT_EQ(got, warnings_by_medians(j, len)) << "scale " << s << " every " << every;
+          const std::vector<float> jf(j.begin(), j.end());  // float32 joints: their own medians
+          EXPECT_EQ(plausibility_warnings(jf.data(), len, sk()).size(),
+                    warnings_by_medians(std::vector<double>(jf.begin(), jf.end()), len))
+              << "float32, scale " << s << " every " << every << ", " << len << " frames";
+          warned += got > 0;
+          ++cases;
+        }
       }
     }
   }
