@@ -6,6 +6,7 @@
 #include <cstddef>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 namespace h3d::files {
@@ -13,6 +14,52 @@ namespace h3d::files {
 /// @brief Reads a whole regular file into `out` (resized to the file's size).
 /// @throws h3d::Error naming the file: missing, a folder, unreadable, or changed while being read.
 void read_all(const std::string& path, std::vector<char>& out);
+
+/// @brief A whole regular file held for reading: mapped read-only (the page cache's pages, no
+/// copy) when it is large, read into a buffer of its own when small. A file that shrinks while it
+/// is mapped (another process truncates it) would kill the reader with SIGBUS where it reads past
+/// the new end; reads inside guarded() get zeros there instead, and guarded() says so.
+class HeldFile {
+ public:
+  HeldFile() = default;
+  HeldFile(const HeldFile&) = delete;
+  HeldFile& operator=(const HeldFile&) = delete;
+  HeldFile(HeldFile&& o) noexcept { *this = std::move(o); }
+  HeldFile& operator=(HeldFile&& o) noexcept;
+  ~HeldFile();
+
+  /// @brief Holds `path` (releasing the file held before). @throws h3d::Error naming the file:
+  /// missing, a folder, not a regular file, unreadable.
+  void open(const std::string& path);
+  /// @brief Releases the file (unmaps it).
+  void close();
+  const char* data() const { return data_; }
+  std::size_t size() const { return size_; }
+
+  /// @brief Runs fn(), which reads data(). @return false if a page of the file was gone when fn()
+  /// read it (it read zeros there: what it made is not the file's), true otherwise.
+  template <class Fn>
+  bool guarded(Fn&& fn) {
+    arm();
+    try {
+      fn();
+    } catch (...) {
+      disarm();
+      throw;
+    }
+    return disarm();
+  }
+
+ private:
+  void arm();
+  bool disarm();
+
+  const char* data_ = nullptr;
+  std::size_t size_ = 0;
+  void* map_ = nullptr;  // the mapping (nullptr: data_ is buf_'s)
+  std::size_t map_size_ = 0;
+  std::vector<char> buf_;
+};
 
 /// @brief Reads a whole text file. @throws h3d::Error naming the file.
 std::string read_text(const std::string& path);

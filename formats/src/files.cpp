@@ -2,14 +2,18 @@
 
 #include <dlfcn.h>
 #include <fcntl.h>
+#include <signal.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstdlib>
+#include <cstdint>
 #include <cstring>
 #include <filesystem>
+#include <mutex>
 
 #include "formats/error.hpp"
 
@@ -79,22 +83,206 @@ void read_all(const std::string& path, std::vector<char>& out) {
   out.resize(got);
 }
 
+namespace {
+
+// Files below this size are read (a mapping costs more than the copy it saves).
+constexpr std::size_t kMapMin = 64 * 1024;
+
+// The mapping a thread reads inside HeldFile::guarded(), for the SIGBUS handler. Initial-exec TLS:
+// reading it in the handler touches no allocation.
+struct GuardedRange {
+  const char* begin = nullptr;
+  const char* end = nullptr;
+  bool hit = false;
+};
+__attribute__((tls_model("initial-exec"))) thread_local GuardedRange t_guarded;
+
+struct sigaction g_previous_bus {};
+std::uintptr_t g_page = 4096;
+
+// SIGBUS on a page of the guarded mapping (its file shrank): a page of zeros is mapped in its place
+// and the read goes on; the range records it. Any other SIGBUS goes to the handler there was
+// before, or to the default action (the process ends as it would have).
+void on_sigbus(int sig, siginfo_t* info, void* ctx) {
+  GuardedRange& g = t_guarded;
+  const char* at = static_cast<const char*>(info->si_addr);
+  if (at >= g.begin && at < g.end) {
+    void* p = reinterpret_cast<void*>(reinterpret_cast<std::uintptr_t>(at) & ~(g_page - 1));
+    if (::mmap(p, g_page, PROT_READ, MAP_PRIVATE | MAP_ANONYMOUS | MAP_FIXED, -1, 0) !=
+        MAP_FAILED) {
+      g.hit = true;
+      return;
+    }
+  }
+  if (g_previous_bus.sa_flags & SA_SIGINFO) {
+    if (g_previous_bus.sa_sigaction) return g_previous_bus.sa_sigaction(sig, info, ctx);
+  } else if (g_previous_bus.sa_handler != SIG_DFL && g_previous_bus.sa_handler != SIG_IGN) {
+    return g_previous_bus.sa_handler(sig);
+  }
+  // The default action: the fault happens again on return, without this handler.
+  struct sigaction dfl {};
+  dfl.sa_handler = SIG_DFL;
+  ::sigaction(SIGBUS, &dfl, nullptr);
+}
+
+void install_sigbus_handler() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    g_page = static_cast<std::uintptr_t>(::sysconf(_SC_PAGESIZE));
+    struct sigaction sa {};
+    sa.sa_sigaction = on_sigbus;
+    sa.sa_flags = SA_SIGINFO | SA_NODEFER;
+    sigemptyset(&sa.sa_mask);
+    ::sigaction(SIGBUS, &sa, &g_previous_bus);
+  });
+}
+
+}  // namespace
+
+HeldFile::~HeldFile() {
+  close();
+}
+
+HeldFile& HeldFile::operator=(HeldFile&& o) noexcept {
+  if (this == &o) return *this;
+  close();
+  buf_ = std::move(o.buf_);
+  map_ = std::exchange(o.map_, nullptr);
+  map_size_ = std::exchange(o.map_size_, 0);
+  size_ = std::exchange(o.size_, 0);
+  data_ = map_ ? static_cast<const char*>(map_) : buf_.data();
+  o.data_ = nullptr;
+  return *this;
+}
+
+void HeldFile::close() {
+  if (map_) ::munmap(map_, map_size_);
+  map_ = nullptr;
+  map_size_ = 0;
+  data_ = nullptr;
+  size_ = 0;
+}
+
+void HeldFile::open(const std::string& path) {
+  close();
+  Fd f;
+  f.fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (f.fd < 0) throw Error(path, "cannot be read: " + errno_text(errno));
+  struct stat st {};
+  if (::fstat(f.fd, &st) != 0) throw Error(path, "cannot be read: " + errno_text(errno));
+  if (S_ISDIR(st.st_mode)) throw Error(path, "is a folder, not a file");
+  if (!S_ISREG(st.st_mode)) throw Error(path, "is not a regular file");
+  const std::size_t n = static_cast<std::size_t>(st.st_size);
+  if (n >= kMapMin) {
+    void* m = ::mmap(nullptr, n, PROT_READ, MAP_PRIVATE, f.fd, 0);
+    if (m != MAP_FAILED) {
+      install_sigbus_handler();
+      map_ = m;
+      map_size_ = n;
+      data_ = static_cast<const char*>(m);
+      size_ = n;
+      return;
+    }
+  }
+  ::close(f.fd);  // (read_all() opens the file itself)
+  f.fd = -1;
+  read_all(path, buf_);
+  data_ = buf_.data();
+  size_ = buf_.size();
+}
+
+void HeldFile::arm() {
+  t_guarded = {data_, data_ + (map_ ? map_size_ : 0), false};
+}
+
+bool HeldFile::disarm() {
+  const bool hit = t_guarded.hit;
+  t_guarded = {};
+  return !hit;
+}
+
 std::string read_text(const std::string& path) {
   std::vector<char> buf;
   read_all(path, buf);
   return std::string(buf.begin(), buf.end());
 }
 
-void write_atomic(const std::string& path, std::string_view bytes, bool sync) {
+namespace {
+
+// Writes all of `bytes` to fd; false with errno set on failure.
+bool write_whole(int fd, std::string_view bytes) {
+  std::size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t w = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (w < 0) {
+      if (errno == EINTR) continue;
+      return false;
+    }
+    done += static_cast<std::size_t>(w);
+  }
+  return true;
+}
+
+std::string temporary_name(const fs::path& dir, const fs::path& target) {
   static std::atomic<unsigned long> counter{0};
+  return (dir / ("." + target.filename().string() + kTempTag + std::to_string(::getpid()) + "." +
+                 std::to_string(counter++)))
+      .string();
+}
+
+#ifdef O_TMPFILE
+// The unnamed-file path of write_atomic(): the bytes go into a file without a name in the target's
+// folder (O_TMPFILE), which is linked in under the target's name once complete: one change of the
+// folder (the link) instead of two (creating the temporary name, renaming it), and nothing left
+// behind by a process killed on the way. Where the target exists, the unnamed file is linked under
+// a temporary name and renamed over it. Returns false, with nothing written, where the file system
+// or the system has no unnamed files (or /proc is missing): the caller takes the named path.
+bool write_unnamed(const std::string& path, const fs::path& dir, const fs::path& target,
+                   std::string_view bytes, bool sync) {
+  Fd f;
+  f.fd = ::open(dir.c_str(), O_TMPFILE | O_WRONLY | O_CLOEXEC, 0644);
+  if (f.fd < 0) return false;
+  if (!write_whole(f.fd, bytes)) throw Error(path, "write failed: " + errno_text(errno));
+  if (sync && ::fsync(f.fd) != 0)
+    throw Error(path, "flushing to disk failed: " + errno_text(errno));
+  const std::string self = "/proc/self/fd/" + std::to_string(f.fd);
+  if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, path.c_str(), AT_SYMLINK_FOLLOW) != 0) {
+    if (errno != EEXIST) {
+      if (errno == ENOENT && ::access(self.c_str(), F_OK) != 0) return false;  // no /proc
+      throw Error(path, "cannot be put in place: " + errno_text(errno));
+    }
+    const std::string tmp = temporary_name(dir, target);
+    if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, tmp.c_str(), AT_SYMLINK_FOLLOW) != 0)
+      throw Error(path, "cannot be put in place: " + errno_text(errno));
+    if (::rename(tmp.c_str(), path.c_str()) != 0) {
+      const int e = errno;
+      ::unlink(tmp.c_str());
+      throw Error(path, "cannot be put in place: " + errno_text(e));
+    }
+  }
+  const int fd = f.fd;
+  f.fd = -1;
+  if (::close(fd) != 0) {
+    const int e = errno;
+    ::unlink(path.c_str());
+    throw Error(path, "write failed on close: " + errno_text(e));
+  }
+  return true;
+}
+#endif
+
+}  // namespace
+
+void write_atomic(const std::string& path, std::string_view bytes, bool sync) {
   const fs::path target(path);
   const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (ec) throw Error(path, "cannot create its folder: " + ec.message());
-  const std::string tmp = (dir / ("." + target.filename().string() + kTempTag +
-                                  std::to_string(::getpid()) + "." + std::to_string(counter++)))
-                              .string();
+#ifdef O_TMPFILE
+  if (write_unnamed(path, dir, target, bytes, sync)) return;
+#endif
+  const std::string tmp = temporary_name(dir, target);
   Fd f;
   f.fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
   if (f.fd < 0) throw Error(path, "cannot be written: " + errno_text(errno));
@@ -104,15 +292,7 @@ void write_atomic(const std::string& path, std::string_view bytes, bool sync) {
     ::unlink(tmp.c_str());
     throw Error(path, why);
   };
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t w = ::write(f.fd, bytes.data() + done, bytes.size() - done);
-    if (w < 0) {
-      if (errno == EINTR) continue;
-      abandon("write failed: " + errno_text(errno));
-    }
-    done += static_cast<std::size_t>(w);
-  }
+  if (!write_whole(f.fd, bytes)) abandon("write failed: " + errno_text(errno));
   if (sync && ::fsync(f.fd) != 0) abandon("flushing to disk failed: " + errno_text(errno));
   const int fd = f.fd;
   f.fd = -1;

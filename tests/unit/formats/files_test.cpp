@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <unistd.h>
+#include <cstdlib>
 #include <algorithm>
 #include <filesystem>
 #include <string>
@@ -60,6 +61,75 @@ TEST(FilesReadAll, ErrorsNameTheFile) {
     EXPECT_EQ(e.file(), dir);
     EXPECT_EQ(e.problem(), "is a folder, not a file");
   }
+}
+
+TEST(FilesHeldFile, HoldsFilesOfEverySizeWhole) {
+  const std::string dir = test::scratch_dir();
+  files::HeldFile h;
+  for (std::size_t n : {0u, 1u, 4096u, 65535u, 65536u, 300001u}) {  // read, and mapped
+    SCOPED_TRACE(n);
+    std::string bytes(n, '\0');
+    for (std::size_t i = 0; i < n; ++i) bytes[i] = static_cast<char>(i * 7 + 1);
+    const std::string path = dir + "/f" + std::to_string(n);
+    test::write_file(path, bytes);
+    h.open(path);  // (releases the one before)
+    ASSERT_EQ(h.size(), n);
+    std::string got;
+    EXPECT_TRUE(h.guarded([&] { got.assign(h.data(), h.size()); }));
+    EXPECT_EQ(got, bytes);
+  }
+  files::HeldFile moved = std::move(h);
+  EXPECT_EQ(moved.size(), 300001u);
+  EXPECT_EQ(moved.data()[1], static_cast<char>(8));
+  try {
+    h.open(dir + "/none.npy");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.file(), dir + "/none.npy");
+    EXPECT_EQ(e.problem(), "cannot be read: no such file");
+  }
+  EXPECT_THROW(h.open(dir), Error);  // a folder
+}
+
+// Another process truncates a mapped file: reads past the new end inside guarded() see zeros and
+// guarded() reports it, instead of SIGBUS ending the process; exceptions leave the guard too.
+TEST(FilesHeldFile, AFileThatShrinksWhileHeldReadsZerosAndIsReported) {
+  const std::string dir = test::scratch_dir();
+  const std::string path = dir + "/big.npy";
+  test::write_file(path, std::string(300000, 'a'));
+  files::HeldFile h;
+  h.open(path);
+  ASSERT_EQ(::truncate(path.c_str(), 1000), 0);
+  std::size_t a = 0, zero = 0;
+  EXPECT_FALSE(h.guarded([&] {
+    for (std::size_t i = 0; i < h.size(); ++i) (h.data()[i] == 'a' ? a : zero) += 1;
+  }));
+  EXPECT_EQ(a, 1000u);
+  EXPECT_EQ(zero, 299000u);
+  EXPECT_TRUE(h.guarded([] {}));  // the next read starts clean
+  EXPECT_THROW(h.guarded([] { throw Error("x", "y"); }), Error);
+  h.close();
+  h.open(path);
+  EXPECT_EQ(h.size(), 1000u);
+}
+
+// A SIGBUS outside guarded() (or outside the file held) still ends the process.
+TEST(FilesHeldFileDeathTest, ASigbusOutsideTheGuardStillEndsTheProcess) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  const std::string dir = test::scratch_dir();
+  const std::string path = dir + "/big.npy";
+  test::write_file(path, std::string(300000, 'a'));
+  EXPECT_DEATH(
+      {
+        files::HeldFile h;
+        h.open(path);
+        (void)h.guarded([] {});  // the handler is installed
+        if (::truncate(path.c_str(), 10) != 0) std::abort();
+        volatile char c = h.data()[200000];
+        (void)c;
+        std::exit(0);
+      },
+      "");
 }
 
 TEST(FilesWriteAtomic, WritesCreatesParentsAndLeavesNoTemporary) {
