@@ -11,6 +11,7 @@
 #include "converters/features.hpp"
 #include "formats/batch.hpp"
 #include "formats/corpus.hpp"
+#include "formats/files.hpp"
 #include "formats/npy.hpp"
 
 namespace h3d::converters {
@@ -40,6 +41,7 @@ struct ClipWorkspace {
   std::vector<double> joints, features, scratch;
   EncodeWorkspace enc;
   std::vector<char> file;
+  files::HeldFile held;  ///< convert_file()'s
 };
 
 /// @brief A converted clip, ready to be written (float32).
@@ -60,6 +62,15 @@ struct ClipShape {
 /// @brief Classifies an array's shape. @throws h3d::Error ("expected (T, 263) features or (T, 22,
 /// 3) joints, got ...") for anything else.
 ClipShape classify(const std::vector<std::size_t>& shape);
+
+/// @brief Reads the `.npy` file at `path` and converts it as convert_clip() does: mapped (large
+/// files; files::HeldFile, no copy) or read into ws.held. A little-endian float32 C-order file
+/// (HumanML3D's own) is converted from the file's bytes where they lie, without a copy into
+/// ws.input (the same results: float32 values are read as the doubles they are). @throws
+/// h3d::Error naming the file for a file that cannot be read or parsed or that shrank while it was
+/// read, and as convert_clip() (without the file name) for its content.
+void convert_file(const ClipOptions& opt, const std::string& path, ClipWorkspace& ws,
+                  ClipOutput& out);
 
 /// @brief Converts one clip held in `ws.input`. @throws h3d::Error (without a file name) on bad or
 /// degenerate input: the caller names the file.

@@ -215,6 +215,25 @@ void convert_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out) {
   convert_clip(opt, ws.input.shape, ws.input.data.data(), ws, out);
 }
 
+void convert_file(const ClipOptions& opt, const std::string& path, ClipWorkspace& ws,
+                  ClipOutput& out) {
+  ws.held.open(path);
+  const bool whole = ws.held.guarded([&] {
+    const npy::Header h = npy::parse_header(ws.held.data(), ws.held.size(), path);
+    const npy::DType f32{npy::Kind::kFloat, 4, false};
+    if (h.dtype == f32 && !h.fortran_order && h.data_offset % alignof(float) == 0) {
+      // parse_header() checked the file's size against the shape.
+      convert_clip(opt, h.shape, reinterpret_cast<const float*>(ws.held.data() + h.data_offset),
+                   ws, out);
+    } else {
+      npy::decode(ws.held.data(), ws.held.size(), path, ws.input);
+      convert_clip(opt, ws, out);
+    }
+  });
+  ws.held.close();
+  if (!whole) throw Error(path, "changed while it was read (it shrank): not converted");
+}
+
 std::size_t convert_human_clip(const ClipOptions& opt, ClipWorkspace& ws, ClipOutput& out,
                                const std::string& expected) {
   auto& shp = ws.input.shape;
@@ -338,8 +357,7 @@ batch::Summary run_convert(const ConvertJob& job, ConvertPlan plan) {
       [&](const batch::Job& j, int w, batch::Output& out) {
         ClipWorkspace& cw = ws[static_cast<std::size_t>(w)];
         ClipOutput& co = clips[static_cast<std::size_t>(w)];
-        npy::load(j.input, cw.input, cw.file);
-        convert_clip(clip, cw, co);
+        convert_file(clip, j.input, cw, co);
         out.shape = co.shape;
         out.data.swap(co.data);
         out.warnings = co.warnings;
