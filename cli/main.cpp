@@ -1,5 +1,7 @@
 // h3d: HumanML3D motion -> NAO robot toolkit. See README.md.
 
+#include <malloc.h>
+
 #include <cstdio>
 #include <exception>
 
@@ -15,6 +17,13 @@ std::string h3d::cli::joined_command_line() {
 }
 
 int main(int argc, char** argv) {
+  // A batch command allocates and frees the same buffers for every clip (a controller clip's
+  // rows, 200-600 KB). With glibc's defaults blocks that large come from mmap, or the heap's top
+  // is given back to the system after each clip, and every clip then pays for its pages again
+  // (page faults and zeroing: 12% of `h3d pipeline --no-figures`). Kept in the process instead;
+  // blocks above 32 MB are still mapped and returned.
+  mallopt(M_MMAP_THRESHOLD, 32 << 20);  // (glibc's largest)
+  mallopt(M_TRIM_THRESHOLD, 256 << 20);
   for (int i = 0; i < argc; ++i) {
     if (i) g_cmdline += ' ';
     g_cmdline += i == 0 ? "h3d" : argv[i];
