@@ -235,20 +235,22 @@ std::string temporary_name(const fs::path& dir, const fs::path& target) {
 // folder (O_TMPFILE), which is linked in under the target's name once complete: one change of the
 // folder (the link) instead of two (creating the temporary name, renaming it), and nothing left
 // behind by a process killed on the way. Where the target exists, the unnamed file is linked under
-// a temporary name and renamed over it. Returns false, with nothing written, where the file system
-// or the system has no unnamed files (or /proc is missing): the caller takes the named path.
-bool write_unnamed(const std::string& path, const fs::path& dir, const fs::path& target,
-                   std::string_view bytes, bool sync) {
+// a temporary name and renamed over it. Returns kUnnamedMissing, with nothing written, where the
+// folder (or a part of its path) is missing, kUnnamedNone where the file system or the system has
+// no unnamed files (or /proc is missing): the caller takes the named path.
+enum UnnamedResult { kUnnamedDone, kUnnamedMissing, kUnnamedNone };
+UnnamedResult write_unnamed(const std::string& path, const fs::path& dir, const fs::path& target,
+                            std::string_view bytes, bool sync) {
   Fd f;
   f.fd = ::open(dir.c_str(), O_TMPFILE | O_WRONLY | O_CLOEXEC, 0644);
-  if (f.fd < 0) return false;
+  if (f.fd < 0) return errno == ENOENT || errno == ENOTDIR ? kUnnamedMissing : kUnnamedNone;
   if (!write_whole(f.fd, bytes)) throw Error(path, "write failed: " + errno_text(errno));
   if (sync && ::fsync(f.fd) != 0)
     throw Error(path, "flushing to disk failed: " + errno_text(errno));
   const std::string self = "/proc/self/fd/" + std::to_string(f.fd);
   if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, path.c_str(), AT_SYMLINK_FOLLOW) != 0) {
     if (errno != EEXIST) {
-      if (errno == ENOENT && ::access(self.c_str(), F_OK) != 0) return false;  // no /proc
+      if (errno == ENOENT && ::access(self.c_str(), F_OK) != 0) return kUnnamedNone;  // no /proc
       throw Error(path, "cannot be put in place: " + errno_text(errno));
     }
     const std::string tmp = temporary_name(dir, target);
@@ -267,7 +269,7 @@ bool write_unnamed(const std::string& path, const fs::path& dir, const fs::path&
     ::unlink(path.c_str());
     throw Error(path, "write failed on close: " + errno_text(e));
   }
-  return true;
+  return kUnnamedDone;
 }
 #endif
 
@@ -276,15 +278,29 @@ bool write_unnamed(const std::string& path, const fs::path& dir, const fs::path&
 void write_atomic(const std::string& path, std::string_view bytes, bool sync) {
   const fs::path target(path);
   const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) throw Error(path, "cannot create its folder: " + ec.message());
+  // The folder is made where it is missing, found so by the first attempt to write (a folder
+  // that exists, the common case, costs no look-up of its path).
+  auto make_folder = [&] {
+    std::error_code ec;
+    fs::create_directories(dir, ec);
+    if (ec) throw Error(path, "cannot create its folder: " + ec.message());
+  };
 #ifdef O_TMPFILE
-  if (write_unnamed(path, dir, target, bytes, sync)) return;
+  UnnamedResult r = write_unnamed(path, dir, target, bytes, sync);
+  if (r == kUnnamedMissing) {
+    make_folder();
+    r = write_unnamed(path, dir, target, bytes, sync);
+  }
+  if (r == kUnnamedDone) return;
 #endif
   const std::string tmp = temporary_name(dir, target);
   Fd f;
-  f.fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+  const int flags = O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC;
+  f.fd = ::open(tmp.c_str(), flags, 0644);
+  if (f.fd < 0 && (errno == ENOENT || errno == ENOTDIR)) {
+    make_folder();
+    f.fd = ::open(tmp.c_str(), flags, 0644);
+  }
   if (f.fd < 0) throw Error(path, "cannot be written: " + errno_text(errno));
   auto abandon = [&](const std::string& why) {
     ::close(f.fd);
