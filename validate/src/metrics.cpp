@@ -589,12 +589,42 @@ struct SeriesWriter {
 
 }  // namespace
 
+namespace {
+
+// nlohmann's compact text of the value whose indented text (dump(n)) is `indented`: the same
+// text without the whitespace outside strings (the indentation and the space after each colon are
+// all dump(n) adds).
+std::string compact_of_indented(const std::string& indented) {
+  std::string o;
+  o.reserve(indented.size());
+  bool in_string = false;
+  for (std::size_t i = 0; i < indented.size(); ++i) {
+    const char c = indented[i];
+    if (in_string) {
+      o += c;
+      if (c == '\\' && i + 1 < indented.size()) {
+        o += indented[++i];
+      } else if (c == '"') {
+        in_string = false;
+      }
+    } else if (c != ' ' && c != '\n') {
+      o += c;
+      in_string = c == '"';
+    }
+  }
+  return o;
+}
+
+}  // namespace
+
 std::string ClipMetrics::to_json(bool per_frame, std::string* summary_text) const {
-  json j;
-  j["limbs"] = kLimbNames;
-  j["summary"] = summary_to_json(summary);
-  if (summary_text) *summary_text = j["summary"].dump(1);
-  std::string o = j.dump();
+  // The summary's tree is serialised once (indented, for the corpus's metrics.json), its compact
+  // text for this file taken from that: j.dump() of {"limbs": ..., "summary": ...}, byte for byte.
+  std::string indented = summary_to_json(summary).dump(1);
+  std::string o = "{\"limbs\":" + json(kLimbNames).dump() + ",\"summary\":";
+  o += compact_of_indented(indented);
+  o += '}';
+  if (summary_text) *summary_text = std::move(indented);
   if (!per_frame) return o + "\n";
   o.pop_back();  // the closing brace: the per-frame block follows
   const std::size_t T = summary.frames;

@@ -476,6 +476,18 @@ TEST(Metrics, JsonHoldsSummaryAndSeries) {
   EXPECT_EQ(j["summary"]["human"]["bones"].size(), 21u);
   const auto k = nlohmann::json::parse(m.to_json(false));
   EXPECT_FALSE(k.contains("per_frame"));
+  // The text is nlohmann's own of the same tree, compact, and the summary's text (for the corpus
+  // file) the indented one, also with a name full of spaces, quotes, escapes and colons.
+  for (const char* name : {"j", "a \"b\": c\\ d\n e, [f] {g}"}) {
+    c.name = name;
+    const ClipMetrics n = compute_clip_metrics(c);
+    std::string text;
+    const std::string compact = n.to_json(false, &text);
+    const auto parsed = nlohmann::ordered_json::parse(compact);
+    EXPECT_EQ(parsed["summary"]["name"], name);
+    EXPECT_EQ(compact, parsed.dump() + "\n");
+    EXPECT_EQ(text, parsed["summary"].dump(1));
+  }
 }
 
 TEST(Metrics, CorpusTotalsAreFrameWeightedAndWorstFirst) {
