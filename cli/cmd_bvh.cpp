@@ -26,7 +26,7 @@ void add_common(CLI::App* c, CommonArgs& a) {
   c->add_flag("--skip-existing", a.skip,
               "Skip inputs whose output exists (resume an interrupted run)");
   c->add_option("--shard", a.shard, "K/N: process only the stable K-th of N parts (0 <= K < N)");
-  c->add_flag("--sync", a.sync, "Flush every output to disk before it is renamed into place");
+  c->add_flag("--sync", a.sync, "Flush every output to disk before it is put in place");
 }
 
 converters::MocapRun run_of(const CommonArgs& a) {

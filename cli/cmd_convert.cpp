@@ -54,7 +54,7 @@ void add_convert(CLI::App& app, Registry& reg) {
   c->add_flag("--skip-existing", a->skip,
               "Skip inputs whose output exists (resume an interrupted run)");
   c->add_option("--shard", a->shard, "K/N: convert only the stable K-th of N parts (0 <= K < N)");
-  c->add_flag("--sync", a->sync, "Flush every output to disk before it is renamed into place");
+  c->add_flag("--sync", a->sync, "Flush every output to disk before it is put in place");
   c->add_option("--feet-threshold", a->feet,
                 "Foot-contact threshold of the encoder (m^2 per frame)")
       ->check(CLI::NonNegativeNumber);

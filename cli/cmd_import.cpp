@@ -48,7 +48,7 @@ void add_import(CLI::App& app, Registry& reg) {
   c->add_option("--summary", a->summary, "Write a JSON summary of every input (and its clip ids)");
   c->add_flag("--skip-existing", a->skip,
               "Skip inputs whose clips all exist (resume an interrupted run)");
-  c->add_flag("--sync", a->sync, "Flush every output to disk before it is renamed into place");
+  c->add_flag("--sync", a->sync, "Flush every output to disk before it is put in place");
   c->add_option("--feet-threshold", a->feet,
                 "Foot-contact threshold of the encoder (m^2 per frame)")
       ->check(CLI::NonNegativeNumber);

@@ -325,7 +325,7 @@ void add_map(CLI::App& app, Registry& reg) {
   c->add_option("--summary", a->summary, "Write a JSON summary of every file here");
   c->add_flag("--skip-existing", a->skip, "Skip inputs whose output exists (resume a run)");
   c->add_option("--shard", a->shard, "K/N: map only the stable K-th of N parts (0 <= K < N)");
-  c->add_flag("--sync", a->sync, "Flush every output to disk before it is renamed into place");
+  c->add_flag("--sync", a->sync, "Flush every output to disk before it is put in place");
   reg.push_back({c, [a]() { return run_map(*a); }});
 }
 

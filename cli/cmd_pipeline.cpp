@@ -600,7 +600,7 @@ void add_pipeline(CLI::App& app, Registry& reg) {
                 "K/N: this machine's share of the clips (0 <= K < N; the split of h3d convert and "
                 "h3d map). The corpus page is left to a last run without --shard (see "
                 "docs/scale-out.md)");
-  c->add_flag("--sync", a->sync, "Flush every file to disk before it is renamed into place");
+  c->add_flag("--sync", a->sync, "Flush every file to disk before it is put in place");
   reg.push_back({c, [a]() { return run_pipeline(*a); }});
 }
 

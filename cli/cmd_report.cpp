@@ -312,7 +312,7 @@ void add_report(CLI::App& app, Registry& reg) {
       ->check(CLI::NonNegativeNumber);
   c->add_flag("-q,--quiet", a->quiet, "No progress display");
   c->add_option("--summary", a->summary, "Write a JSON summary of every clip here");
-  c->add_flag("--sync", a->sync, "Flush every file to disk before it is renamed into place");
+  c->add_flag("--sync", a->sync, "Flush every file to disk before it is put in place");
   reg.push_back({c, [a]() { return run_report(*a); }});
 }
 

@@ -39,7 +39,7 @@ void add_batch_options(CLI::App* c, BatchArgs& a) {
   c->add_flag("--skip-existing", a.skip,
               "Skip inputs whose output exists (resume an interrupted run)");
   c->add_option("--shard", a.shard, "K/N: process only the stable K-th of N parts (0 <= K < N)");
-  c->add_flag("--sync", a.sync, "Flush every output to disk before it is renamed into place");
+  c->add_flag("--sync", a.sync, "Flush every output to disk before it is put in place");
   c->add_flag("--float64", a.float64,
               "Also write the specification in float64 beside each output (NAME.npy.f64.npy)");
 }
