@@ -88,14 +88,14 @@ namespace {
 // Files below this size are read (a mapping costs more than the copy it saves).
 constexpr std::size_t kMapMin = 64 * 1024;
 
-// The mapping a thread reads inside HeldFile::guarded(), for the SIGBUS handler. Initial-exec TLS:
-// reading it in the handler touches no allocation.
+// The mapping a thread reads inside HeldFile::guarded(), for the SIGBUS handler (which reads it
+// only on a thread that armed it, whose block of thread-local storage exists by then).
 struct GuardedRange {
   const char* begin = nullptr;
   const char* end = nullptr;
   bool hit = false;
 };
-__attribute__((tls_model("initial-exec"))) thread_local GuardedRange t_guarded;
+thread_local GuardedRange t_guarded;
 
 struct sigaction g_previous_bus {};
 std::uintptr_t g_page = 4096;
@@ -236,8 +236,9 @@ std::string temporary_name(const fs::path& dir, const fs::path& target) {
 // folder (the link) instead of two (creating the temporary name, renaming it), and nothing left
 // behind by a process killed on the way. Where the target exists, the unnamed file is linked under
 // a temporary name and renamed over it. Returns kUnnamedMissing, with nothing written, where the
-// folder (or a part of its path) is missing, kUnnamedNone where the file system or the system has
-// no unnamed files (or /proc is missing): the caller takes the named path.
+// folder (or a part of its path) is missing, kUnnamedNone, with nothing in place, where the file
+// system or the system has no unnamed files or refuses to link them (or /proc is missing): the
+// caller takes the named path.
 enum UnnamedResult { kUnnamedDone, kUnnamedMissing, kUnnamedNone };
 UnnamedResult write_unnamed(const std::string& path, const fs::path& dir, const fs::path& target,
                             std::string_view bytes, bool sync) {
@@ -248,26 +249,31 @@ UnnamedResult write_unnamed(const std::string& path, const fs::path& dir, const 
   if (sync && ::fsync(f.fd) != 0)
     throw Error(path, "flushing to disk failed: " + errno_text(errno));
   const std::string self = "/proc/self/fd/" + std::to_string(f.fd);
-  if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, path.c_str(), AT_SYMLINK_FOLLOW) != 0) {
-    if (errno != EEXIST) {
-      if (errno == ENOENT && ::access(self.c_str(), F_OK) != 0) return kUnnamedNone;  // no /proc
-      throw Error(path, "cannot be put in place: " + errno_text(errno));
-    }
-    const std::string tmp = temporary_name(dir, target);
-    if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, tmp.c_str(), AT_SYMLINK_FOLLOW) != 0)
-      throw Error(path, "cannot be put in place: " + errno_text(errno));
-    if (::rename(tmp.c_str(), path.c_str()) != 0) {
+  auto close_file = [&](const std::string& linked) {
+    const int fd = f.fd;
+    f.fd = -1;
+    if (::close(fd) != 0) {
       const int e = errno;
-      ::unlink(tmp.c_str());
-      throw Error(path, "cannot be put in place: " + errno_text(e));
+      ::unlink(linked.c_str());
+      throw Error(path, "write failed on close: " + errno_text(e));
     }
+  };
+  if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, path.c_str(), AT_SYMLINK_FOLLOW) == 0) {
+    close_file(path);  // nothing was there: a failure unlinks what was linked
+    return kUnnamedDone;
   }
-  const int fd = f.fd;
-  f.fd = -1;
-  if (::close(fd) != 0) {
+  // No /proc, links refused: the named path (this file vanishes when closed).
+  if (errno != EEXIST) return kUnnamedNone;
+  // The target exists: linked under a temporary name and closed (its errors checked) before it is
+  // renamed over the target, so that a failure leaves the old file as it was.
+  const std::string tmp = temporary_name(dir, target);
+  if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, tmp.c_str(), AT_SYMLINK_FOLLOW) != 0)
+    return kUnnamedNone;
+  close_file(tmp);
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
     const int e = errno;
-    ::unlink(path.c_str());
-    throw Error(path, "write failed on close: " + errno_text(e));
+    ::unlink(tmp.c_str());
+    throw Error(path, "cannot be put in place: " + errno_text(e));
   }
   return kUnnamedDone;
 }

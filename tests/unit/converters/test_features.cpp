@@ -357,9 +357,9 @@ TEST(Decode, VectorPathHasThePortableBits) {
       std::vector<float> cf(T * J * 3, 7.0f), cff(T * J * 3, 7.0f);  // the checked decode
       ASSERT_EQ(decode_finite(f.data(), T, J, cf.data()), kAllFinite);
       ASSERT_EQ(decode_finite(ff.data(), T, J, cff.data()), kAllFinite);
+      if (T == 0) continue;  // (nothing written: a and b hold no values)
       ASSERT_EQ(std::memcmp(cf.data(), df.data(), cf.size() * sizeof(float)), 0) << J << " " << T;
       ASSERT_EQ(std::memcmp(cff.data(), af.data(), cff.size() * sizeof(float)), 0) << J << " " << T;
-      if (T == 0) continue;  // (nothing written: a and b hold no values)
       ASSERT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(double)), 0) << J << " " << T;
       ASSERT_EQ(std::memcmp(af.data(), bf.data(), af.size() * sizeof(float)), 0) << J << " " << T;
       for (std::size_t k = 0; k < c.size(); ++k) {
