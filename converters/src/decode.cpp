@@ -262,21 +262,22 @@ __attribute__((target("avx"))) bool rotate_frames_avx(const F* ric, std::size_t 
     if constexpr (kCheck) acc = add_sums<F>(acc, row_sum(ric - 4, stride));
     const FrameRotation& r = rot[i];
     const __m256d C = _mm256_set1_pd(r.C);
-    // Lanes of the three 4-value blocks of 4 joints: (x y z x) (y z x y) (z x y z).
-    const __m256d s0 = _mm256_setr_pd(-r.S, 0, r.S, -r.S), p0 = _mm256_setr_pd(r.px, 0, r.pz, r.px);
-    const __m256d s1 = _mm256_setr_pd(0, r.S, -r.S, 0), p1 = _mm256_setr_pd(0, r.pz, r.px, 0);
-    const __m256d s2 = _mm256_setr_pd(r.S, -r.S, 0, r.S), p2 = _mm256_setr_pd(r.pz, r.px, 0, r.pz);
     std::size_t j = 0;
     if constexpr (sizeof(O) == 4 && sizeof(F) == 4) {
       const __m256d S = _mm256_set1_pd(r.S), px = _mm256_set1_pd(r.px), pz = _mm256_set1_pd(r.pz);
       for (; j + 4 <= n; j += 4) rotate4_joints(ric + 3 * j, C, S, px, pz, o + 3 * j);
-    }
-    for (; j + 4 <= n; j += 4) {
-      const F* v = ric + 3 * j;
-      O* w = o + 3 * j;
-      rotate4<0b0100, 0b0010>(v, C, s0, p0, w);
-      rotate4<0b0010, 0b1001>(v + 4, C, s1, p1, w + 4);
-      rotate4<0b1001, 0b0100>(v + 8, C, s2, p2, w + 8);
+    } else {
+      // Lanes of the three 4-value blocks of 4 joints: (x y z x) (y z x y) (z x y z).
+      const __m256d s0 = _mm256_setr_pd(-r.S, 0, r.S, -r.S), p0 = _mm256_setr_pd(r.px, 0, r.pz, r.px);
+      const __m256d s1 = _mm256_setr_pd(0, r.S, -r.S, 0), p1 = _mm256_setr_pd(0, r.pz, r.px, 0);
+      const __m256d s2 = _mm256_setr_pd(r.S, -r.S, 0, r.S), p2 = _mm256_setr_pd(r.pz, r.px, 0, r.pz);
+      for (; j + 4 <= n; j += 4) {
+        const F* v = ric + 3 * j;
+        O* w = o + 3 * j;
+        rotate4<0b0100, 0b0010>(v, C, s0, p0, w);
+        rotate4<0b0010, 0b1001>(v + 4, C, s1, p1, w + 4);
+        rotate4<0b1001, 0b0100>(v + 8, C, s2, p2, w + 8);
+      }
     }
     rotate_portable(ric + 3 * j, n - j, r, o + 3 * j);
   }

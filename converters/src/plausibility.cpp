@@ -4,6 +4,7 @@
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <vector>
 
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
@@ -13,6 +14,8 @@
 namespace h3d::converters {
 
 namespace {
+
+constexpr std::size_t kMaxPlausibilityJoints = 32;
 
 // The bounds of passes_by_counting() for one bone: its squared length in (lo2, hi2) passes.
 template <class V>
@@ -60,21 +63,18 @@ __attribute__((target("avx2"))) inline void transpose8(const float* const* r, st
   c[7] = _mm256_permute2f128_ps(u3, u7, 0x31);
 }
 
-// passes_by_counting()'s bone loop for float32 joints, eight frames per instruction: the sampled
-// frames' joints transposed (8 x 8 blocks) to one row of frames per value, then each bone's
-// squared length in the same operations as the scalar loop ((dx dx + dy dy) + dz dz in float, no
-// fused multiply-add: the same bits, the same counts). For 3 to 32 joints.
-constexpr std::size_t kMaxVecJoints = 32;
-__attribute__((target("avx2"))) bool bones_pass_avx2(const float* joints, std::size_t J,
-                                                    std::size_t n, const std::size_t* frame_of,
-                                                    std::size_t k, const Skeleton& skel,
-                                                    double tol) {
-  alignas(32) float col[3 * kMaxVecJoints][64];
+constexpr std::size_t kMaxVecJoints = kMaxPlausibilityJoints;
+
+// The sampled frames' joints (3 <= J <= kMaxVecJoints), transposed in 8 x 8 blocks: col[v][i] is
+// value v (joint v / 3, coordinate v % 3) of sampled frame i; lanes past n up to the next multiple
+// of 8 hold the last frame again.
+__attribute__((target("avx2"))) void transpose_frames(const float* joints, std::size_t J,
+                                                     std::size_t n, const std::size_t* frame_of,
+                                                     float (*col)[64]) {
   const std::size_t L = 3 * J, groups = (n + 7) / 8;
   for (std::size_t g = 0; g < groups; ++g) {
     const float* rows[8];
-    for (std::size_t i = 0; i < 8; ++i)  // past n: the last frame again (its lanes do not count)
-      rows[i] = joints + frame_of[std::min(8 * g + i, n - 1)] * L;
+    for (std::size_t i = 0; i < 8; ++i) rows[i] = joints + frame_of[std::min(8 * g + i, n - 1)] * L;
     __m256 c[8];
     // Blocks of 8 values; the last one ends at the row's end (overlapping the one before).
     for (std::size_t b = 0; b < L; b += 8) {
@@ -83,6 +83,72 @@ __attribute__((target("avx2"))) bool bones_pass_avx2(const float* joints, std::s
       for (std::size_t v = 0; v < 8; ++v) _mm256_store_ps(&col[at + v][8 * g], c[v]);
     }
   }
+}
+
+// The exact path's squared bone lengths of float32 joints, d2[64 j + i] for bones j >= 1 (rows of
+// 64, the lanes past n up to the next multiple of 4 filled too), four frames per instruction: the
+// values read as the doubles they are and combined in the scalar loop's operations ((dx dx + dy dy)
+// + dz dz in double): the same bits. sum[j]: the sum of bone j's n values (in some order).
+__attribute__((target("avx2"))) void squared_lengths_avx2(const float* joints, std::size_t J,
+                                                         std::size_t n,
+                                                         const std::size_t* frame_of,
+                                                         const Skeleton& skel, double* d2,
+                                                         double* sum) {
+  alignas(32) float col[3 * kMaxVecJoints][64];
+  transpose_frames(joints, J, n, frame_of, col);
+  for (std::size_t j = 1; j < J; ++j) {
+    const float* cj = col[3 * j];
+    const float* pj = col[3 * static_cast<std::size_t>(skel.parents[j])];
+    __m256d acc = _mm256_setzero_pd();
+    for (std::size_t o = 0; o < n; o += 4) {
+      const __m256d dx = _mm256_sub_pd(_mm256_cvtps_pd(_mm_loadu_ps(cj + o)),
+                                       _mm256_cvtps_pd(_mm_loadu_ps(pj + o)));
+      const __m256d dy = _mm256_sub_pd(_mm256_cvtps_pd(_mm_loadu_ps(cj + 64 + o)),
+                                       _mm256_cvtps_pd(_mm_loadu_ps(pj + 64 + o)));
+      const __m256d dz = _mm256_sub_pd(_mm256_cvtps_pd(_mm_loadu_ps(cj + 128 + o)),
+                                       _mm256_cvtps_pd(_mm_loadu_ps(pj + 128 + o)));
+      const __m256d v = _mm256_add_pd(
+          _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+      _mm256_storeu_pd(d2 + 64 * j + o, v);
+      // Lanes past n hold the last frame again: left out of the sum.
+      const int keep = n - o >= 4 ? 0xF : (1 << (n - o)) - 1;
+      const __m256d m = _mm256_castsi256_pd(_mm256_set_epi64x(
+          keep & 8 ? -1 : 0, keep & 4 ? -1 : 0, keep & 2 ? -1 : 0, keep & 1 ? -1 : 0));
+      acc = _mm256_add_pd(acc, _mm256_and_pd(v, m));
+    }
+    alignas(32) double a[4];
+    _mm256_store_pd(a, acc);
+    sum[j] = (a[0] + a[1]) + (a[2] + a[3]);
+  }
+}
+
+// How many of n values (readable up to the next multiple of 4) are below lo2 and above hi2.
+__attribute__((target("avx2"))) void count_outside_avx2(const double* v, std::size_t n,
+                                                       double lo2, double hi2, std::size_t& below,
+                                                       std::size_t& above) {
+  const __m256d lo = _mm256_set1_pd(lo2), hi = _mm256_set1_pd(hi2);
+  below = above = 0;
+  for (std::size_t o = 0; o < n; o += 4) {
+    const __m256d x = _mm256_loadu_pd(v + o);
+    const unsigned keep = n - o >= 4 ? 0xFu : (1u << (n - o)) - 1;
+    below += static_cast<std::size_t>(__builtin_popcount(
+        static_cast<unsigned>(_mm256_movemask_pd(_mm256_cmp_pd(x, lo, _CMP_LT_OQ))) & keep));
+    above += static_cast<std::size_t>(__builtin_popcount(
+        static_cast<unsigned>(_mm256_movemask_pd(_mm256_cmp_pd(x, hi, _CMP_GT_OQ))) & keep));
+  }
+}
+
+// passes_by_counting()'s bone loop for float32 joints, eight frames per instruction: the sampled
+// frames' joints transposed (8 x 8 blocks) to one row of frames per value, then each bone's
+// squared length in the same operations as the scalar loop ((dx dx + dy dy) + dz dz in float, no
+// fused multiply-add: the same bits, the same counts). For 3 to 32 joints.
+__attribute__((target("avx2"))) bool bones_pass_avx2(const float* joints, std::size_t J,
+                                                    std::size_t n, const std::size_t* frame_of,
+                                                    std::size_t k, const Skeleton& skel,
+                                                    double tol) {
+  alignas(32) float col[3 * kMaxVecJoints][64];
+  transpose_frames(joints, J, n, frame_of, col);
+  const std::size_t groups = (n + 7) / 8;
   // The last group's lanes past n do not count.
   const unsigned last = n % 8 == 0 ? 0xFFu : (1u << (n % 8)) - 1;
   for (std::size_t j = 1; j < J; ++j) {
@@ -185,20 +251,99 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
   double worst = 0;
   std::size_t worst_j = 0;
   double worst_len = 0;
-  for (std::size_t j = 1; j < J; ++j) {
-    const std::size_t p = static_cast<std::size_t>(skel.parents[j]);
-    for (std::size_t i = 0; i < n; ++i) {
-      const V* a = joints + (frame(i) * J + j) * 3;
-      const V* b = joints + (frame(i) * J + p) * 3;
-      // Squared: the median of the squares is the square of the median (sqrt is monotonic), so
-      // one sqrt per bone gives exactly the length sqrt would give that frame.
-      const double dx = double(a[0]) - double(b[0]), dy = double(a[1]) - double(b[1]),
-                   dz = double(a[2]) - double(b[2]);
-      lens[i] = dx * dx + dy * dy + dz * dz;
+  // Squared lengths, rows of 64: the median of the squares is the square of the median (sqrt is
+  // monotonic), so one sqrt per bone gives exactly the length sqrt would give that frame.
+  constexpr std::size_t S = 64;
+  // (On the stack for the skeletons the vector path takes: no allocation, no zeroing.)
+  std::array<double, kMaxPlausibilityJoints * S> d2_stack;
+  std::array<double, kMaxPlausibilityJoints> sums_stack;
+  std::vector<double> d2_heap, sums_heap;
+  double* d2 = d2_stack.data();
+  double* sums = sums_stack.data();
+  if (J > kMaxPlausibilityJoints) {
+    d2_heap.resize(J * S);
+    sums_heap.resize(J);
+    d2 = d2_heap.data();
+    sums = sums_heap.data();
+  }
+  std::fill(sums, sums + J, 0.0);
+  bool vectorised = false;
+#ifdef H3D_PLAUSIBILITY_AVX
+  if constexpr (sizeof(V) == 4) {
+    if (J >= 3 && J <= kMaxVecJoints && have_avx2()) {
+      squared_lengths_avx2(joints, J, n, frame_of.data(), skel, d2, sums);
+      vectorised = true;
     }
+  }
+#endif
+  if (!vectorised) {
+    for (std::size_t j = 1; j < J; ++j) {
+      const std::size_t p = static_cast<std::size_t>(skel.parents[j]);
+      for (std::size_t i = 0; i < n; ++i) {
+        const V* a = joints + (frame(i) * J + j) * 3;
+        const V* b = joints + (frame(i) * J + p) * 3;
+        const double dx = double(a[0]) - double(b[0]), dy = double(a[1]) - double(b[1]),
+                     dz = double(a[2]) - double(b[2]);
+        d2[j * S + i] = dx * dx + dy * dy + dz * dz;
+        sums[j] += d2[j * S + i];
+      }
+    }
+  }
+  // Finite sums of non-negative values: every value finite (and a sum that overflows only turns
+  // the shortcuts below off).
+  bool finite = true;
+  for (std::size_t j = 1; j < J; ++j) {
+    const double t = skel.target_lengths[j];
+    finite = finite && std::isfinite(sums[j]) && t > 0 && std::isfinite(t);
+  }
+  // The worst bone (the first of the largest |median / target - 1|): its median, and the medians of
+  // the bones that might beat it, exactly; a bone that counting shows to be strictly better than
+  // the worst so far (or than the tolerance, below which no bone is reported) needs none. Bones
+  // in the order of a cheap estimate (their mean squared length's), so that the worst tends to
+  // come first; the bounds are tightened by 1e-9 so that a bone passing them is better by more
+  // than any rounding, and the outcome (the bone, its length, the warning) is the medians'.
+  const double tol = lim.bone_rel_error;
+  auto strictly_better = [&](std::size_t j, double w) {
+    const double t = skel.target_lengths[j];
+    const double hi = t * (1 + w) * (1 - 1e-9);
+    double lo = 0;
+    if (w < 1)
+      lo = t * (1 - w) * (1 + 1e-9);
+    else if (!(w > 1 + 1e-9))
+      return false;
+    if (!(lo < hi)) return false;
+    const double lo2 = lo * lo, hi2 = hi * hi;
+    std::size_t below = 0, above = 0;
+#ifdef H3D_PLAUSIBILITY_AVX
+    if (vectorised) {
+      count_outside_avx2(d2 + j * S, n, lo2, hi2, below, above);
+      return below <= k && above <= n - 1 - k;
+    }
+#endif
+    for (std::size_t i = 0; i < n; ++i) {
+      below += d2[j * S + i] < lo2;
+      above += d2[j * S + i] > hi2;
+    }
+    return below <= k && above <= n - 1 - k;
+  };
+  std::vector<std::size_t> order;
+  std::vector<double> estimate(J, 0.0);
+  for (std::size_t j = 1; j < J; ++j) {
+    order.push_back(j);
+    estimate[j] =
+        std::fabs(std::sqrt(sums[j] / static_cast<double>(n)) / skel.target_lengths[j] - 1.0);
+  }
+  if (finite)
+    std::stable_sort(order.begin(), order.end(),
+                     [&](std::size_t x, std::size_t y) { return estimate[x] > estimate[y]; });
+  for (std::size_t j : order) {
+    if (finite && strictly_better(j, (tol >= 0 && tol > worst) ? tol : worst)) continue;
+    std::copy(d2 + j * S, d2 + j * S + n, lens.begin());
     const double m = std::sqrt(median());
     const double rel = std::fabs(m / skel.target_lengths[j] - 1.0);
-    if (!(rel <= worst)) {
+    // As bone by bone in order: a larger one replaces, an equal one only if it comes first (and
+    // NaN, which is not finite, goes in order).
+    if (!(rel <= worst) || (finite && rel == worst && worst_j != 0 && j < worst_j)) {
       worst = rel;
       worst_j = j;
       worst_len = m;

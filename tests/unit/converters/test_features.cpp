@@ -487,6 +487,35 @@ std::size_t warnings_by_medians(const std::vector<double>& j, std::size_t T) {
   const double m = median(h);
   return (worst <= 0.30 ? 0u : 1u) + (m >= -0.10 && m <= 2.00 ? 0u : 1u);
 }
+// The bone warning the rule gives ("" when none): the first bone of the largest relative error
+// (bones in order, a later one replacing only a larger one), its median length printed as %.3g.
+std::string bone_warning_by_medians(const std::vector<double>& j, std::size_t T) {
+  const std::size_t n = std::min<std::size_t>(T, 64), J = 22;
+  std::vector<std::size_t> fr(n);
+  for (std::size_t i = 0; i < n; ++i) fr[i] = n == T ? i : i * (T - 1) / (n - 1);
+  double worst = 0, worst_len = 0;
+  std::size_t worst_b = 0;
+  for (std::size_t b = 1; b < J; ++b) {
+    std::vector<double> len(n);
+    const std::size_t p = static_cast<std::size_t>(sk().parents[b]);
+    for (std::size_t i = 0; i < n; ++i) {
+      const double* x = &j[(fr[i] * J + b) * 3];
+      const double* y = &j[(fr[i] * J + p) * 3];
+      len[i] = (x[0] - y[0]) * (x[0] - y[0]) + (x[1] - y[1]) * (x[1] - y[1]) +
+               (x[2] - y[2]) * (x[2] - y[2]);
+    }
+    std::sort(len.begin(), len.end());
+    const double m = std::sqrt(len[n / 2]);
+    const double rel = std::fabs(m / sk().target_lengths[b] - 1.0);
+    if (rel > worst) worst = rel, worst_len = m, worst_b = b;
+  }
+  if (worst <= 0.30) return "";
+  char buf[200];
+  std::snprintf(buf, sizeof buf, "implausible motion: bone %s -> %s is %.3g m long (median)",
+                sk().names[static_cast<std::size_t>(sk().parents[worst_b])].c_str(),
+                sk().names[worst_b].c_str(), worst_len);
+  return buf;
+}
 }  // namespace
 
 // Clips at and around every limit (whole clips and some of their frames scaled, raised or
@@ -543,6 +572,52 @@ TEST(Plausibility, WarnsExactlyWhereTheMediansPassALimit) {
   // Both outcomes occur, so that the comparison covers both paths.
   EXPECT_GT(warned, 0);
   EXPECT_LT(warned, cases);
+}
+
+// The bone a warning names, and its length, are those of the medians: the first of the worst
+// (clips scaled as a whole make every bone about equally wrong), also where a few bones are far
+// off, and for decoded random features (every bone wrong), float32 and float64 joints.
+TEST(Plausibility, WarningNamesTheMediansWorstBone) {
+  std::size_t T = 0;
+  const std::vector<double> base = synth_clip("h3d_walk_and_turn", T);
+  std::vector<std::vector<double>> clips;
+  for (double sc : {1.3000001, 1.5, 2.0, 0.5, 0.69, 10.0}) {
+    std::vector<double> j = base;
+    for (std::size_t t = 0; t < T; ++t)
+      for (std::size_t k = 0; k < 66; ++k) j[t * 66 + k] = base[t * 66 + k % 3] + sc * (base[t * 66 + k] - base[t * 66 + k % 3]);
+    clips.push_back(j);
+  }
+  for (std::size_t stretched : {3, 9, 15, 20}) {  // one joint (and what hangs below it) moved off
+    std::vector<double> j = base;
+    for (std::size_t t = 0; t < T; ++t) j[(t * 22 + stretched) * 3 + 1] += 0.4 + 0.01 * static_cast<double>(stretched);
+    clips.push_back(j);
+  }
+  std::mt19937 rng(5);
+  std::normal_distribution<double> g(0, 1);
+  for (std::size_t len : {200, 40}) {
+    std::vector<double> f(len * 263), out(len * 66);
+    for (double& v : f) v = g(rng);
+    decode(f.data(), len, 22, out.data());
+    out.resize(T * 66, 0.0);  // (T frames, the rest still)
+    clips.push_back(out);
+  }
+  int named = 0;
+  for (std::size_t c = 0; c < clips.size(); ++c) {
+    const std::vector<double>& j = clips[c];
+    const std::vector<float> jf(j.begin(), j.end());
+    const std::vector<double> jfd(jf.begin(), jf.end());
+    for (int kind = 0; kind < 2; ++kind) {
+      const std::vector<std::string> w = kind == 0 ? plausibility_warnings(j.data(), T, sk())
+                                                   : plausibility_warnings(jf.data(), T, sk());
+      const std::string want = bone_warning_by_medians(kind == 0 ? j : jfd, T);
+      std::string got;
+      for (const std::string& m : w)
+        if (m.find("implausible motion: bone") == 0) got = m.substr(0, m.find(" (median)") + 9);
+      EXPECT_EQ(got, want) << "clip " << c << (kind ? " float32" : " float64");
+      named += !want.empty();
+    }
+  }
+  EXPECT_GE(named, 20);  // (nearly) every case names a bone
 }
 
 TEST(Synth, RestPoseAndMotionsAreOnTheTargetSkeleton) {
