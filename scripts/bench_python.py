@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 
 import numpy as np
 
@@ -100,7 +101,10 @@ def main():
         # and slow it down up to 3x).
         f200 = np.concatenate([feats[0], feats[1]])[:200].copy()
         j200 = np.concatenate([clips[0], clips[1]])[:200].copy()
-        cases = [("a bundled motion", f200)]
+        # Random features (np.random.standard_normal, an implausible motion: the plausibility
+        # check's exact path, and a UserWarning on every call, here not shown).
+        cases = [("a bundled motion", f200),
+                 ("random features", np.random.default_rng(7).standard_normal((200, 263)))]
         real = os.path.join(ROOT, "..", "shared", "reference", "humanml3d", "new_joint_vecs", "000000.npy")
         if os.path.exists(real):  # a HumanML3D clip, repeated to 200 frames
             r = np.load(real)
@@ -123,8 +127,10 @@ def main():
                                       text=True, check=True).stdout)
             # Warmed up first (0.1-0.2 s of calls): the first few milliseconds after the NumPy
             # process ran are up to 2x slower on this VM, whichever function is timed.
-            best(lambda: h3dkit.decode(x), 1, 5000)
-            th = statistics.median(best(lambda: h3dkit.decode(x), 1, 200) for _ in range(15))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                best(lambda: h3dkit.decode(x), 1, 5000)
+                th = statistics.median(best(lambda: h3dkit.decode(x), 1, 200) for _ in range(15))
             rows.append((f"200 frames, {label}", f"h3dkit.decode, {np.dtype(dt).name}",
                          f"{th * 1e6:.0f} us, {tn / th:.1f}x the NumPy decoder ({tn * 1e6:.0f} us)"))
         te = best(lambda: h3dkit.encode(j200), 7, 20)
