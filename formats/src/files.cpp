@@ -58,14 +58,20 @@ struct Fd {
 
 }  // namespace
 
-void read_all(const std::string& path, std::vector<char>& out) {
-  Fd f;
+namespace {
+
+// Opens `path` for reading, a regular file (its stat in st). @throws Error naming it.
+void open_regular(const std::string& path, Fd& f, struct stat& st) {
   f.fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (f.fd < 0) throw Error(path, "cannot be read: " + errno_text(errno));
-  struct stat st {};
   if (::fstat(f.fd, &st) != 0) throw Error(path, "cannot be read: " + errno_text(errno));
   if (S_ISDIR(st.st_mode)) throw Error(path, "is a folder, not a file");
   if (!S_ISREG(st.st_mode)) throw Error(path, "is not a regular file");
+}
+
+// Reads the open file to its end into `out`.
+void read_open(const std::string& path, const Fd& f, const struct stat& st,
+               std::vector<char>& out) {
   // One byte more than the file's size, so that reading it whole already meets the end of the file.
   std::size_t cap = st.st_size > 0 ? static_cast<std::size_t>(st.st_size) + 1 : 4096;
   out.resize(cap);
@@ -81,6 +87,15 @@ void read_all(const std::string& path, std::vector<char>& out) {
     got += static_cast<std::size_t>(r);
   }
   out.resize(got);
+}
+
+}  // namespace
+
+void read_all(const std::string& path, std::vector<char>& out) {
+  Fd f;
+  struct stat st {};
+  open_regular(path, f, st);
+  read_open(path, f, st, out);
 }
 
 namespace {
@@ -166,12 +181,8 @@ void HeldFile::close() {
 void HeldFile::open(const std::string& path) {
   close();
   Fd f;
-  f.fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (f.fd < 0) throw Error(path, "cannot be read: " + errno_text(errno));
   struct stat st {};
-  if (::fstat(f.fd, &st) != 0) throw Error(path, "cannot be read: " + errno_text(errno));
-  if (S_ISDIR(st.st_mode)) throw Error(path, "is a folder, not a file");
-  if (!S_ISREG(st.st_mode)) throw Error(path, "is not a regular file");
+  open_regular(path, f, st);
   const std::size_t n = static_cast<std::size_t>(st.st_size);
   if (n >= kMapMin) {
     void* m = ::mmap(nullptr, n, PROT_READ, MAP_PRIVATE, f.fd, 0);
@@ -184,9 +195,7 @@ void HeldFile::open(const std::string& path) {
       return;
     }
   }
-  ::close(f.fd);  // (read_all() opens the file itself)
-  f.fd = -1;
-  read_all(path, buf_);
+  read_open(path, f, st, buf_);
   data_ = buf_.data();
   size_ = buf_.size();
 }

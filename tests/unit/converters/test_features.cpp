@@ -460,9 +460,9 @@ TEST(Plausibility, FlagsWrongScaleAndHeight) {
 }
 
 namespace {
-// The plausibility rule written out: medians over 64 evenly spaced frames (element n/2), the worst
-// bone's relative error and the root height against the limits. The number of warnings it gives.
-std::size_t warnings_by_medians(const std::vector<double>& j, std::size_t T) {
+// The plausibility rule written out: medians over 64 evenly spaced frames (element n/2) of each
+// bone's length (index 0: the root's height) ...
+std::vector<double> medians_by_sorting(const std::vector<double>& j, std::size_t T) {
   const std::size_t n = std::min<std::size_t>(T, 64), J = 22;
   auto median = [n](std::vector<double> v) {
     std::sort(v.begin(), v.end());
@@ -470,7 +470,7 @@ std::size_t warnings_by_medians(const std::vector<double>& j, std::size_t T) {
   };
   std::vector<std::size_t> fr(n);
   for (std::size_t i = 0; i < n; ++i) fr[i] = n == T ? i : i * (T - 1) / (n - 1);
-  double worst = 0;
+  std::vector<double> out(J), h(n);
   for (std::size_t b = 1; b < J; ++b) {
     std::vector<double> len(n);
     const std::size_t p = static_cast<std::size_t>(sk().parents[b]);
@@ -480,40 +480,38 @@ std::size_t warnings_by_medians(const std::vector<double>& j, std::size_t T) {
       len[i] = (x[0] - y[0]) * (x[0] - y[0]) + (x[1] - y[1]) * (x[1] - y[1]) +
                (x[2] - y[2]) * (x[2] - y[2]);
     }
-    worst = std::max(worst, std::fabs(std::sqrt(median(len)) / sk().target_lengths[b] - 1.0));
+    out[b] = std::sqrt(median(len));
   }
-  std::vector<double> h(n);
   for (std::size_t i = 0; i < n; ++i) h[i] = j[fr[i] * J * 3 + 1];
-  const double m = median(h);
-  return (worst <= 0.30 ? 0u : 1u) + (m >= -0.10 && m <= 2.00 ? 0u : 1u);
+  out[0] = median(h);
+  return out;
 }
+
+// ... the worst bone's relative error and the root height against the limits: the number of
+// warnings it gives.
+std::size_t warnings_by_medians(const std::vector<double>& j, std::size_t T) {
+  const std::vector<double> m = medians_by_sorting(j, T);
+  double worst = 0;
+  for (std::size_t b = 1; b < m.size(); ++b)
+    worst = std::max(worst, std::fabs(m[b] / sk().target_lengths[b] - 1.0));
+  return (worst <= 0.30 ? 0u : 1u) + (m[0] >= -0.10 && m[0] <= 2.00 ? 0u : 1u);
+}
+
 // The bone warning the rule gives ("" when none): the first bone of the largest relative error
 // (bones in order, a later one replacing only a larger one), its median length printed as %.3g.
 std::string bone_warning_by_medians(const std::vector<double>& j, std::size_t T) {
-  const std::size_t n = std::min<std::size_t>(T, 64), J = 22;
-  std::vector<std::size_t> fr(n);
-  for (std::size_t i = 0; i < n; ++i) fr[i] = n == T ? i : i * (T - 1) / (n - 1);
-  double worst = 0, worst_len = 0;
+  const std::vector<double> m = medians_by_sorting(j, T);
+  double worst = 0;
   std::size_t worst_b = 0;
-  for (std::size_t b = 1; b < J; ++b) {
-    std::vector<double> len(n);
-    const std::size_t p = static_cast<std::size_t>(sk().parents[b]);
-    for (std::size_t i = 0; i < n; ++i) {
-      const double* x = &j[(fr[i] * J + b) * 3];
-      const double* y = &j[(fr[i] * J + p) * 3];
-      len[i] = (x[0] - y[0]) * (x[0] - y[0]) + (x[1] - y[1]) * (x[1] - y[1]) +
-               (x[2] - y[2]) * (x[2] - y[2]);
-    }
-    std::sort(len.begin(), len.end());
-    const double m = std::sqrt(len[n / 2]);
-    const double rel = std::fabs(m / sk().target_lengths[b] - 1.0);
-    if (rel > worst) worst = rel, worst_len = m, worst_b = b;
+  for (std::size_t b = 1; b < m.size(); ++b) {
+    const double rel = std::fabs(m[b] / sk().target_lengths[b] - 1.0);
+    if (rel > worst) worst = rel, worst_b = b;
   }
   if (worst <= 0.30) return "";
   char buf[200];
   std::snprintf(buf, sizeof buf, "implausible motion: bone %s -> %s is %.3g m long (median)",
                 sk().names[static_cast<std::size_t>(sk().parents[worst_b])].c_str(),
-                sk().names[worst_b].c_str(), worst_len);
+                sk().names[worst_b].c_str(), m[worst_b]);
   return buf;
 }
 }  // namespace
