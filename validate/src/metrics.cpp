@@ -79,104 +79,182 @@ json npr_json(const mapper::NprReport& r) {
   return j;
 }
 
-json summary_to_json(const ClipSummary& s) {
-  json j;
-  j["name"] = s.name;
-  j["frames"] = s.frames;
-  j["fps"] = s.fps;
-  j["npr"] = npr_json(s.npr);
-  j["npr_max"] = s.npr_max;
-  j["worst_frame"] = s.worst_frame;
-  json limbs;
+// nlohmann's dump(1) text written as it goes, without a tree of nodes (a clip's summary has about
+// 600 of them): the same bytes, from the library's own number formatting (detail::to_chars,
+// what its serializer calls), its escaping (strings that need it go through it), its layout ("{"
+// and newline, one space of indent a level, `"key": value`, ",\n" between, "{}" and "[]" when
+// empty) and its types (C++ integers as integers, floating-point values as doubles, NaN and
+// infinity as null).
+class PrettyJson {
+ public:
+  explicit PrettyJson(std::string& o) : o_(o) {}
+  PrettyJson& open(char c) {
+    item();
+    o_ += c;
+    open_.push_back(0);
+    return *this;
+  }
+  PrettyJson& close(char c) {
+    const std::size_t items = open_.back();
+    open_.pop_back();
+    if (items > 0) {
+      o_ += '\n';
+      o_.append(open_.size(), ' ');
+    }
+    o_ += c;
+    return *this;
+  }
+  PrettyJson& key(const char* k) {
+    item();
+    string(k);
+    o_ += ": ";
+    keyed_ = true;
+    return *this;
+  }
+  template <class T>
+  PrettyJson& value(const T& v) {
+    if constexpr (std::is_same_v<T, std::vector<std::string>>) {
+      open('[');  // (open() places itself)
+      for (const std::string& e : v) value(e);
+      close(']');
+      return *this;
+    }
+    item();
+    if constexpr (std::is_same_v<T, bool>) {
+      o_ += v ? "true" : "false";
+    } else if constexpr (std::is_integral_v<T>) {
+      o_ += std::to_string(v);
+    } else if constexpr (std::is_floating_point_v<T>) {
+      const double d = static_cast<double>(v);
+      if (!std::isfinite(d)) {
+        o_ += "null";
+      } else {
+        char b[64];
+        o_.append(b, nlohmann::detail::to_chars(b, b + sizeof b, d));
+      }
+    } else if constexpr (!std::is_same_v<T, std::vector<std::string>>) {
+      string(std::string_view(v));
+    }
+    return *this;
+  }
+  template <class T>
+  PrettyJson& field(const char* k, const T& v) {
+    return key(k).value(v);
+  }
+
+ private:
+  // Before an object's key or an array's element: the separator and the indent; a value after a
+  // key needs neither.
+  void item() {
+    if (keyed_) {
+      keyed_ = false;
+      return;
+    }
+    if (open_.empty()) return;
+    o_ += open_.back()++ ? ",\n" : "\n";
+    o_.append(open_.size(), ' ');
+  }
+  void string(std::string_view v) {
+    const bool plain = std::all_of(v.begin(), v.end(), [](char c) {
+      return static_cast<unsigned char>(c) >= 0x20 && static_cast<unsigned char>(c) < 0x7F &&
+             c != '"' && c != '\\';
+    });
+    if (plain) {
+      o_ += '"';
+      o_ += v;
+      o_ += '"';
+    } else {
+      o_ += json(std::string(v)).dump();  // nlohmann's escaping (and its error on bad UTF-8)
+    }
+  }
+
+  std::string& o_;
+  std::vector<std::size_t> open_;  // items so far in each open object or array
+  bool keyed_ = false;
+};
+
+void limb_error_text(PrettyJson& w, const mapper::LimbError& e) {
+  w.open('{').field("position", e.position).field("position_m", e.position_m);
+  w.field("rotation_deg", e.rotation_deg).close('}');
+}
+
+// The summary's indented text (dump(1) of the tree nlohmann would build of it, key for key).
+std::string summary_indented(const ClipSummary& s) {
+  std::string o;
+  o.reserve(20000);
+  PrettyJson w(o);
+  w.open('{').field("name", s.name).field("frames", s.frames).field("fps", s.fps);
+  w.key("npr").open('{').field("total", s.npr.total).field("trans", s.npr.trans);
+  w.field("quat_deg", s.npr.quat).key("limbs").open('{');
+  for (std::size_t k = 0; k < 4; ++k) limb_error_text(w.key(kLimbNames[k]), s.npr.limbs[k]);
+  w.close('}').close('}');
+  w.field("npr_max", s.npr_max).field("worst_frame", s.worst_frame);
+  w.key("limbs").open('{');
   for (std::size_t k = 0; k < 4; ++k) {
     const LimbSummary& l = s.limbs[k];
-    json e;
-    e["mean"] = limb_error_json(l.mean);
-    e["max"] = limb_error_json(l.max);
-    e["worst_frame"] = l.worst_frame;
-    e["trajectory"] = {{"rms", l.path_rms},
-                       {"mean", l.mean.position},
-                       {"max", l.max.position},
-                       {"velocity_error", l.velocity_error},
-                       {"path_length_human", l.path_length_human},
-                       {"path_length_robot", l.path_length_robot}};
-    limbs[kLimbNames[k]] = e;
+    w.key(kLimbNames[k]).open('{');
+    limb_error_text(w.key("mean"), l.mean);
+    limb_error_text(w.key("max"), l.max);
+    w.field("worst_frame", l.worst_frame).key("trajectory").open('{');
+    w.field("rms", l.path_rms).field("mean", l.mean.position).field("max", l.max.position);
+    w.field("velocity_error", l.velocity_error).field("path_length_human", l.path_length_human);
+    w.field("path_length_robot", l.path_length_robot).close('}').close('}');
   }
-  j["limbs"] = limbs;
-  json joints = json::array();
+  w.close('}').key("joints").open('[');
   for (const JointSummary& q : s.joints) {
-    json e;
-    e["name"] = q.name;
-    e["lower"] = q.lower;
-    e["upper"] = q.upper;
-    e["velocity_limit"] = q.velocity_limit;
-    e["min"] = q.min;
-    e["max"] = q.max;
-    e["min_margin"] = q.min_margin;
-    e["violation_frames"] = q.violation_frames;
-    e["near_limit_frames"] = q.near_limit_frames;
-    e["peak_velocity"] = q.peak_velocity;
-    e["peak_velocity_ratio"] = q.peak_velocity_ratio;
-    e["over_velocity_frames"] = q.over_velocity_frames;
-    e["rms_velocity"] = q.rms_velocity;
-    e["peak_acceleration"] = q.peak_acceleration;
-    e["peak_jerk"] = q.peak_jerk;
-    joints.push_back(e);
+    w.open('{').field("name", q.name).field("lower", q.lower).field("upper", q.upper);
+    w.field("velocity_limit", q.velocity_limit).field("min", q.min).field("max", q.max);
+    w.field("min_margin", q.min_margin).field("violation_frames", q.violation_frames);
+    w.field("near_limit_frames", q.near_limit_frames).field("peak_velocity", q.peak_velocity);
+    w.field("peak_velocity_ratio", q.peak_velocity_ratio);
+    w.field("over_velocity_frames", q.over_velocity_frames).field("rms_velocity", q.rms_velocity);
+    w.field("peak_acceleration", q.peak_acceleration).field("peak_jerk", q.peak_jerk).close('}');
   }
-  j["joints"] = joints;
-  j["limit_violation_frames"] = s.limit_violation_frames;
-  j["over_velocity_frames"] = s.over_velocity_frames;
-  j["peak_velocity_ratio"] = s.peak_velocity_ratio;
-  j["peak_velocity_joint"] = s.peak_velocity_joint;
-  j["hip_coupling"] = {{"human_common_yaw_mean_deg", s.hip.human_common_mean_deg},
-                       {"human_common_yaw_max_deg", s.hip.human_common_max_deg},
-                       {"robot_common_yaw_mean_deg", s.hip.robot_common_mean_deg},
-                       {"common_yaw_error_mean_deg", s.hip.common_error_mean_deg},
-                       {"differential_yaw_error_mean_deg", s.hip.differential_error_mean_deg},
-                       {"hip_yaw_pitch_min", s.hip.hip_yaw_pitch_min},
-                       {"hip_yaw_pitch_max", s.hip.hip_yaw_pitch_max}};
-  json col;
-  col["checked"] = s.collision.checked;
-  col["pairs_checked"] = s.collision.pairs_checked;
-  col["frames_affected"] = s.collision.frames_affected;
-  col["max_depth_m"] = s.collision.max_depth;
-  json pairs = json::array();
-  for (const ContactPair& p : s.collision.pairs)
-    pairs.push_back({{"pair", p.name},
-                     {"frames", p.frames},
-                     {"first_frame", p.first_frame},
-                     {"worst_frame", p.worst_frame},
-                     {"max_depth_m", p.max_depth}});
-  col["pairs"] = pairs;
-  col["excluded"] = s.collision.excluded;
-  j["self_collision"] = col;
-  json h;
-  h["available"] = s.human.available;
+  w.close(']');
+  w.field("limit_violation_frames", s.limit_violation_frames);
+  w.field("over_velocity_frames", s.over_velocity_frames);
+  w.field("peak_velocity_ratio", s.peak_velocity_ratio);
+  w.field("peak_velocity_joint", s.peak_velocity_joint);
+  w.key("hip_coupling").open('{');
+  w.field("human_common_yaw_mean_deg", s.hip.human_common_mean_deg);
+  w.field("human_common_yaw_max_deg", s.hip.human_common_max_deg);
+  w.field("robot_common_yaw_mean_deg", s.hip.robot_common_mean_deg);
+  w.field("common_yaw_error_mean_deg", s.hip.common_error_mean_deg);
+  w.field("differential_yaw_error_mean_deg", s.hip.differential_error_mean_deg);
+  w.field("hip_yaw_pitch_min", s.hip.hip_yaw_pitch_min);
+  w.field("hip_yaw_pitch_max", s.hip.hip_yaw_pitch_max).close('}');
+  w.key("self_collision").open('{').field("checked", s.collision.checked);
+  w.field("pairs_checked", s.collision.pairs_checked);
+  w.field("frames_affected", s.collision.frames_affected);
+  w.field("max_depth_m", s.collision.max_depth).key("pairs").open('[');
+  for (const ContactPair& p : s.collision.pairs) {
+    w.open('{').field("pair", p.name).field("frames", p.frames);
+    w.field("first_frame", p.first_frame).field("worst_frame", p.worst_frame);
+    w.field("max_depth_m", p.max_depth).close('}');
+  }
+  w.close(']').field("excluded", s.collision.excluded).close('}');
+  w.key("human").open('{').field("available", s.human.available);
   if (s.human.available) {
-    json bones = json::array();
-    for (const BoneSummary& b : s.human.bones)
-      bones.push_back({{"bone", b.name},
-                       {"mean_m", b.mean},
-                       {"cv", b.cv},
-                       {"target_m", b.target},
-                       {"ratio", b.ratio}});
-    h["bones"] = bones;
-    h["bone_cv_max"] = s.human.max_cv;
-    h["bone_cv_max_bone"] = s.human.max_cv_bone;
-    h["bone_ratio_min"] = s.human.ratio_min;
-    h["bone_ratio_max"] = s.human.ratio_max;
-    json feet;
+    w.key("bones").open('[');
+    for (const BoneSummary& b : s.human.bones) {
+      w.open('{').field("bone", b.name).field("mean_m", b.mean).field("cv", b.cv);
+      w.field("target_m", b.target).field("ratio", b.ratio).close('}');
+    }
+    w.close(']').field("bone_cv_max", s.human.max_cv);
+    w.field("bone_cv_max_bone", s.human.max_cv_bone);
+    w.field("bone_ratio_min", s.human.ratio_min).field("bone_ratio_max", s.human.ratio_max);
+    w.key("foot_sliding").open('{');
     const char* side[2] = {"left", "right"};
-    for (std::size_t f = 0; f < 2; ++f)
-      feet[side[f]] = {{"contact_frames", s.human.feet[f].contact_frames},
-                       {"mean_speed", s.human.feet[f].mean_speed},
-                       {"max_speed", s.human.feet[f].max_speed},
-                       {"distance_m", s.human.feet[f].distance}};
-    h["foot_sliding"] = feet;
+    for (std::size_t f = 0; f < 2; ++f) {
+      w.key(side[f]).open('{').field("contact_frames", s.human.feet[f].contact_frames);
+      w.field("mean_speed", s.human.feet[f].mean_speed);
+      w.field("max_speed", s.human.feet[f].max_speed);
+      w.field("distance_m", s.human.feet[f].distance).close('}');
+    }
+    w.close('}');
   }
-  j["human"] = h;
-  j["warnings"] = s.warnings;
-  return j;
+  w.close('}').field("warnings", s.warnings).close('}');
+  return o;
 }
 
 }  // namespace
@@ -530,7 +608,7 @@ ClipMetrics compute_clip_metrics(const ClipInput& clip, const MetricsOptions& op
 }
 
 std::string summary_json(const ClipSummary& s) {
-  return summary_to_json(s).dump(1);
+  return summary_indented(s);
 }
 
 namespace {
@@ -618,9 +696,9 @@ std::string compact_of_indented(const std::string& indented) {
 }  // namespace
 
 std::string ClipMetrics::to_json(bool per_frame, std::string* summary_text) const {
-  // The summary's tree is serialised once (indented, for the corpus's metrics.json), its compact
-  // text for this file taken from that: j.dump() of {"limbs": ..., "summary": ...}, byte for byte.
-  std::string indented = summary_to_json(summary).dump(1);
+  // The summary's text is made once (indented, for the corpus's metrics.json), its compact text
+  // for this file taken from that: j.dump() of {"limbs": ..., "summary": ...}, byte for byte.
+  std::string indented = summary_indented(summary);
   std::string o = "{\"limbs\":" + json(kLimbNames).dump() + ",\"summary\":";
   o += compact_of_indented(indented);
   o += '}';

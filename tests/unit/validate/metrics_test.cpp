@@ -8,6 +8,8 @@
 #include <random>
 #include <vector>
 
+#include <limits>
+
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
@@ -488,6 +490,29 @@ TEST(Metrics, JsonHoldsSummaryAndSeries) {
     EXPECT_EQ(compact, parsed.dump() + "\n");
     EXPECT_EQ(text, parsed["summary"].dump(1));
   }
+  // Every kind of entry: contact pairs, warnings (one needing escapes), an empty list, a value
+  // that is not finite (null), integral doubles; no human joints.
+  ClipMetrics n = m;
+  n.summary.collision.pairs.resize(2);
+  n.summary.collision.pairs[0].name = "LForeArm-LThigh";
+  n.summary.collision.pairs[0].frames = 3;
+  n.summary.collision.pairs[1].max_depth = 0.25;
+  n.summary.collision.excluded.clear();
+  n.summary.warnings = {"plain", "tab\there \"quoted\" \\ \u00e9"};
+  n.summary.npr_max = std::numeric_limits<double>::quiet_NaN();
+  n.summary.fps = 30;
+  n.summary.human.available = false;
+  std::string text;
+  const std::string compact = n.to_json(false, &text);
+  const auto parsed = nlohmann::ordered_json::parse(compact);
+  EXPECT_EQ(compact, parsed.dump() + "\n");
+  EXPECT_EQ(text, parsed["summary"].dump(1));
+  EXPECT_TRUE(parsed["summary"]["npr_max"].is_null());
+  EXPECT_EQ(parsed["summary"]["self_collision"]["pairs"][0]["pair"], "LForeArm-LThigh");
+  EXPECT_EQ(parsed["summary"]["self_collision"]["excluded"].size(), 0u);
+  EXPECT_EQ(parsed["summary"]["warnings"][1], "tab\there \"quoted\" \\ \u00e9");
+  EXPECT_FALSE(parsed["summary"]["human"].contains("bones"));
+  EXPECT_NE(text.find("\"fps\": 30.0"), std::string::npos);
 }
 
 TEST(Metrics, CorpusTotalsAreFrameWeightedAndWorstFirst) {
