@@ -16,7 +16,6 @@ present) and the bundled motions, cut or repeated to 196 frames, turned about th
 import argparse
 import os
 import shutil
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -118,19 +117,25 @@ def main():
             "    t = time.perf_counter()\n"
             "    for _ in range(20): ref.decode(x)\n"
             "    m.append((time.perf_counter() - t) / 20)\n"
-            "print(sorted(m)[3])\n")
+            "print(min(m))\n")
         for (label, f), dt in [(c, d) for c in cases for d in (np.float32, np.float64)]:
             x = f.astype(dt)
             path = os.path.join(tmp, "clip200.npy")
             np.save(path, x)
-            tn = float(subprocess.run([sys.executable, "-c", numpy_timer, path], capture_output=True,
-                                      text=True, check=True).stdout)
-            # Warmed up first (0.1-0.2 s of calls): the first few milliseconds after the NumPy
-            # process ran are up to 2x slower on this VM, whichever function is timed.
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                best(lambda: h3dkit.decode(x), 1, 5000)
-                th = statistics.median(best(lambda: h3dkit.decode(x), 1, 200) for _ in range(15))
+            # Three rounds, each the NumPy process and then h3dkit, both the fastest of their
+            # repeats, and the fastest of the rounds kept for each: a shared VM's neighbours slow
+            # either side by up to 2x for seconds at a time, and what is left is the code's speed.
+            tn = th = float("inf")
+            for _ in range(3):
+                tn = min(tn, float(subprocess.run([sys.executable, "-c", numpy_timer, path],
+                                                  capture_output=True, text=True,
+                                                  check=True).stdout))
+                # Warmed up first (0.1-0.2 s of calls): the first few milliseconds after the NumPy
+                # process ran are up to 2x slower on this VM, whichever function is timed.
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    best(lambda: h3dkit.decode(x), 1, 5000)
+                    th = min(th, best(lambda: h3dkit.decode(x), 15, 200))
             rows.append((f"200 frames, {label}", f"h3dkit.decode, {np.dtype(dt).name}",
                          f"{th * 1e6:.0f} us, {tn / th:.1f}x the NumPy decoder ({tn * 1e6:.0f} us)"))
         te = best(lambda: h3dkit.encode(j200), 7, 20)
