@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <vector>
@@ -16,6 +17,13 @@ namespace h3d::converters {
 namespace {
 
 constexpr std::size_t kMaxPlausibilityJoints = 32;
+
+// v as printf would print it with the conversion (general: %g, fixed: %f) and the precision.
+std::string printed(double v, std::chars_format f, int precision) {
+  char b[400];  // %.2f of the largest double: 309 digits
+  const auto r = std::to_chars(b, b + sizeof b, v, f, precision);
+  return std::string(b, r.ptr);
+}
 
 // The bounds of passes_by_counting() for one bone: its squared length in (lo2, hi2) passes.
 template <class V>
@@ -89,13 +97,10 @@ __attribute__((target("avx2"))) void transpose_frames(const float* joints, std::
 // 64, the lanes past n up to the next multiple of 4 filled too), four frames per instruction: the
 // values read as the doubles they are and combined in the scalar loop's operations ((dx dx + dy dy)
 // + dz dz in double): the same bits. sum[j]: the sum of bone j's n values (in some order).
-__attribute__((target("avx2"))) void squared_lengths_avx2(const float* joints, std::size_t J,
-                                                         std::size_t n,
-                                                         const std::size_t* frame_of,
-                                                         const Skeleton& skel, double* d2,
-                                                         double* sum) {
-  alignas(32) float col[3 * kMaxVecJoints][64];
-  transpose_frames(joints, J, n, frame_of, col);
+// col: transpose_frames()'s.
+__attribute__((target("avx2"))) void squared_lengths_avx2(const float (*col)[64], std::size_t J,
+                                                         std::size_t n, const Skeleton& skel,
+                                                         double* d2, double* sum) {
   for (std::size_t j = 1; j < J; ++j) {
     const float* cj = col[3 * j];
     const float* pj = col[3 * static_cast<std::size_t>(skel.parents[j])];
@@ -142,12 +147,10 @@ __attribute__((target("avx2"))) void count_outside_avx2(const double* v, std::si
 // frames' joints transposed (8 x 8 blocks) to one row of frames per value, then each bone's
 // squared length in the same operations as the scalar loop ((dx dx + dy dy) + dz dz in float, no
 // fused multiply-add: the same bits, the same counts). For 3 to 32 joints.
-__attribute__((target("avx2"))) bool bones_pass_avx2(const float* joints, std::size_t J,
-                                                    std::size_t n, const std::size_t* frame_of,
-                                                    std::size_t k, const Skeleton& skel,
-                                                    double tol) {
-  alignas(32) float col[3 * kMaxVecJoints][64];
-  transpose_frames(joints, J, n, frame_of, col);
+// col: transpose_frames()'s.
+__attribute__((target("avx2"))) bool bones_pass_avx2(const float (*col)[64], std::size_t J,
+                                                    std::size_t n, std::size_t k,
+                                                    const Skeleton& skel, double tol) {
   const std::size_t groups = (n + 7) / 8;
   // The last group's lanes past n do not count.
   const unsigned last = n % 8 == 0 ? 0xFFu : (1u << (n % 8)) - 1;
@@ -183,9 +186,11 @@ bool have_avx2() {
 #endif
 
 template <class V>
+// cols: the sampled frames transposed (transpose_frames()) where the vector path takes the clip,
+// else null.
 bool passes_by_counting(const V* joints, std::size_t J, std::size_t n,
                         const std::size_t* frame_of, std::size_t k, const Skeleton& skel,
-                        const PlausibilityLimits& lim) {
+                        const PlausibilityLimits& lim, const float (*cols)[64]) {
   const double tol = lim.bone_rel_error;
   if (!(tol > 0 && tol < 1)) return false;
   std::size_t root_below = 0, root_above = 0;
@@ -199,9 +204,7 @@ bool passes_by_counting(const V* joints, std::size_t J, std::size_t n,
   // lengths within 4e-7 (relative) of the exact ones, inside the 1e-6 by which the bounds are
   // tightened (bone_bounds()).
 #ifdef H3D_PLAUSIBILITY_AVX
-  if constexpr (sizeof(V) == 4)
-    if (J >= 3 && J <= kMaxVecJoints && n >= 1 && n <= 64 && have_avx2())
-      return bones_pass_avx2(joints, J, n, frame_of, k, skel, tol);
+  if (cols) return bones_pass_avx2(cols, J, n, k, skel, tol);
 #endif
   std::array<const V*, 64> rows{};
   for (std::size_t i = 0; i < n; ++i) rows[i] = joints + frame_of[i] * J * 3;
@@ -247,7 +250,18 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
   // so that every clip passing here passes the exact test below, and only clips near or past a
   // limit (or with NaN) compute medians, so that the warnings are exactly those of the medians.
   const std::size_t k = n / 2;
-  if (passes_by_counting(joints, J, n, frame_of.data(), k, skel, lim)) return out;
+  // The vector paths' transposed frames, made once for the counting and the exact path.
+  const float (*cols)[64] = nullptr;
+#ifdef H3D_PLAUSIBILITY_AVX
+  alignas(32) float col[3 * kMaxVecJoints][64];
+  if constexpr (sizeof(V) == 4) {
+    if (J >= 3 && J <= kMaxVecJoints && have_avx2()) {
+      transpose_frames(reinterpret_cast<const float*>(joints), J, n, frame_of.data(), col);
+      cols = col;
+    }
+  }
+#endif
+  if (passes_by_counting(joints, J, n, frame_of.data(), k, skel, lim, cols)) return out;
   double worst = 0;
   std::size_t worst_j = 0;
   double worst_len = 0;
@@ -269,11 +283,9 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
   std::fill(sums, sums + J, 0.0);
   bool vectorised = false;
 #ifdef H3D_PLAUSIBILITY_AVX
-  if constexpr (sizeof(V) == 4) {
-    if (J >= 3 && J <= kMaxVecJoints && have_avx2()) {
-      squared_lengths_avx2(joints, J, n, frame_of.data(), skel, d2, sums);
-      vectorised = true;
-    }
+  if (cols) {
+    squared_lengths_avx2(cols, J, n, skel, d2, sums);
+    vectorised = true;
   }
 #endif
   if (!vectorised) {
@@ -349,26 +361,24 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
       worst_len = m;
     }
   }
-  char buf[320];
+  // The messages as printf's %.3g and %.2f would write their numbers (std::to_chars with a
+  // precision is specified so), without printf's cost on every implausible clip.
   if (!(worst <= lim.bone_rel_error)) {
     const std::size_t p = static_cast<std::size_t>(skel.parents[worst_j]);
-    std::snprintf(
-        buf, sizeof buf,
-        "implausible motion: bone %s -> %s is %.3g m long (median) where the skeleton has %.3g m; "
-        "wrong Mean/Std pair, or features that need --denorm?",
-        skel.names[p].c_str(), skel.names[worst_j].c_str(), worst_len,
-        skel.target_lengths[worst_j]);
-    out.emplace_back(buf);
+    out.push_back("implausible motion: bone " + skel.names[p] + " -> " + skel.names[worst_j] +
+                  " is " + printed(worst_len, std::chars_format::general, 3) +
+                  " m long (median) where the skeleton has " +
+                  printed(skel.target_lengths[worst_j], std::chars_format::general, 3) +
+                  " m; wrong Mean/Std pair, or features that need --denorm?");
   }
   for (std::size_t i = 0; i < n; ++i) lens[i] = joints[frame(i) * J * 3 + 1];
   const double h = median();
   if (!(h >= lim.root_min && h <= lim.root_max)) {
-    std::snprintf(
-        buf, sizeof buf,
-        "implausible motion: median root height %.3g m is outside [%.2f, %.2f] m; wrong Mean/Std "
-        "pair, or features that need --denorm?",
-        h, lim.root_min, lim.root_max);
-    out.emplace_back(buf);
+    out.push_back("implausible motion: median root height " +
+                  printed(h, std::chars_format::general, 3) + " m is outside [" +
+                  printed(lim.root_min, std::chars_format::fixed, 2) + ", " +
+                  printed(lim.root_max, std::chars_format::fixed, 2) +
+                  "] m; wrong Mean/Std pair, or features that need --denorm?");
   }
   return out;
 }

@@ -508,10 +508,12 @@ std::string bone_warning_by_medians(const std::vector<double>& j, std::size_t T)
     if (rel > worst) worst = rel, worst_b = b;
   }
   if (worst <= 0.30) return "";
-  char buf[200];
-  std::snprintf(buf, sizeof buf, "implausible motion: bone %s -> %s is %.3g m long (median)",
+  char buf[300];
+  std::snprintf(buf, sizeof buf,
+                "implausible motion: bone %s -> %s is %.3g m long (median) where the skeleton "
+                "has %.3g m; wrong Mean/Std pair, or features that need --denorm?",
                 sk().names[static_cast<std::size_t>(sk().parents[worst_b])].c_str(),
-                sk().names[worst_b].c_str(), m[worst_b]);
+                sk().names[worst_b].c_str(), m[worst_b], sk().target_lengths[worst_b]);
   return buf;
 }
 }  // namespace
@@ -610,12 +612,28 @@ TEST(Plausibility, WarningNamesTheMediansWorstBone) {
       const std::string want = bone_warning_by_medians(kind == 0 ? j : jfd, T);
       std::string got;
       for (const std::string& m : w)
-        if (m.find("implausible motion: bone") == 0) got = m.substr(0, m.find(" (median)") + 9);
+        if (m.find("implausible motion: bone") == 0) got = m;
       EXPECT_EQ(got, want) << "clip " << c << (kind ? " float32" : " float64");
       named += !want.empty();
     }
   }
   EXPECT_GE(named, 20);  // (nearly) every case names a bone
+  // The root height's warning, word for word as printf writes its numbers.
+  for (double dy : {5.0, -3.25, 123.456789}) {
+    std::vector<double> j = base;
+    for (std::size_t v = 1; v < j.size(); v += 3) j[v] += dy;
+    char want[300];
+    std::snprintf(want, sizeof want,
+                  "implausible motion: median root height %.3g m is outside [%.2f, %.2f] m; wrong "
+                  "Mean/Std pair, or features that need --denorm?",
+                  medians_by_sorting(j, T)[0], -0.10, 2.00);
+    const std::vector<float> jf(j.begin(), j.end());
+    for (const auto& w : {plausibility_warnings(j.data(), T, sk()),
+                          plausibility_warnings(jf.data(), T, sk())}) {
+      ASSERT_FALSE(w.empty());
+      EXPECT_EQ(w.back(), want) << dy;
+    }
+  }
 }
 
 TEST(Synth, RestPoseAndMotionsAreOnTheTargetSkeleton) {
