@@ -1,7 +1,8 @@
 #pragma once
 /// @file
 /// @brief File-system helpers shared by every batch command: whole-file reads with clear errors,
-/// atomic writes (temporary file + rename), and finding the `.npy` files below a folder.
+/// atomic writes (an unnamed file linked in, or a temporary file renamed), files held for reading
+/// (mapped when large), and finding the `.npy` files below a folder.
 
 #include <cstddef>
 #include <string>
@@ -64,9 +65,12 @@ class HeldFile {
 /// @brief Reads a whole text file. @throws h3d::Error naming the file.
 std::string read_text(const std::string& path);
 
-/// @brief Writes `bytes` to `path` atomically: a hidden temporary file in the same folder is
-/// written, optionally flushed to disk (`sync`), then renamed over `path`. Parent folders are
-/// created. On any failure the temporary file is removed and nothing appears under `path`.
+/// @brief Writes `bytes` to `path` atomically: a file without a name in the same folder
+/// (O_TMPFILE) is written, optionally flushed to disk (`sync`), then linked in under `path`; where
+/// `path` exists it is linked under a hidden temporary name and renamed over it, and where the
+/// file system has no unnamed files a hidden temporary file is written and renamed. Parent folders
+/// are created where missing. On any failure nothing appears under `path` (an existing file stays
+/// as it was) and no temporary file is left.
 /// @throws h3d::Error naming `path`.
 void write_atomic(const std::string& path, std::string_view bytes, bool sync = false);
 

@@ -16,6 +16,7 @@ namespace h3d::converters {
 
 namespace {
 
+// The joints of skeletons whose sampled frames fit the stack buffers and the vector paths.
 constexpr std::size_t kMaxPlausibilityJoints = 32;
 
 // v as printf would print it with the conversion (general: %g, fixed: %f) and the precision.
@@ -71,11 +72,9 @@ __attribute__((target("avx2"))) inline void transpose8(const float* const* r, st
   c[7] = _mm256_permute2f128_ps(u3, u7, 0x31);
 }
 
-constexpr std::size_t kMaxVecJoints = kMaxPlausibilityJoints;
-
-// The sampled frames' joints (3 <= J <= kMaxVecJoints), transposed in 8 x 8 blocks: col[v][i] is
-// value v (joint v / 3, coordinate v % 3) of sampled frame i; lanes past n up to the next multiple
-// of 8 hold the last frame again.
+// The sampled frames' joints (3 <= J <= kMaxPlausibilityJoints), transposed in 8 x 8 blocks:
+// col[v][i] is value v (joint v / 3, coordinate v % 3) of sampled frame i; lanes past n up to the
+// next multiple of 8 hold the last frame again.
 __attribute__((target("avx2"))) void transpose_frames(const float* joints, std::size_t J,
                                                      std::size_t n, const std::size_t* frame_of,
                                                      float (*col)[64]) {
@@ -253,9 +252,9 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
   // The vector paths' transposed frames, made once for the counting and the exact path.
   const float (*cols)[64] = nullptr;
 #ifdef H3D_PLAUSIBILITY_AVX
-  alignas(32) float col[3 * kMaxVecJoints][64];
+  alignas(32) float col[3 * kMaxPlausibilityJoints][64];
   if constexpr (sizeof(V) == 4) {
-    if (J >= 3 && J <= kMaxVecJoints && have_avx2()) {
+    if (J >= 3 && J <= kMaxPlausibilityJoints && have_avx2()) {
       transpose_frames(reinterpret_cast<const float*>(joints), J, n, frame_of.data(), col);
       cols = col;
     }
