@@ -10,6 +10,9 @@ h3d_module_stamp(assimp ${H3D_ROOT}/formats/plugin.hpp ${H3D_ROOT}/formats/error
 add_library(h3d_converters ${H3D_CONVERTERS_SOURCES})
 add_library(h3d::converters ALIAS h3d_converters)
 target_include_directories(h3d_converters PUBLIC ${H3D_ROOT})
+# The conversions give the reference's bits: no multiply and add contracted into one rounding, also
+# in the functions compiled for processors with FMA (the AVX-512 decode).
+target_compile_options(h3d_converters PRIVATE -ffp-contract=off)
 target_link_libraries(h3d_converters PUBLIC h3d::formats PRIVATE h3d_warnings nlohmann_json::nlohmann_json
                                                                  h3d_stamp_assimp)
 h3d_add_module(assimp SOURCES src/assimp_module.cpp LIBS assimp::assimp)

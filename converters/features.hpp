@@ -43,6 +43,10 @@ namespace detail {
 void decode_portable(const double* features, std::size_t frames, std::size_t joints, double* out);
 /// @brief decode_portable() of float32 features into float32 joints.
 void decode_portable(const float* features, std::size_t frames, std::size_t joints, float* out);
+/// @brief Caps the vector path decode() and decode_finite() take, process-wide: 0 the portable
+/// loop, 1 AVX, 2 AVX-512 (the default: the widest the processor has); for tests that every path
+/// has the same bits. @return the cap before.
+int limit_decode_vectors(int level);
 /// @brief The sine and cosine of the root's heading as decode() computes them (every path the same
 /// bits; within 2^-52 of libm's); for tests.
 void heading_sin_cos(double angle, double& sine, double& cosine);

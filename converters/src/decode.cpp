@@ -5,8 +5,10 @@
 // and rotate4_joints()).
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
@@ -285,11 +287,231 @@ __attribute__((target("avx"))) bool rotate_frames_avx(const F* ric, std::size_t 
   return !kCheck || sums_finite<F>(acc);
 }
 
+// The AVX-512 version of rotate_frames_avx(): eight values per instruction in the same
+// operations (rotate8() is rotate4() over eight lanes: the same bits), the leftover joints of a
+// row four at a time as above and then one by one; each row's sum in eight lanes of double or
+// sixteen of float32. (-Wpsabi: these pass 512-bit vectors between functions of this file, all
+// compiled for AVX-512; -Wmaybe-uninitialized: GCC 12 takes the undefined vectors of its own
+// casts and conversions for uninitialised values.)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+template <class F>
+__attribute__((target("avx512f"))) inline __m512d load8(const F* p) {
+  if constexpr (sizeof(F) == 4)
+    return _mm512_cvtps_pd(_mm256_loadu_ps(p));
+  else
+    return _mm512_loadu_pd(p);
+}
+
+template <class O>
+__attribute__((target("avx512f"))) inline void store8(O* p, __m512d v) {
+  if constexpr (sizeof(O) == 4)
+    _mm256_storeu_ps(p, _mm512_cvtpd_ps(v));
+  else
+    _mm512_storeu_pd(p, v);
+}
+
+// Eight values of the interleaved layout, k0 = 0, 8, 16, ... (rotate4()'s rule: x lanes take the
+// z two lanes on, z lanes the x two lanes back, y lanes keep v; masks bit i = lane i).
+template <__mmask8 kZLanes, __mmask8 kYLanes, class F, class O>
+__attribute__((target("avx512f"))) inline void rotate8(const F* v, __m512d C, __m512d sS, __m512d P,
+                                                       O* o) {
+  const __m512d x = load8(v);
+  const __m512d partner = _mm512_mask_blend_pd(kZLanes, load8(v + 2), load8(v - 2));
+  const __m512d r = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(C, x), _mm512_mul_pd(sS, partner)), P);
+  store8(o, _mm512_mask_blend_pd(kYLanes, r, x));
+}
+
+// acc + the 64 bytes at p, in lanes of F.
+template <class F>
+__attribute__((target("avx512f"))) inline __m512d add(__m512d acc, const F* p) {
+  if constexpr (sizeof(F) == 8)
+    return _mm512_add_pd(acc, _mm512_loadu_pd(p));
+  else
+    return _mm512_castps_pd(_mm512_add_ps(_mm512_castpd_ps(acc), _mm512_loadu_ps(p)));
+}
+
+// m <= 8 joints (3m values x y z ...) into float32 joints, their x and z (and, from double, y)
+// gathered into lanes by permutes, rotated in double as rotate_portable() does (the same
+// operations: the same bits), rounded, and permuted back around the y values; masked loads and
+// stores for m < 8. Half the operations of rotate8() three times.
+struct Rot8 {
+  __m512d C, S, px, pz;
+};
+__attribute__((target("avx512f"))) inline __m512 rotated_xz(__m512d x, __m512d z, const Rot8& r) {
+  const __m256 xr = _mm512_cvtpd_ps(_mm512_add_pd(
+                                                    _mm512_sub_pd(_mm512_mul_pd(r.C, x), _mm512_mul_pd(r.S, z)), r.px));
+  const __m256 zr = _mm512_cvtpd_ps(_mm512_add_pd(
+                                                    _mm512_add_pd(_mm512_mul_pd(r.S, x), _mm512_mul_pd(r.C, z)), r.pz));
+  return _mm512_castpd_ps(_mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_castps_pd(xr)),
+                                             _mm256_castps_pd(zr), 1));  // x'0..7 z'0..7
+}
+
+// Where value p (0..23) of 8 joints comes from in [x'0..7 z'0..7 | y0..7]: x (p % 3 == 0) lane
+// p / 3, z lane 8 + p / 3, y lane 16 + p / 3.
+constexpr int src_lane(int p) { return p % 3 == 0 ? p / 3 : p % 3 == 2 ? 8 + p / 3 : 16 + p / 3; }
+constexpr __mmask16 kNotY16 = 0xFFFF & ~(1 << 1 | 1 << 4 | 1 << 7 | 1 << 10 | 1 << 13);
+constexpr __mmask16 kNotY8 = 0xFF & ~(1 << 0 | 1 << 3 | 1 << 6);  // values 16..23
+
+__attribute__((target("avx512f"))) inline __mmask16 first_lanes(std::size_t k) {
+  return static_cast<__mmask16>(k >= 16 ? 0xFFFF : (1u << k) - 1);
+}
+
+inline __mmask8 first_lanes8(std::size_t k) {
+  return static_cast<__mmask8>(k >= 8 ? 0xFF : (1u << k) - 1);
+}
+
+__attribute__((target("avx512f"))) inline void rotate8_joints(const float* v, std::size_t m,
+                                                              const Rot8& r, float* o) {
+  const __mmask16 ma = first_lanes(3 * m), mb = first_lanes(3 * m > 16 ? 3 * m - 16 : 0);
+  const __m512 a = _mm512_maskz_loadu_ps(ma, v), b = _mm512_maskz_loadu_ps(mb, v + 16);
+  // Values 16..23 are b's lanes 0..7, index 16 + k in the pair (a, b): index = value.
+  const __m512i ix = _mm512_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21, 0, 0, 0, 0, 0, 0, 0, 0);
+  const __m512i iz = _mm512_setr_epi32(2, 5, 8, 11, 14, 17, 20, 23, 0, 0, 0, 0, 0, 0, 0, 0);
+  const __m512 x = _mm512_permutex2var_ps(a, ix, b), z = _mm512_permutex2var_ps(a, iz, b);
+  const __m512 xz = rotated_xz(_mm512_cvtps_pd(_mm512_castps512_ps256(x)),
+                               _mm512_cvtps_pd(_mm512_castps512_ps256(z)), r);
+  const __m512i i0 = _mm512_setr_epi32(src_lane(0), 0, src_lane(2), src_lane(3), 0, src_lane(5),
+                                       src_lane(6), 0, src_lane(8), src_lane(9), 0, src_lane(11),
+                                       src_lane(12), 0, src_lane(14), src_lane(15));
+  const __m512i i1 = _mm512_setr_epi32(0, src_lane(17), src_lane(18), 0, src_lane(20),
+                                       src_lane(21), 0, src_lane(23), 0, 0, 0, 0, 0, 0, 0, 0);
+  _mm512_mask_storeu_ps(o, ma, _mm512_mask_permutexvar_ps(a, kNotY16, i0, xz));
+  _mm512_mask_storeu_ps(o + 16, mb, _mm512_mask_permutexvar_ps(b, kNotY8, i1, xz));
+}
+
+__attribute__((target("avx512f"))) inline void rotate8_joints(const double* v, std::size_t m,
+                                                              const Rot8& r, float* o) {
+  const std::size_t k = 3 * m;
+  const __mmask8 ma = first_lanes8(k), mb = first_lanes8(k > 8 ? k - 8 : 0),
+                 mc = first_lanes8(k > 16 ? k - 16 : 0);
+  const __m512d a = _mm512_maskz_loadu_pd(ma, v), b = _mm512_maskz_loadu_pd(mb, v + 8),
+                c = _mm512_maskz_loadu_pd(mc, v + 16);
+  // Value p is lane p of (a, b) for p < 16, lane p - 16 of c.
+  const __m512d x = _mm512_mask_permutexvar_pd(
+      _mm512_permutex2var_pd(a, _mm512_setr_epi64(0, 3, 6, 9, 12, 15, 0, 0), b), 0xC0,
+      _mm512_setr_epi64(0, 0, 0, 0, 0, 0, 2, 5), c);
+  const __m512d z = _mm512_mask_permutexvar_pd(
+      _mm512_permutex2var_pd(a, _mm512_setr_epi64(2, 5, 8, 11, 14, 0, 0, 0), b), 0xE0,
+      _mm512_setr_epi64(0, 0, 0, 0, 0, 1, 4, 7), c);
+  const __m512d y = _mm512_mask_permutexvar_pd(
+      _mm512_permutex2var_pd(a, _mm512_setr_epi64(1, 4, 7, 10, 13, 0, 0, 0), b), 0xE0,
+      _mm512_setr_epi64(0, 0, 0, 0, 0, 0, 3, 6), c);
+  const __m512 xz = rotated_xz(x, z, r);
+  const __m512 yf = _mm512_castps256_ps512(_mm512_cvtpd_ps(y));
+  const __m512i i0 = _mm512_setr_epi32(src_lane(0), src_lane(1), src_lane(2), src_lane(3),
+                                       src_lane(4), src_lane(5), src_lane(6), src_lane(7),
+                                       src_lane(8), src_lane(9), src_lane(10), src_lane(11),
+                                       src_lane(12), src_lane(13), src_lane(14), src_lane(15));
+  const __m512i i1 = _mm512_setr_epi32(src_lane(16), src_lane(17), src_lane(18), src_lane(19),
+                                       src_lane(20), src_lane(21), src_lane(22), src_lane(23), 0,
+                                       0, 0, 0, 0, 0, 0, 0);
+  _mm512_mask_storeu_ps(o, first_lanes(k), _mm512_permutex2var_ps(xz, i0, yf));
+  _mm512_mask_storeu_ps(o + 16, first_lanes(k > 16 ? k - 16 : 0), _mm512_permutex2var_ps(xz, i1, yf));
+}
+
+// The finite check's sums (see row_sum()) over a block of rows, with loads of whole, aligned 64-byte
+// chunks (a load across two cache lines costs two): row by row, the chunks that start in
+// [from, to) and end by `end` (the block's end) go into the four sums `a`. The block's first and
+// last 64 bytes, which the chunks may miss, are added by the caller.
+template <class F>
+__attribute__((target("avx512f"))) inline void chunk_sums512(const F* from, const F* to,
+                                                             const F* end, __m512d (&a)[4]) {
+  const std::uintptr_t last = reinterpret_cast<std::uintptr_t>(end) - 64;  // chunks start <= last
+  std::uintptr_t p = (reinterpret_cast<std::uintptr_t>(from) + 63) & ~std::uintptr_t{63};
+  const std::uintptr_t stop = std::min(reinterpret_cast<std::uintptr_t>(to), last + 1);
+  for (; p + 192 < stop; p += 256)
+    for (int u = 0; u < 4; ++u) a[u] = add(a[u], reinterpret_cast<const F*>(p + 64 * u));
+  for (; p < stop; p += 64) a[0] = add(a[0], reinterpret_cast<const F*>(p));
+}
+
+template <class F>
+__attribute__((target("avx512f"))) inline bool sums_finite512(__m512d a) {
+  if constexpr (sizeof(F) == 8)
+    return _mm512_cmp_pd_mask(_mm512_abs_pd(a), _mm512_set1_pd(HUGE_VAL), _CMP_LT_OQ) == 0xFF;
+  else
+    return _mm512_cmp_ps_mask(_mm512_abs_ps(_mm512_castpd_ps(a)), _mm512_set1_ps(HUGE_VALF),
+                              _CMP_LT_OQ) == 0xFFFF;
+}
+
+template <bool kCheck, class F, class O>
+__attribute__((target("avx512f"))) bool rotate_frames_avx512(const F* ric, std::size_t stride,
+                                                             std::size_t frames, std::size_t n,
+                                                             const FrameRotation* rot, O* o,
+                                                             std::size_t out_stride) {
+  __m512d acc[4];
+  const F* const end = ric - 4 + frames * stride;
+  if constexpr (kCheck) {
+    acc[0] = add(_mm512_setzero_pd(), ric - 4);
+    acc[1] = add(_mm512_setzero_pd(), end - 64 / sizeof(F));
+    acc[2] = acc[3] = _mm512_setzero_pd();
+  }
+  for (std::size_t i = 0; i < frames; ++i, ric += stride, o += out_stride) {
+    if constexpr (kCheck) chunk_sums512(ric - 4, ric - 4 + stride, end, acc);
+    const FrameRotation& r = rot[i];
+    const __m512d C = _mm512_set1_pd(r.C);
+    const double S = r.S, X = r.px, Z = r.pz;
+    // Lanes of the three 8-value blocks of 8 joints: (x y z x y z x y) (z x y z x y z x)
+    // (y z x y z x y z).
+    const __m512d s0 = _mm512_setr_pd(-S, 0, S, -S, 0, S, -S, 0),
+                  p0 = _mm512_setr_pd(X, 0, Z, X, 0, Z, X, 0);
+    const __m512d s1 = _mm512_setr_pd(S, -S, 0, S, -S, 0, S, -S),
+                  p1 = _mm512_setr_pd(Z, X, 0, Z, X, 0, Z, X);
+    const __m512d s2 = _mm512_setr_pd(0, S, -S, 0, S, -S, 0, S),
+                  p2 = _mm512_setr_pd(0, Z, X, 0, Z, X, 0, Z);
+    std::size_t j = 0;
+    if constexpr (sizeof(O) == 4) {
+      const Rot8 r8{C, _mm512_set1_pd(S), _mm512_set1_pd(X), _mm512_set1_pd(Z)};
+      for (; j < n; j += 8) rotate8_joints(ric + 3 * j, std::min<std::size_t>(8, n - j), r8, o + 3 * j);
+      continue;
+    }
+    for (; j + 8 <= n; j += 8) {
+      const F* v = ric + 3 * j;
+      O* w = o + 3 * j;
+      rotate8<0x24, 0x92>(v, C, s0, p0, w);
+      rotate8<0x49, 0x24>(v + 8, C, s1, p1, w + 8);
+      rotate8<0x92, 0x49>(v + 16, C, s2, p2, w + 16);
+    }
+    if (j + 4 <= n) {
+      const __m256d C4 = _mm256_set1_pd(r.C);
+      if constexpr (sizeof(O) == 4 && sizeof(F) == 4) {
+        rotate4_joints(ric + 3 * j, C4, _mm256_set1_pd(S), _mm256_set1_pd(X), _mm256_set1_pd(Z),
+                       o + 3 * j);
+      } else {
+        const F* v = ric + 3 * j;
+        O* w = o + 3 * j;
+        rotate4<0b0100, 0b0010>(v, C4, _mm256_setr_pd(-S, 0, S, -S), _mm256_setr_pd(X, 0, Z, X), w);
+        rotate4<0b0010, 0b1001>(v + 4, C4, _mm256_setr_pd(0, S, -S, 0), _mm256_setr_pd(0, Z, X, 0), w + 4);
+        rotate4<0b1001, 0b0100>(v + 8, C4, _mm256_setr_pd(S, -S, 0, S), _mm256_setr_pd(Z, X, 0, Z), w + 8);
+      }
+      j += 4;
+    }
+    rotate_portable(ric + 3 * j, n - j, r, o + 3 * j);
+  }
+  if constexpr (!kCheck) return true;
+  if constexpr (sizeof(F) == 8)
+    return sums_finite512<F>(
+        _mm512_add_pd(_mm512_add_pd(acc[0], acc[1]), _mm512_add_pd(acc[2], acc[3])));
+  else
+    return sums_finite512<F>(_mm512_castps_pd(
+        _mm512_add_ps(_mm512_add_ps(_mm512_castpd_ps(acc[0]), _mm512_castpd_ps(acc[1])),
+                      _mm512_add_ps(_mm512_castpd_ps(acc[2]), _mm512_castpd_ps(acc[3])))));
+}
+#pragma GCC diagnostic pop
+
 bool have_avx() {
   static const bool avx = __builtin_cpu_supports("avx");
   return avx;
 }
+bool have_avx512() {
+  static const bool avx512 = __builtin_cpu_supports("avx512f");
+  return avx512;
+}
 #endif
+
+// detail::limit_decode_vectors()'s limit.
+std::atomic<int> vector_limit{2};
 
 // F: the features' type (float or double); O: the joints'. Frames go in blocks: first their
 // rotations (the heading and root position integrated in order), then their joints. kCheck: each
@@ -301,10 +523,13 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
                         bool portable) {
   const std::size_t D = feature_dim(joints);
 #ifdef H3D_DECODE_AVX
-  const bool avx = !portable && have_avx() && D >= 3 * joints + 3;
+  const int limit = portable ? 0 : vector_limit.load(std::memory_order_relaxed);
+  const bool avx = limit >= 1 && have_avx() && D >= 3 * joints + 3;
+  const bool avx512 = avx && limit >= 2 && have_avx512();
 #else
   (void)portable;
   constexpr bool avx = false;
+  (void)vector_limit;
 #endif
   constexpr std::size_t kBlock = 16;
   FrameRotation rot[kBlock];
@@ -358,8 +583,11 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
 #ifdef H3D_DECODE_AVX
     if (avx) {
       // A sum that is not finite: a value that is not, or finite values whose sum overflows.
-      if (!rotate_frames_avx<kCheck>(ric, D, n, joints - 1, rot, o, joints * 3) &&
-          !detail::all_finite(f + t0 * D, n * D))
+      const bool sums_ok =
+          avx512 && D >= 64 / sizeof(F)
+              ? rotate_frames_avx512<kCheck>(ric, D, n, joints - 1, rot, o, joints * 3)
+              : rotate_frames_avx<kCheck>(ric, D, n, joints - 1, rot, o, joints * 3);
+      if (!sums_ok && !detail::all_finite(f + t0 * D, n * D))
         return first_bad();
       continue;
     }
@@ -398,6 +626,7 @@ void decode_portable(const double* f, std::size_t frames, std::size_t joints, do
 void decode_portable(const float* f, std::size_t frames, std::size_t joints, float* out) {
   decode_impl(f, frames, joints, out, true);
 }
+int limit_decode_vectors(int level) { return vector_limit.exchange(level); }
 void heading_sin_cos(double angle, double& sine, double& cosine) {
   sin_cos(angle, sine, cosine);
 }

@@ -334,7 +334,7 @@ TEST(ConvertClip, DenormalisesFeatures) {
 // decode()'s vector path (x86 AVX) against the portable loop, bit for bit, on random features
 // of several skeletons (signed zeros, large and tiny values), float64 and float32, into double
 // and float32 joints; the float32 joints are the double ones rounded.
-TEST(Decode, VectorPathHasThePortableBits) {
+void check_vector_path_bits() {
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> u(-1, 1);
   for (std::size_t J : {2, 3, 5, 6, 21, 22, 23, 40}) {
@@ -368,6 +368,16 @@ TEST(Decode, VectorPathHasThePortableBits) {
         ASSERT_EQ(std::memcmp(&df[k], &want_d, sizeof(float)), 0) << J << " " << T << " at " << k;
       }
     }
+  }
+}
+
+// Every vector path the processor has (AVX, AVX-512; decode() takes the widest), capped in turn.
+TEST(Decode, VectorPathHasThePortableBits) {
+  for (int level : {2, 1}) {
+    SCOPED_TRACE("vector level " + std::to_string(level));
+    const int before = detail::limit_decode_vectors(level);
+    check_vector_path_bits();
+    detail::limit_decode_vectors(before);
   }
 }
 
@@ -408,8 +418,13 @@ void check_decode_finite() {
 }
 
 TEST(Decode, CheckedDecodeFindsTheFirstValueNotFiniteAnywhere) {
-  check_decode_finite<double>();
-  check_decode_finite<float>();
+  for (int level : {2, 1, 0}) {
+    SCOPED_TRACE("vector level " + std::to_string(level));
+    const int before = detail::limit_decode_vectors(level);
+    check_decode_finite<double>();
+    check_decode_finite<float>();
+    detail::limit_decode_vectors(before);
+  }
 }
 
 // The heading's sine and cosine (decode()'s own, vectorised) against libm's: within 2^-52 from
