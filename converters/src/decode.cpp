@@ -525,7 +525,10 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
 #ifdef H3D_DECODE_AVX
   const int limit = portable ? 0 : vector_limit.load(std::memory_order_relaxed);
   const bool avx = limit >= 1 && have_avx() && D >= 3 * joints + 3;
-  const bool avx512 = avx && limit >= 2 && have_avx512();
+  // (The AVX-512 check reads whole aligned 64-byte chunks as values: it needs the values at
+  // multiples of their size, as every caller's arrays are.)
+  const bool avx512 = avx && limit >= 2 && have_avx512() &&
+                      reinterpret_cast<std::uintptr_t>(f) % sizeof(F) == 0;
 #else
   (void)portable;
   constexpr bool avx = false;

@@ -8,6 +8,7 @@
 #include <pybind11/pybind11.h>
 
 #include <cstddef>
+#include <cstdint>
 #include <cstring>
 #include <string>
 #include <type_traits>
@@ -29,10 +30,15 @@ struct Strided {
     for (py::ssize_t d : shape) n *= static_cast<std::size_t>(d);
     return n;
   }
-  /// Float64 in C order: its data can be read in place.
-  bool is_c_double() const { return itemsize == 8 && is_c_order(); }
-  /// Float32 in C order.
-  bool is_c_float() const { return itemsize == 4 && is_c_order(); }
+  /// Float64 in C order, aligned: its data can be read in place.
+  bool is_c_double() const { return itemsize == 8 && is_c_order() && aligned(); }
+  /// Float32 in C order, aligned.
+  bool is_c_float() const { return itemsize == 4 && is_c_order() && aligned(); }
+  /// The values at multiples of their size (numpy's unaligned arrays, e.g. np.frombuffer at an
+  /// odd offset, are not: they are read by copy).
+  bool aligned() const {
+    return reinterpret_cast<std::uintptr_t>(base) % static_cast<std::uintptr_t>(itemsize) == 0;
+  }
   bool is_c_order() const {
     py::ssize_t want = itemsize;
     for (std::size_t k = shape.size(); k-- > 0;) {
@@ -74,7 +80,7 @@ inline void read_strided(const Strided& src, double* out) {
     for (int k = 0; k + 1 < nd; ++k)
       p += idx[static_cast<std::size_t>(k)] * str[static_cast<std::size_t>(k)];
     if (src.itemsize == 4) {
-      if (step == 4) {
+      if (step == 4 && reinterpret_cast<std::uintptr_t>(p) % alignof(float) == 0) {
         const float* f = reinterpret_cast<const float*>(p);
         for (py::ssize_t i = 0; i < inner; ++i) o[i] = f[i];
       } else {

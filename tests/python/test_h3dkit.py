@@ -87,6 +87,16 @@ def layouts(x):
     big[::2] = x
     yield "slice", big[::2]
     yield "big-endian", x.astype(">f8")
+    for dt in (np.float32, np.float64):  # values at an odd address (numpy's unaligned arrays)
+        yield f"unaligned {np.dtype(dt).name}", unaligned(x.astype(dt))
+
+
+def unaligned(a):
+    buf = np.zeros(a.nbytes + 1, np.uint8)
+    u = np.frombuffer(buf.data, a.dtype, a.size, offset=1).reshape(a.shape)
+    u[...] = a
+    assert not u.flags.aligned
+    return u
 
 
 worst_dec = worst_enc = 0.0
@@ -288,6 +298,8 @@ cases = [
     ("decode (263,)", ValueError, h3dkit.decode, (f[0],), {}),
     ("decode joints", ValueError, h3dkit.decode, (j,), {}),
     ("decode NaN", ValueError, h3dkit.decode, (nan_f,), {}),
+    ("decode NaN, unaligned float32", ValueError, h3dkit.decode, (unaligned(nan_f.astype(np.float32)),), {}),
+    ("decode NaN, unaligned float64", ValueError, h3dkit.decode, (unaligned(nan_f.astype(np.float64)),), {}),
     ("decode int64", TypeError, h3dkit.decode, (f.astype(np.int64),), {}),
     ("decode complex", TypeError, h3dkit.decode, (f.astype(np.complex64),), {}),
     ("decode strings", TypeError, h3dkit.decode, (np.array([["a"] * 263]),), {}),
