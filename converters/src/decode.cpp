@@ -498,6 +498,71 @@ __attribute__((target("avx512f"))) bool rotate_frames_avx512(const F* ric, std::
         _mm512_add_ps(_mm512_add_ps(_mm512_castpd_ps(acc[0]), _mm512_castpd_ps(acc[1])),
                       _mm512_add_ps(_mm512_castpd_ps(acc[2]), _mm512_castpd_ps(acc[3])))));
 }
+// sin_cos() of eight angles, lane by lane the same operations (sin_cos4() over eight lanes).
+__attribute__((target("avx512f"))) void sin_cos8(const double* a, double* s, double* c) {
+  const __m512d x = _mm512_loadu_pd(a);
+  if (_mm512_cmp_pd_mask(_mm512_abs_pd(x), _mm512_set1_pd(kSinLimit), _CMP_LT_OQ) != 0xFF) {
+    for (int i = 0; i < 8; ++i) sin_cos(a[i], s[i], c[i]);
+    return;
+  }
+  const __m512d k = _mm512_roundscale_pd(_mm512_mul_pd(x, _mm512_set1_pd(kTwoOverPi)),
+                                         _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  const __m512d r = _mm512_sub_pd(
+      _mm512_sub_pd(_mm512_sub_pd(x, _mm512_mul_pd(k, _mm512_set1_pd(kPio2a))),
+                    _mm512_mul_pd(k, _mm512_set1_pd(kPio2b))),
+      _mm512_mul_pd(k, _mm512_set1_pd(kPio2c)));
+  const __m512d r2 = _mm512_mul_pd(r, r);
+  // Horner steps p = a + r2 * p, in sin_cos()'s order.
+  const double ks[] = {-kS11, kS9, -kS7, kS5, -kS3};
+  __m512d ps = _mm512_sub_pd(_mm512_set1_pd(kS13), _mm512_mul_pd(r2, _mm512_set1_pd(kS15)));
+  for (double v : ks) ps = _mm512_add_pd(_mm512_set1_pd(v), _mm512_mul_pd(r2, ps));
+  ps = _mm512_add_pd(r, _mm512_mul_pd(_mm512_mul_pd(r, r2), ps));
+  const double kc[] = {kC12, -kC10, kC8, -kC6, kC4};
+  __m512d pc = _mm512_add_pd(_mm512_set1_pd(-kC14), _mm512_mul_pd(r2, _mm512_set1_pd(kC16)));
+  for (double v : kc) pc = _mm512_add_pd(_mm512_set1_pd(v), _mm512_mul_pd(r2, pc));
+  pc = _mm512_add_pd(_mm512_sub_pd(_mm512_set1_pd(1.0), _mm512_mul_pd(_mm512_set1_pd(0.5), r2)),
+                     _mm512_mul_pd(_mm512_mul_pd(r2, r2), pc));
+  // k is whole: exact; the quadrant's bits as lane masks (lanes 8-15 of q are not used).
+  const __m512i q = _mm512_castsi256_si512(_mm512_cvtpd_epi32(k));
+  const __m512i one = _mm512_set1_epi32(1), two = _mm512_set1_epi32(2);
+  const auto swap = static_cast<__mmask8>(_mm512_test_epi32_mask(q, one));
+  const auto neg_s = static_cast<__mmask8>(_mm512_test_epi32_mask(q, two));
+  const auto neg_c = static_cast<__mmask8>(_mm512_test_epi32_mask(_mm512_add_epi32(q, one), two));
+  const __m512d sa = _mm512_mask_blend_pd(swap, ps, pc), ca = _mm512_mask_blend_pd(swap, pc, ps);
+  const __m512i sign = _mm512_set1_epi64(static_cast<long long>(0x8000000000000000ULL));
+  _mm512_storeu_pd(s, _mm512_castsi512_pd(_mm512_mask_xor_epi64(
+                          _mm512_castpd_si512(sa), neg_s, _mm512_castpd_si512(sa), sign)));
+  _mm512_storeu_pd(c, _mm512_castsi512_pd(_mm512_mask_xor_epi64(
+                          _mm512_castpd_si512(ca), neg_c, _mm512_castpd_si512(ca), sign)));
+}
+
+// The frame rotations of a block of n <= 16 frames from their headings' sines and cosines (the
+// loop of decode_impl(), C and S and the root's displacements eight frames per instruction, then
+// the displacements added in order: the same operations, the same bits).
+template <class F>
+__attribute__((target("avx512f"))) void displacements8(const F* f, std::size_t D, std::size_t t0,
+                                                       std::size_t n, const double* sines,
+                                                       const double* cosines, double* C,
+                                                       double* S, double* dx, double* dz) {
+  alignas(64) double vx[16], vz[16];
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t t = t0 + i;
+    vx[i] = t > 0 ? static_cast<double>(f[(t - 1) * D + 1]) : 0.0;
+    vz[i] = t > 0 ? static_cast<double>(f[(t - 1) * D + 2]) : 0.0;
+  }
+  for (std::size_t i = 0; i < n; i += 8) {
+    const __mmask8 m = first_lanes8(n - i);
+    const __m512d s = _mm512_maskz_loadu_pd(m, sines + i), c = _mm512_maskz_loadu_pd(m, cosines + i);
+    const __m512d two = _mm512_set1_pd(2.0);
+    const __m512d Cv = _mm512_sub_pd(_mm512_set1_pd(1.0), _mm512_mul_pd(_mm512_mul_pd(two, s), s));
+    const __m512d Sv = _mm512_mul_pd(_mm512_mul_pd(two, c), s);
+    const __m512d x = _mm512_load_pd(vx + i), z = _mm512_load_pd(vz + i);
+    _mm512_mask_storeu_pd(C + i, m, Cv);
+    _mm512_mask_storeu_pd(S + i, m, Sv);
+    _mm512_mask_storeu_pd(dx + i, m, _mm512_sub_pd(_mm512_mul_pd(Cv, x), _mm512_mul_pd(Sv, z)));
+    _mm512_mask_storeu_pd(dz + i, m, _mm512_add_pd(_mm512_mul_pd(Sv, x), _mm512_mul_pd(Cv, z)));
+  }
+}
 #pragma GCC diagnostic pop
 
 bool have_avx() {
@@ -531,7 +596,7 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
                       reinterpret_cast<std::uintptr_t>(f) % sizeof(F) == 0;
 #else
   (void)portable;
-  constexpr bool avx = false;
+  constexpr bool avx = false, avx512 = false;
   (void)vector_limit;
 #endif
   constexpr std::size_t kBlock = 16;
@@ -558,11 +623,29 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
     }
     std::size_t i0 = 0;
 #ifdef H3D_DECODE_AVX
-    if (avx)
+    if (avx512) {
+      for (; i0 + 8 <= n; i0 += 8) sin_cos8(thetas + i0, sines + i0, cosines + i0);
+      for (; i0 < n; ++i0) sin_cos(thetas[i0], sines[i0], cosines[i0]);
+      alignas(64) double C[kBlock], S[kBlock], dx[kBlock], dz[kBlock];
+      displacements8(f, D, t0, n, sines, cosines, C, S, dx, dz);
+      for (std::size_t i = 0; i < n; ++i) {
+        const std::size_t t = t0 + i;
+        if (t > 0) {
+          px += dx[i];
+          pz += dz[i];
+        }
+        rot[i] = {C[i], S[i], px, pz};
+        O* o = out + t * joints * 3;
+        o[0] = static_cast<O>(px);
+        o[1] = static_cast<O>(static_cast<double>(f[t * D + 3]));
+        o[2] = static_cast<O>(pz);
+      }
+    }
+    if (avx && !avx512)
       for (; i0 + 4 <= n; i0 += 4) sin_cos4(thetas + i0, sines + i0, cosines + i0);
 #endif
     for (std::size_t i = i0; i < n; ++i) sin_cos(thetas[i], sines[i], cosines[i]);
-    for (std::size_t i = 0; i < n; ++i) {
+    for (std::size_t i = avx512 ? n : 0; i < n; ++i) {
       const std::size_t t = t0 + i;
       // q[t] = (cos theta, 0, sin theta, 0); rotating by q^-1 is a rotation about Y by -2 theta:
       // x' = C x - S z, z' = S x + C z with C = 1 - 2 sin^2, S = 2 sin cos (the reference's

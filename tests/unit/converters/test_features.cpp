@@ -371,12 +371,52 @@ void check_vector_path_bits() {
   }
 }
 
+// Headings over every quadrant, at and next to multiples of pi/2 and pi/4, both signs, tiny and
+// beyond 2^20 rad (the vector sine and cosine's reduction and its libm fallback), 517 frames (the
+// 16-frame blocks and their 8- and 4-lane groups, and a partial last block): the vector path's
+// joints have the portable loop's bits.
+void check_heading_bits() {
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const std::size_t J = 22, T = 517, D = feature_dim(J);
+  std::vector<double> f(T * D);
+  for (double& v : f) v = u(rng);
+  const double quarter = std::acos(0.0) / 2;  // pi/4
+  double theta = 0;
+  for (std::size_t t = 0; t + 1 < T; ++t) {
+    // theta[t + 1] = theta[t] + f[t, 0]: aim at k pi/4 (+ a few ulp), at random, or far away.
+    const int kind = static_cast<int>(t % 5);
+    const double k = std::round(u(rng) * 40);
+    double next = kind == 0 ? k * quarter : kind == 1 ? std::nextafter(k * quarter, 1e9)
+                : kind == 2 ? 8 * u(rng) : kind == 3 ? 1e-300 * u(rng) : 3e6 * u(rng);
+    f[t * D] = next - theta;
+    theta += f[t * D];
+  }
+  const std::vector<float> ff(f.begin(), f.end());
+  std::vector<double> a(T * J * 3), b(T * J * 3);
+  std::vector<float> af(T * J * 3), bf(T * J * 3), cf(T * J * 3), df(T * J * 3);
+  decode(f.data(), T, J, a.data());
+  detail::decode_portable(f.data(), T, J, b.data());
+  decode(ff.data(), T, J, af.data());
+  detail::decode_portable(ff.data(), T, J, bf.data());
+  ASSERT_EQ(decode_finite(f.data(), T, J, cf.data()), kAllFinite);
+  ASSERT_EQ(decode_finite(ff.data(), T, J, df.data()), kAllFinite);
+  for (std::size_t k = 0; k < a.size(); ++k) {
+    ASSERT_EQ(std::memcmp(&a[k], &b[k], sizeof(double)), 0) << "value " << k;
+    ASSERT_EQ(std::memcmp(&af[k], &bf[k], sizeof(float)), 0) << "value " << k;
+    ASSERT_EQ(std::memcmp(&df[k], &bf[k], sizeof(float)), 0) << "value " << k;
+    const float want = static_cast<float>(b[k]);
+    ASSERT_EQ(std::memcmp(&cf[k], &want, sizeof(float)), 0) << "value " << k;
+  }
+}
+
 // Every vector path the processor has (AVX, AVX-512; decode() takes the widest), capped in turn.
 TEST(Decode, VectorPathHasThePortableBits) {
   for (int level : {2, 1}) {
     SCOPED_TRACE("vector level " + std::to_string(level));
     const int before = detail::limit_decode_vectors(level);
     check_vector_path_bits();
+    check_heading_bits();
     detail::limit_decode_vectors(before);
   }
 }
