@@ -28,4 +28,11 @@ std::vector<std::string> plausibility_warnings(const float* joints, std::size_t 
                                                const Skeleton& skel,
                                                const PlausibilityLimits& lim = {});
 
+namespace detail {
+/// @brief Caps the vector paths of plausibility_warnings(), process-wide: 0 the scalar loops, 1
+/// AVX2, 2 AVX-512 (the default: the widest the processor has); for tests that every path gives
+/// the same warnings. @return the cap before.
+int limit_plausibility_vectors(int level);
+}  // namespace detail
+
 }  // namespace h3d::converters

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -126,7 +127,8 @@ __attribute__((target("avx2"))) void squared_lengths_avx2(const float (*col)[64]
   }
 }
 
-// How many of n values (readable up to the next multiple of 4) are below lo2 and above hi2.
+// How many of n values (readable up to the next multiple of 4; of 8 for the AVX-512 version) are
+// below lo2 and above hi2.
 __attribute__((target("avx2"))) void count_outside_avx2(const double* v, std::size_t n,
                                                        double lo2, double hi2, std::size_t& below,
                                                        std::size_t& above) {
@@ -141,6 +143,54 @@ __attribute__((target("avx2"))) void count_outside_avx2(const double* v, std::si
         static_cast<unsigned>(_mm256_movemask_pd(_mm256_cmp_pd(x, hi, _CMP_GT_OQ))) & keep));
   }
 }
+
+// squared_lengths_avx2() and count_outside_avx2() eight doubles per instruction (the same
+// operations: the same squared lengths and counts). (-Wmaybe-uninitialized: GCC 12 takes the
+// undefined vectors of its own conversions for uninitialised values.)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+__attribute__((target("avx512f"))) void squared_lengths_avx512(const float (*col)[64],
+                                                               std::size_t J, std::size_t n,
+                                                               const Skeleton& skel, double* d2,
+                                                               double* sum) {
+  for (std::size_t j = 1; j < J; ++j) {
+    const float* cj = col[3 * j];
+    const float* pj = col[3 * static_cast<std::size_t>(skel.parents[j])];
+    __m512d acc = _mm512_setzero_pd();
+    for (std::size_t o = 0; o < n; o += 8) {
+      const __m512d dx = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(cj + o)),
+                                       _mm512_cvtps_pd(_mm256_load_ps(pj + o)));
+      const __m512d dy = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(cj + 64 + o)),
+                                       _mm512_cvtps_pd(_mm256_load_ps(pj + 64 + o)));
+      const __m512d dz = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(cj + 128 + o)),
+                                       _mm512_cvtps_pd(_mm256_load_ps(pj + 128 + o)));
+      const __m512d v = _mm512_add_pd(
+          _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+      _mm512_storeu_pd(d2 + 64 * j + o, v);
+      // Lanes past n hold the last frame again: left out of the sum.
+      const auto keep = static_cast<__mmask8>(n - o >= 8 ? 0xFF : (1u << (n - o)) - 1);
+      acc = _mm512_mask_add_pd(acc, keep, acc, v);
+    }
+    sum[j] = _mm512_reduce_add_pd(acc);
+  }
+}
+
+__attribute__((target("avx512f"))) void count_outside_avx512(const double* v, std::size_t n,
+                                                             double lo2, double hi2,
+                                                             std::size_t& below,
+                                                             std::size_t& above) {
+  const __m512d lo = _mm512_set1_pd(lo2), hi = _mm512_set1_pd(hi2);
+  below = above = 0;
+  for (std::size_t o = 0; o < n; o += 8) {
+    const __m512d x = _mm512_loadu_pd(v + o);
+    const unsigned keep = n - o >= 8 ? 0xFFu : (1u << (n - o)) - 1;
+    below += static_cast<std::size_t>(
+        __builtin_popcount(static_cast<unsigned>(_mm512_cmp_pd_mask(x, lo, _CMP_LT_OQ)) & keep));
+    above += static_cast<std::size_t>(
+        __builtin_popcount(static_cast<unsigned>(_mm512_cmp_pd_mask(x, hi, _CMP_GT_OQ)) & keep));
+  }
+}
+#pragma GCC diagnostic pop
 
 // passes_by_counting()'s bone loop for float32 joints, eight frames per instruction: the sampled
 // frames' joints transposed (8 x 8 blocks) to one row of frames per value, then each bone's
@@ -178,9 +228,16 @@ __attribute__((target("avx2"))) bool bones_pass_avx2(const float (*col)[64], std
   return true;
 }
 
+// detail::limit_plausibility_vectors()'s cap.
+std::atomic<int> vector_limit{2};
+
 bool have_avx2() {
   static const bool avx2 = __builtin_cpu_supports("avx2");
-  return avx2;
+  return avx2 && vector_limit.load(std::memory_order_relaxed) >= 1;
+}
+bool have_avx512() {
+  static const bool avx512 = __builtin_cpu_supports("avx512f");
+  return avx512 && vector_limit.load(std::memory_order_relaxed) >= 2;
 }
 #endif
 
@@ -283,7 +340,10 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
   bool vectorised = false;
 #ifdef H3D_PLAUSIBILITY_AVX
   if (cols) {
-    squared_lengths_avx2(cols, J, n, skel, d2, sums);
+    if (have_avx512())
+      squared_lengths_avx512(cols, J, n, skel, d2, sums);
+    else
+      squared_lengths_avx2(cols, J, n, skel, d2, sums);
     vectorised = true;
   }
 #endif
@@ -327,7 +387,10 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
     std::size_t below = 0, above = 0;
 #ifdef H3D_PLAUSIBILITY_AVX
     if (vectorised) {
-      count_outside_avx2(d2 + j * S, n, lo2, hi2, below, above);
+      if (have_avx512())
+        count_outside_avx512(d2 + j * S, n, lo2, hi2, below, above);
+      else
+        count_outside_avx2(d2 + j * S, n, lo2, hi2, below, above);
       return below <= k && above <= n - 1 - k;
     }
 #endif
@@ -337,17 +400,30 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
     }
     return below <= k && above <= n - 1 - k;
   };
-  std::vector<std::size_t> order;
-  std::vector<double> estimate(J, 0.0);
+  // (On the stack where the skeleton fits, as d2.)
+  std::array<std::size_t, kMaxPlausibilityJoints> order_stack;
+  std::array<double, kMaxPlausibilityJoints> estimate_stack;
+  std::vector<std::size_t> order_heap;
+  std::vector<double> estimate_heap;
+  std::size_t* order = order_stack.data();
+  double* estimate = estimate_stack.data();
+  if (J > kMaxPlausibilityJoints) {
+    order_heap.resize(J);
+    estimate_heap.resize(J);
+    order = order_heap.data();
+    estimate = estimate_heap.data();
+  }
   for (std::size_t j = 1; j < J; ++j) {
-    order.push_back(j);
+    order[j - 1] = j;
     estimate[j] =
         std::fabs(std::sqrt(sums[j] / static_cast<double>(n)) / skel.target_lengths[j] - 1.0);
   }
+  std::size_t* const order_end = order + (J - 1);
   if (finite)
-    std::stable_sort(order.begin(), order.end(),
+    std::stable_sort(order, order_end,
                      [&](std::size_t x, std::size_t y) { return estimate[x] > estimate[y]; });
-  for (std::size_t j : order) {
+  for (const std::size_t* it = order; it != order_end; ++it) {
+    const std::size_t j = *it;
     if (finite && strictly_better(j, (tol >= 0 && tol > worst) ? tol : worst)) continue;
     std::copy(d2 + j * S, d2 + j * S + n, lens.begin());
     const double m = std::sqrt(median());
@@ -389,6 +465,17 @@ std::vector<std::string> plausibility_warnings(const double* joints, std::size_t
                                                const PlausibilityLimits& lim) {
   return warnings(joints, frames, skel, lim);
 }
+
+namespace detail {
+int limit_plausibility_vectors(int level) {
+#ifdef H3D_PLAUSIBILITY_AVX
+  return vector_limit.exchange(level);
+#else
+  (void)level;
+  return 0;
+#endif
+}
+}  // namespace detail
 
 std::vector<std::string> plausibility_warnings(const float* joints, std::size_t frames,
                                                const Skeleton& skel,

@@ -575,7 +575,7 @@ std::string bone_warning_by_medians(const std::vector<double>& j, std::size_t T)
 
 // Clips at and around every limit (whole clips and some of their frames scaled, raised or
 // lowered): the warnings are those the medians give, to the last rounding.
-TEST(Plausibility, WarnsExactlyWhereTheMediansPassALimit) {
+void check_WarnsExactlyWhereTheMediansPassALimit() {
   std::size_t T = 0;
   const std::vector<double> base = synth_clip("h3d_walk_and_turn", T);
   ASSERT_GT(T, 64u);
@@ -629,10 +629,20 @@ TEST(Plausibility, WarnsExactlyWhereTheMediansPassALimit) {
   EXPECT_LT(warned, cases);
 }
 
+// On every vector path the processor has (AVX-512, AVX2, the scalar loops), capped in turn.
+TEST(Plausibility, WarnsExactlyWhereTheMediansPassALimit) {
+  for (int level : {2, 1, 0}) {
+    SCOPED_TRACE("vector level " + std::to_string(level));
+    const int before = detail::limit_plausibility_vectors(level);
+    check_WarnsExactlyWhereTheMediansPassALimit();
+    detail::limit_plausibility_vectors(before);
+  }
+}
+
 // The bone a warning names, and its length, are those of the medians: the first of the worst
 // (clips scaled as a whole make every bone about equally wrong), also where a few bones are far
 // off, and for decoded random features (every bone wrong), float32 and float64 joints.
-TEST(Plausibility, WarningNamesTheMediansWorstBone) {
+void check_WarningNamesTheMediansWorstBone() {
   std::size_t T = 0;
   const std::vector<double> base = synth_clip("h3d_walk_and_turn", T);
   std::vector<std::vector<double>> clips;
@@ -688,6 +698,16 @@ TEST(Plausibility, WarningNamesTheMediansWorstBone) {
       ASSERT_FALSE(w.empty());
       EXPECT_EQ(w.back(), want) << dy;
     }
+  }
+}
+
+// On every vector path the processor has (AVX-512, AVX2, the scalar loops), capped in turn.
+TEST(Plausibility, WarningNamesTheMediansWorstBone) {
+  for (int level : {2, 1, 0}) {
+    SCOPED_TRACE("vector level " + std::to_string(level));
+    const int before = detail::limit_plausibility_vectors(level);
+    check_WarningNamesTheMediansWorstBone();
+    detail::limit_plausibility_vectors(before);
   }
 }
 
