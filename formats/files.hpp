@@ -16,8 +16,13 @@ namespace h3d::files {
 /// @throws h3d::Error naming the file: missing, a folder, unreadable, or changed while being read.
 void read_all(const std::string& path, std::vector<char>& out);
 
+/// @brief The size from which HeldFile maps a file instead of reading it (default 64 MB: below
+/// it, reading is faster; see files.cpp), process-wide; for tests of the mapped path.
+/// @return the size before.
+std::size_t map_threshold(std::size_t bytes);
+
 /// @brief A whole regular file held for reading: mapped read-only (the page cache's pages, no
-/// copy) when it is large, read into a buffer of its own when small. A file that shrinks while it
+/// copy) when it is very large (map_threshold()), read into a buffer of its own otherwise. A file that shrinks while it
 /// is mapped (another process truncates it) would kill the reader with SIGBUS where it reads past
 /// the new end; reads inside guarded() get zeros there instead, and guarded() says so.
 class HeldFile {

@@ -100,8 +100,12 @@ void read_all(const std::string& path, std::vector<char>& out) {
 
 namespace {
 
-// Files below this size are read (a mapping costs more than the copy it saves).
-constexpr std::size_t kMapMin = 64 * 1024;
+// Files below this size are read, larger ones mapped (map_threshold()). Reading wins by far at
+// the sizes of motion clips: each 4 KB page of a mapping costs a page fault on first read and its
+// share of a TLB flush when it is unmapped, on this kind of VM 3x the time of copying it (h3d
+// convert of 2,000 clips of 210 KB, -j2: 0.30 s mapped from 64 KB, 0.09 s read); a mapping only
+// saves holding a copy of a very large file.
+std::atomic<std::size_t> map_min{std::size_t{64} << 20};
 
 // The mapping a thread reads inside HeldFile::guarded(), for the SIGBUS handler (which reads it
 // only on a thread that armed it, whose block of thread-local storage exists by then).
@@ -178,13 +182,15 @@ void HeldFile::close() {
   size_ = 0;
 }
 
+std::size_t map_threshold(std::size_t bytes) { return map_min.exchange(bytes); }
+
 void HeldFile::open(const std::string& path) {
   close();
   Fd f;
   struct stat st {};
   open_regular(path, f, st);
   const std::size_t n = static_cast<std::size_t>(st.st_size);
-  if (n >= kMapMin) {
+  if (n >= map_min.load(std::memory_order_relaxed)) {
     void* m = ::mmap(nullptr, n, PROT_READ, MAP_PRIVATE, f.fd, 0);
     if (m != MAP_FAILED) {
       install_sigbus_handler();

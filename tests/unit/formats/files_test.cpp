@@ -63,8 +63,16 @@ TEST(FilesReadAll, ErrorsNameTheFile) {
   }
 }
 
+// Files from `bytes` on mapped (files::map_threshold()) while it lives.
+struct MappedFrom {
+  explicit MappedFrom(std::size_t bytes) : before(files::map_threshold(bytes)) {}
+  ~MappedFrom() { files::map_threshold(before); }
+  std::size_t before;
+};
+
 TEST(FilesHeldFile, HoldsFilesOfEverySizeWhole) {
   const std::string dir = test::scratch_dir();
+  const MappedFrom mapped(65536);
   files::HeldFile h;
   for (std::size_t n : {0u, 1u, 4096u, 65535u, 65536u, 300001u}) {  // read, and mapped
     SCOPED_TRACE(n);
@@ -95,6 +103,7 @@ TEST(FilesHeldFile, HoldsFilesOfEverySizeWhole) {
 // guarded() reports it, instead of SIGBUS ending the process; exceptions leave the guard too.
 TEST(FilesHeldFile, AFileThatShrinksWhileHeldReadsZerosAndIsReported) {
   const std::string dir = test::scratch_dir();
+  const MappedFrom mapped(65536);
   const std::string path = dir + "/big.npy";
   test::write_file(path, std::string(300000, 'a'));
   files::HeldFile h;
@@ -113,6 +122,21 @@ TEST(FilesHeldFile, AFileThatShrinksWhileHeldReadsZerosAndIsReported) {
   EXPECT_EQ(h.size(), 1000u);
 }
 
+// By default a clip-sized file is read, not mapped: truncating it after open() changes nothing.
+TEST(FilesHeldFile, ClipSizedFilesAreReadByDefault) {
+  const std::string dir = test::scratch_dir();
+  const std::string path = dir + "/clip.npy";
+  test::write_file(path, std::string(1 << 20, 'a'));
+  files::HeldFile h;
+  h.open(path);
+  ASSERT_EQ(::truncate(path.c_str(), 10), 0);
+  std::size_t a = 0;
+  EXPECT_TRUE(h.guarded([&] {
+    for (std::size_t i = 0; i < h.size(); ++i) a += h.data()[i] == 'a';
+  }));
+  EXPECT_EQ(a, std::size_t{1} << 20);
+}
+
 // A SIGBUS outside guarded() (or outside the file held) still ends the process.
 TEST(FilesHeldFileDeathTest, ASigbusOutsideTheGuardStillEndsTheProcess) {
   GTEST_FLAG_SET(death_test_style, "threadsafe");
@@ -121,6 +145,7 @@ TEST(FilesHeldFileDeathTest, ASigbusOutsideTheGuardStillEndsTheProcess) {
   test::write_file(path, std::string(300000, 'a'));
   EXPECT_DEATH(
       {
+        files::map_threshold(65536);
         files::HeldFile h;
         h.open(path);
         (void)h.guarded([] {});  // the handler is installed
