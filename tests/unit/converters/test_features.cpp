@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <initializer_list>
 #include <limits>
 #include <random>
 #include <set>
@@ -331,6 +332,18 @@ TEST(ConvertClip, DenormalisesFeatures) {
   EXPECT_TRUE(out.warnings.empty());
 }
 
+// Runs check() with the vector paths capped at each level in turn (limit(): the library's
+// detail::limit_*_vectors()), the cap restored after.
+template <class Limit, class Check>
+void on_every_vector_path(Limit limit, std::initializer_list<int> levels, Check check) {
+  for (int level : levels) {
+    SCOPED_TRACE("vector level " + std::to_string(level));
+    const int before = limit(level);
+    check();
+    limit(before);
+  }
+}
+
 // decode()'s vector path (x86 AVX) against the portable loop, bit for bit, on random features
 // of several skeletons (signed zeros, large and tiny values), float64 and float32, into double
 // and float32 joints; the float32 joints are the double ones rounded.
@@ -412,13 +425,10 @@ void check_heading_bits() {
 
 // Every vector path the processor has (AVX, AVX-512; decode() takes the widest), capped in turn.
 TEST(Decode, VectorPathHasThePortableBits) {
-  for (int level : {2, 1}) {
-    SCOPED_TRACE("vector level " + std::to_string(level));
-    const int before = detail::limit_decode_vectors(level);
+  on_every_vector_path(detail::limit_decode_vectors, {2, 1}, [] {
     check_vector_path_bits();
     check_heading_bits();
-    detail::limit_decode_vectors(before);
-  }
+  });
 }
 
 // decode_finite() (the checked decode every clip from outside goes through, which tests each row
@@ -458,13 +468,10 @@ void check_decode_finite() {
 }
 
 TEST(Decode, CheckedDecodeFindsTheFirstValueNotFiniteAnywhere) {
-  for (int level : {2, 1, 0}) {
-    SCOPED_TRACE("vector level " + std::to_string(level));
-    const int before = detail::limit_decode_vectors(level);
+  on_every_vector_path(detail::limit_decode_vectors, {2, 1, 0}, [] {
     check_decode_finite<double>();
     check_decode_finite<float>();
-    detail::limit_decode_vectors(before);
-  }
+  });
 }
 
 // The heading's sine and cosine (decode()'s own, vectorised) against libm's: within 2^-52 from
@@ -631,12 +638,7 @@ void check_WarnsExactlyWhereTheMediansPassALimit() {
 
 // On every vector path the processor has (AVX-512, AVX2, the scalar loops), capped in turn.
 TEST(Plausibility, WarnsExactlyWhereTheMediansPassALimit) {
-  for (int level : {2, 1, 0}) {
-    SCOPED_TRACE("vector level " + std::to_string(level));
-    const int before = detail::limit_plausibility_vectors(level);
-    check_WarnsExactlyWhereTheMediansPassALimit();
-    detail::limit_plausibility_vectors(before);
-  }
+  on_every_vector_path(detail::limit_plausibility_vectors, {2, 1, 0}, check_WarnsExactlyWhereTheMediansPassALimit);
 }
 
 // The bone a warning names, and its length, are those of the medians: the first of the worst
@@ -703,12 +705,7 @@ void check_WarningNamesTheMediansWorstBone() {
 
 // On every vector path the processor has (AVX-512, AVX2, the scalar loops), capped in turn.
 TEST(Plausibility, WarningNamesTheMediansWorstBone) {
-  for (int level : {2, 1, 0}) {
-    SCOPED_TRACE("vector level " + std::to_string(level));
-    const int before = detail::limit_plausibility_vectors(level);
-    check_WarningNamesTheMediansWorstBone();
-    detail::limit_plausibility_vectors(before);
-  }
+  on_every_vector_path(detail::limit_plausibility_vectors, {2, 1, 0}, check_WarningNamesTheMediansWorstBone);
 }
 
 TEST(Synth, RestPoseAndMotionsAreOnTheTargetSkeleton) {
