@@ -128,7 +128,9 @@ TEST(DiffusionData, SpeedVariants) {
                                  [&](const MotionClip& o) { return o.id == src || o.id == src + "#0"; });
     ASSERT_NE(it, set.clips.end()) << src;
     // Half the speed: about twice the frames (cut at 196), the same captions and split.
-    EXPECT_NEAR(static_cast<double>(c.frames), std::min(196.0, 2.0 * it->frames), 2.0) << c.id;
+    EXPECT_NEAR(static_cast<double>(c.frames),
+                std::min(196.0, 2.0 * static_cast<double>(it->frames)), 2.0)
+        << c.id;
     EXPECT_EQ(c.captions[0].text, it->captions[0].text);
     EXPECT_EQ(c.validation, it->validation);
     // Root height (feature 3) runs through the same values.
