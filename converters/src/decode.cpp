@@ -1,8 +1,9 @@
 // Decoding (humanml3d.md, "Decoding: features -> 22 joint positions"): the root's heading and
 // position integrated frame by frame, then every joint's root-relative position rotated into the
 // world. The rotation of the joints is the work: on x86 with AVX it runs four values per
-// instruction, in the same operations as the portable loop (hence the same bits; see rotate4()
-// and rotate4_joints()).
+// instruction, with AVX-512 eight, in the same operations as the portable loop (hence the same
+// bits; see rotate4(), rotate4_joints() and the AVX-512 section). The converters are compiled
+// with -ffp-contract=off, so that no multiply and add is fused where the target has FMA.
 
 #include <algorithm>
 #include <atomic>
@@ -287,10 +288,12 @@ __attribute__((target("avx"))) bool rotate_frames_avx(const F* ric, std::size_t 
   return !kCheck || sums_finite<F>(acc);
 }
 
-// The AVX-512 version of rotate_frames_avx(): eight values per instruction in the same
-// operations (rotate8() is rotate4() over eight lanes: the same bits), the leftover joints of a
-// row four at a time as above and then one by one; each row's sum in eight lanes of double or
-// sixteen of float32. (-Wpsabi: these pass 512-bit vectors between functions of this file, all
+// The AVX-512 path, the same operations as the portable loops (the same bits): into float32
+// joints, eight joints per instruction by permutes (rotate8_joints(), masked for a row's last
+// joints); into double joints, rotate8() (rotate4() over eight lanes), the leftover joints four at
+// a time and then one by one; the finite check's sums over whole aligned 64-byte chunks
+// (chunk_sums512()); the headings' sines and cosines and the frames' displacements eight frames
+// per instruction (sin_cos8(), displacements8()). (-Wpsabi: these pass 512-bit vectors between functions of this file, all
 // compiled for AVX-512; -Wmaybe-uninitialized: GCC 12 takes the undefined vectors of its own
 // casts and conversions for uninitialised values.)
 #pragma GCC diagnostic push
