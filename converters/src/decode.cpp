@@ -38,14 +38,12 @@ constexpr double kTwoOverPi = 0.6366197723675814;
 constexpr double kPio2a = 1.5707963267341256, kPio2b = 6.077100506303966e-11,
                  kPio2c = 2.0222662487959506e-21;
 constexpr double kSinLimit = 1048576.0;  // 2^20
-constexpr double kS3 = 0.16666666666666666, kS5 = 0.008333333333333333,
-                 kS7 = 0.0001984126984126984, kS9 = 2.7557319223985893e-06,
-                 kS11 = 2.505210838544172e-08, kS13 = 1.6059043836821613e-10,
-                 kS15 = 7.647163731819816e-13;
-constexpr double kC4 = 0.041666666666666664, kC6 = 0.001388888888888889,
-                 kC8 = 2.48015873015873e-05, kC10 = 2.755731922398589e-07,
-                 kC12 = 2.08767569878681e-09, kC14 = 1.1470745597729725e-11,
-                 kC16 = 4.779477332387385e-14;
+constexpr double kS3 = 0.16666666666666666, kS5 = 0.008333333333333333, kS7 = 0.0001984126984126984,
+                 kS9 = 2.7557319223985893e-06, kS11 = 2.505210838544172e-08,
+                 kS13 = 1.6059043836821613e-10, kS15 = 7.647163731819816e-13;
+constexpr double kC4 = 0.041666666666666664, kC6 = 0.001388888888888889, kC8 = 2.48015873015873e-05,
+                 kC10 = 2.755731922398589e-07, kC12 = 2.08767569878681e-09,
+                 kC14 = 1.1470745597729725e-11, kC16 = 4.779477332387385e-14;
 
 void sin_cos(double a, double& s, double& c) {
   if (!(std::fabs(a) < kSinLimit)) {
@@ -57,10 +55,13 @@ void sin_cos(double a, double& s, double& c) {
   const double r = ((a - k * kPio2a) - k * kPio2b) - k * kPio2c;
   const double r2 = r * r;
   const double ps =
-      r + r * r2 * (-kS3 + r2 * (kS5 + r2 * (-kS7 + r2 * (kS9 + r2 * (-kS11 + r2 * (kS13 - r2 * kS15))))));
+      r +
+      r * r2 *
+          (-kS3 + r2 * (kS5 + r2 * (-kS7 + r2 * (kS9 + r2 * (-kS11 + r2 * (kS13 - r2 * kS15))))));
   const double pc =
       (1.0 - 0.5 * r2) +
-      r2 * r2 * (kC4 + r2 * (-kC6 + r2 * (kC8 + r2 * (-kC10 + r2 * (kC12 + r2 * (-kC14 + r2 * kC16))))));
+      r2 * r2 *
+          (kC4 + r2 * (-kC6 + r2 * (kC8 + r2 * (-kC10 + r2 * (kC12 + r2 * (-kC14 + r2 * kC16))))));
   const int q = static_cast<int>(k) & 3;
   const double sa = (q & 1) ? pc : ps, ca = (q & 1) ? ps : pc;
   s = (q & 2) ? -sa : sa;
@@ -95,10 +96,18 @@ __attribute__((target("avx"))) inline void store4(O* p, __m256d v) {
     _mm256_storeu_pd(p, v);
 }
 
-__attribute__((target("avx"))) inline __m256d mul(__m256d u, __m256d v) { return _mm256_mul_pd(u, v); }
-__attribute__((target("avx"))) inline __m256d add(__m256d u, __m256d v) { return _mm256_add_pd(u, v); }
-__attribute__((target("avx"))) inline __m256d sub(__m256d u, __m256d v) { return _mm256_sub_pd(u, v); }
-__attribute__((target("avx"))) inline __m256d k1(double v) { return _mm256_set1_pd(v); }
+__attribute__((target("avx"))) inline __m256d mul(__m256d u, __m256d v) {
+  return _mm256_mul_pd(u, v);
+}
+__attribute__((target("avx"))) inline __m256d add(__m256d u, __m256d v) {
+  return _mm256_add_pd(u, v);
+}
+__attribute__((target("avx"))) inline __m256d sub(__m256d u, __m256d v) {
+  return _mm256_sub_pd(u, v);
+}
+__attribute__((target("avx"))) inline __m256d k1(double v) {
+  return _mm256_set1_pd(v);
+}
 // Integer lanes 0 or not -> 64-bit lanes all zero or all one.
 __attribute__((target("avx"))) inline __m256d lanes(__m128i bits) {
   return _mm256_cmp_pd(_mm256_cvtepi32_pd(bits), _mm256_setzero_pd(), _CMP_NEQ_OQ);
@@ -113,7 +122,8 @@ __attribute__((target("avx"))) void sin_cos4(const double* a, double* s, double*
     for (int i = 0; i < 4; ++i) sin_cos(a[i], s[i], c[i]);
     return;
   }
-  const __m256d k = _mm256_round_pd(mul(x, k1(kTwoOverPi)), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  const __m256d k =
+      _mm256_round_pd(mul(x, k1(kTwoOverPi)), _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
   const __m256d r = sub(sub(sub(x, mul(k, k1(kPio2a))), mul(k, k1(kPio2b))), mul(k, k1(kPio2c)));
   const __m256d r2 = mul(r, r);
   // -kS3 + ... as in sin_cos(): a + (-b) is a - b exactly, so negated constants stand for minus.
@@ -134,7 +144,8 @@ __attribute__((target("avx"))) void sin_cos4(const double* a, double* s, double*
   const __m128i q = _mm256_cvtpd_epi32(k);  // k is whole: exact
   const __m256d swap = lanes(_mm_and_si128(q, _mm_set1_epi32(1)));
   const __m256d neg_s = lanes(_mm_and_si128(q, _mm_set1_epi32(2)));
-  const __m256d neg_c = lanes(_mm_and_si128(_mm_add_epi32(q, _mm_set1_epi32(1)), _mm_set1_epi32(2)));
+  const __m256d neg_c =
+      lanes(_mm_and_si128(_mm_add_epi32(q, _mm_set1_epi32(1)), _mm_set1_epi32(2)));
   const __m256d sa = _mm256_blendv_pd(ps, pc, swap), ca = _mm256_blendv_pd(pc, ps, swap);
   const __m256d sign = _mm256_set1_pd(-0.0);
   _mm256_storeu_pd(s, _mm256_xor_pd(sa, _mm256_and_pd(neg_s, sign)));
@@ -150,10 +161,11 @@ __attribute__((target("avx"))) void sin_cos4(const double* a, double* s, double*
 // feature row (ric starts at column 4 and is followed by the rotations).
 template <int kZLanes, int kYLanes, class F, class O>
 __attribute__((target("avx"))) inline void rotate4(const F* v, __m256d C, __m256d sS, __m256d P,
-                                                     O* o) {
+                                                   O* o) {
   const __m256d x = load4(v);
   const __m256d partner = _mm256_blend_pd(load4(v + 2), load4(v - 2), kZLanes);
-  const __m256d r = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(C, x), _mm256_mul_pd(sS, partner)), P);
+  const __m256d r =
+      _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(C, x), _mm256_mul_pd(sS, partner)), P);
   store4(o, _mm256_blend_pd(r, x, kYLanes));
 }
 
@@ -163,11 +175,10 @@ struct RotatedXZ {
   __m128 x, z;
 };
 __attribute__((target("avx"))) inline RotatedXZ rotate_xz(__m256d x, __m256d z, __m256d C,
-                                                         __m256d S, __m256d px, __m256d pz) {
-  return {_mm256_cvtpd_ps(
-              _mm256_add_pd(_mm256_sub_pd(_mm256_mul_pd(C, x), _mm256_mul_pd(S, z)), px)),
-          _mm256_cvtpd_ps(
-              _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(S, x), _mm256_mul_pd(C, z)), pz))};
+                                                          __m256d S, __m256d px, __m256d pz) {
+  return {
+      _mm256_cvtpd_ps(_mm256_add_pd(_mm256_sub_pd(_mm256_mul_pd(C, x), _mm256_mul_pd(S, z)), px)),
+      _mm256_cvtpd_ps(_mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(S, x), _mm256_mul_pd(C, z)), pz))};
 }
 
 // Stores four joints (12 float32 values x y z ...): the rotated x and z put back around the y
@@ -192,9 +203,9 @@ __attribute__((target("avx"))) inline void rotate4_joints(const float* v, __m256
   // a = x0 y0 z0 x1, b = y1 z1 x2 y2, c = z2 x3 y3 z3
   const __m128 x012 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(2, 2, 3, 0));  // x0 x1 x2 x2
   const __m128 X = _mm_blend_ps(x012, _mm_permute_ps(c, _MM_SHUFFLE(1, 1, 1, 1)), 0b1000);
-  const __m128 z01 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(1, 1, 2, 2));   // z0 z0 z1 z1
-  const __m128 z23 = _mm_shuffle_ps(c, c, _MM_SHUFFLE(3, 3, 0, 0));   // z2 z2 z3 z3
-  const __m128 Z = _mm_shuffle_ps(z01, z23, _MM_SHUFFLE(2, 0, 2, 0)); // z0 z1 z2 z3
+  const __m128 z01 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(1, 1, 2, 2));    // z0 z0 z1 z1
+  const __m128 z23 = _mm_shuffle_ps(c, c, _MM_SHUFFLE(3, 3, 0, 0));    // z2 z2 z3 z3
+  const __m128 Z = _mm_shuffle_ps(z01, z23, _MM_SHUFFLE(2, 0, 2, 0));  // z0 z1 z2 z3
   store_joints(rotate_xz(_mm256_cvtps_pd(X), _mm256_cvtps_pd(Z), C, S, px, pz), a, b, c, o);
 }
 
@@ -272,9 +283,11 @@ __attribute__((target("avx"))) bool rotate_frames_avx(const F* ric, std::size_t 
       for (; j + 4 <= n; j += 4) rotate4_joints(ric + 3 * j, C, S, px, pz, o + 3 * j);
     } else {
       // Lanes of the three 4-value blocks of 4 joints: (x y z x) (y z x y) (z x y z).
-      const __m256d s0 = _mm256_setr_pd(-r.S, 0, r.S, -r.S), p0 = _mm256_setr_pd(r.px, 0, r.pz, r.px);
+      const __m256d s0 = _mm256_setr_pd(-r.S, 0, r.S, -r.S),
+                    p0 = _mm256_setr_pd(r.px, 0, r.pz, r.px);
       const __m256d s1 = _mm256_setr_pd(0, r.S, -r.S, 0), p1 = _mm256_setr_pd(0, r.pz, r.px, 0);
-      const __m256d s2 = _mm256_setr_pd(r.S, -r.S, 0, r.S), p2 = _mm256_setr_pd(r.pz, r.px, 0, r.pz);
+      const __m256d s2 = _mm256_setr_pd(r.S, -r.S, 0, r.S),
+                    p2 = _mm256_setr_pd(r.pz, r.px, 0, r.pz);
       for (; j + 4 <= n; j += 4) {
         const F* v = ric + 3 * j;
         O* w = o + 3 * j;
@@ -293,9 +306,9 @@ __attribute__((target("avx"))) bool rotate_frames_avx(const F* ric, std::size_t 
 // joints); into double joints, rotate8() (rotate4() over eight lanes), the leftover joints four at
 // a time and then one by one; the finite check's sums over whole aligned 64-byte chunks
 // (chunk_sums512()); the headings' sines and cosines and the frames' displacements eight frames
-// per instruction (sin_cos8(), displacements8()). (-Wpsabi: these pass 512-bit vectors between functions of this file, all
-// compiled for AVX-512; -Wmaybe-uninitialized: GCC 12 takes the undefined vectors of its own
-// casts and conversions for uninitialised values.)
+// per instruction (sin_cos8(), displacements8()). (-Wpsabi: these pass 512-bit vectors between
+// functions of this file, all compiled for AVX-512; -Wmaybe-uninitialized: GCC 12 takes the
+// undefined vectors of its own casts and conversions for uninitialised values.)
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wpsabi"
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
@@ -322,7 +335,8 @@ __attribute__((target("avx512f"))) inline void rotate8(const F* v, __m512d C, __
                                                        O* o) {
   const __m512d x = load8(v);
   const __m512d partner = _mm512_mask_blend_pd(kZLanes, load8(v + 2), load8(v - 2));
-  const __m512d r = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(C, x), _mm512_mul_pd(sS, partner)), P);
+  const __m512d r =
+      _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(C, x), _mm512_mul_pd(sS, partner)), P);
   store8(o, _mm512_mask_blend_pd(kYLanes, r, x));
 }
 
@@ -343,17 +357,19 @@ struct Rot8 {
   __m512d C, S, px, pz;
 };
 __attribute__((target("avx512f"))) inline __m512 rotated_xz(__m512d x, __m512d z, const Rot8& r) {
-  const __m256 xr = _mm512_cvtpd_ps(_mm512_add_pd(
-                                                    _mm512_sub_pd(_mm512_mul_pd(r.C, x), _mm512_mul_pd(r.S, z)), r.px));
-  const __m256 zr = _mm512_cvtpd_ps(_mm512_add_pd(
-                                                    _mm512_add_pd(_mm512_mul_pd(r.S, x), _mm512_mul_pd(r.C, z)), r.pz));
+  const __m256 xr = _mm512_cvtpd_ps(
+      _mm512_add_pd(_mm512_sub_pd(_mm512_mul_pd(r.C, x), _mm512_mul_pd(r.S, z)), r.px));
+  const __m256 zr = _mm512_cvtpd_ps(
+      _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(r.S, x), _mm512_mul_pd(r.C, z)), r.pz));
   return _mm512_castpd_ps(_mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_castps_pd(xr)),
                                              _mm256_castps_pd(zr), 1));  // x'0..7 z'0..7
 }
 
 // Where value p (0..23) of 8 joints comes from in [x'0..7 z'0..7 | y0..7]: x (p % 3 == 0) lane
 // p / 3, z lane 8 + p / 3, y lane 16 + p / 3.
-constexpr int src_lane(int p) { return p % 3 == 0 ? p / 3 : p % 3 == 2 ? 8 + p / 3 : 16 + p / 3; }
+constexpr int src_lane(int p) {
+  return p % 3 == 0 ? p / 3 : p % 3 == 2 ? 8 + p / 3 : 16 + p / 3;
+}
 constexpr __mmask16 kNotY16 = 0xFFFF & ~(1 << 1 | 1 << 4 | 1 << 7 | 1 << 10 | 1 << 13);
 constexpr __mmask16 kNotY8 = 0xFF & ~(1 << 0 | 1 << 3 | 1 << 6);  // values 16..23
 
@@ -378,8 +394,8 @@ __attribute__((target("avx512f"))) inline void rotate8_joints(const float* v, st
   const __m512i i0 = _mm512_setr_epi32(src_lane(0), 0, src_lane(2), src_lane(3), 0, src_lane(5),
                                        src_lane(6), 0, src_lane(8), src_lane(9), 0, src_lane(11),
                                        src_lane(12), 0, src_lane(14), src_lane(15));
-  const __m512i i1 = _mm512_setr_epi32(0, src_lane(17), src_lane(18), 0, src_lane(20),
-                                       src_lane(21), 0, src_lane(23), 0, 0, 0, 0, 0, 0, 0, 0);
+  const __m512i i1 = _mm512_setr_epi32(0, src_lane(17), src_lane(18), 0, src_lane(20), src_lane(21),
+                                       0, src_lane(23), 0, 0, 0, 0, 0, 0, 0, 0);
   _mm512_mask_storeu_ps(o, ma, _mm512_mask_permutexvar_ps(a, kNotY16, i0, xz));
   _mm512_mask_storeu_ps(o + 16, mb, _mm512_mask_permutexvar_ps(b, kNotY8, i1, xz));
 }
@@ -407,15 +423,16 @@ __attribute__((target("avx512f"))) inline void rotate8_joints(const double* v, s
                                        src_lane(4), src_lane(5), src_lane(6), src_lane(7),
                                        src_lane(8), src_lane(9), src_lane(10), src_lane(11),
                                        src_lane(12), src_lane(13), src_lane(14), src_lane(15));
-  const __m512i i1 = _mm512_setr_epi32(src_lane(16), src_lane(17), src_lane(18), src_lane(19),
-                                       src_lane(20), src_lane(21), src_lane(22), src_lane(23), 0,
-                                       0, 0, 0, 0, 0, 0, 0);
+  const __m512i i1 =
+      _mm512_setr_epi32(src_lane(16), src_lane(17), src_lane(18), src_lane(19), src_lane(20),
+                        src_lane(21), src_lane(22), src_lane(23), 0, 0, 0, 0, 0, 0, 0, 0);
   _mm512_mask_storeu_ps(o, first_lanes(k), _mm512_permutex2var_ps(xz, i0, yf));
-  _mm512_mask_storeu_ps(o + 16, first_lanes(k > 16 ? k - 16 : 0), _mm512_permutex2var_ps(xz, i1, yf));
+  _mm512_mask_storeu_ps(o + 16, first_lanes(k > 16 ? k - 16 : 0),
+                        _mm512_permutex2var_ps(xz, i1, yf));
 }
 
-// The finite check's sums (see row_sum()) over a block of rows, with loads of whole, aligned 64-byte
-// chunks (a load across two cache lines costs two): row by row, the chunks that start in
+// The finite check's sums (see row_sum()) over a block of rows, with loads of whole, aligned
+// 64-byte chunks (a load across two cache lines costs two): row by row, the chunks that start in
 // [from, to) and end by `end` (the block's end) go into the four sums `a`. The block's first and
 // last 64 bytes, which the chunks may miss, are added by the caller.
 template <class F>
@@ -466,7 +483,8 @@ __attribute__((target("avx512f"))) bool rotate_frames_avx512(const F* ric, std::
     std::size_t j = 0;
     if constexpr (sizeof(O) == 4) {
       const Rot8 r8{C, _mm512_set1_pd(S), _mm512_set1_pd(X), _mm512_set1_pd(Z)};
-      for (; j < n; j += 8) rotate8_joints(ric + 3 * j, std::min<std::size_t>(8, n - j), r8, o + 3 * j);
+      for (; j < n; j += 8)
+        rotate8_joints(ric + 3 * j, std::min<std::size_t>(8, n - j), r8, o + 3 * j);
       continue;
     }
     for (; j + 8 <= n; j += 8) {
@@ -485,8 +503,10 @@ __attribute__((target("avx512f"))) bool rotate_frames_avx512(const F* ric, std::
         const F* v = ric + 3 * j;
         O* w = o + 3 * j;
         rotate4<0b0100, 0b0010>(v, C4, _mm256_setr_pd(-S, 0, S, -S), _mm256_setr_pd(X, 0, Z, X), w);
-        rotate4<0b0010, 0b1001>(v + 4, C4, _mm256_setr_pd(0, S, -S, 0), _mm256_setr_pd(0, Z, X, 0), w + 4);
-        rotate4<0b1001, 0b0100>(v + 8, C4, _mm256_setr_pd(S, -S, 0, S), _mm256_setr_pd(Z, X, 0, Z), w + 8);
+        rotate4<0b0010, 0b1001>(v + 4, C4, _mm256_setr_pd(0, S, -S, 0), _mm256_setr_pd(0, Z, X, 0),
+                                w + 4);
+        rotate4<0b1001, 0b0100>(v + 8, C4, _mm256_setr_pd(S, -S, 0, S), _mm256_setr_pd(Z, X, 0, Z),
+                                w + 8);
       }
       j += 4;
     }
@@ -510,10 +530,10 @@ __attribute__((target("avx512f"))) void sin_cos8(const double* a, double* s, dou
   }
   const __m512d k = _mm512_roundscale_pd(_mm512_mul_pd(x, _mm512_set1_pd(kTwoOverPi)),
                                          _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
-  const __m512d r = _mm512_sub_pd(
-      _mm512_sub_pd(_mm512_sub_pd(x, _mm512_mul_pd(k, _mm512_set1_pd(kPio2a))),
-                    _mm512_mul_pd(k, _mm512_set1_pd(kPio2b))),
-      _mm512_mul_pd(k, _mm512_set1_pd(kPio2c)));
+  const __m512d r =
+      _mm512_sub_pd(_mm512_sub_pd(_mm512_sub_pd(x, _mm512_mul_pd(k, _mm512_set1_pd(kPio2a))),
+                                  _mm512_mul_pd(k, _mm512_set1_pd(kPio2b))),
+                    _mm512_mul_pd(k, _mm512_set1_pd(kPio2c)));
   const __m512d r2 = _mm512_mul_pd(r, r);
   // Horner steps p = a + r2 * p, in sin_cos()'s order.
   const double ks[] = {-kS11, kS9, -kS7, kS5, -kS3};
@@ -533,10 +553,10 @@ __attribute__((target("avx512f"))) void sin_cos8(const double* a, double* s, dou
   const auto neg_c = static_cast<__mmask8>(_mm512_test_epi32_mask(_mm512_add_epi32(q, one), two));
   const __m512d sa = _mm512_mask_blend_pd(swap, ps, pc), ca = _mm512_mask_blend_pd(swap, pc, ps);
   const __m512i sign = _mm512_set1_epi64(static_cast<long long>(0x8000000000000000ULL));
-  _mm512_storeu_pd(s, _mm512_castsi512_pd(_mm512_mask_xor_epi64(
-                          _mm512_castpd_si512(sa), neg_s, _mm512_castpd_si512(sa), sign)));
-  _mm512_storeu_pd(c, _mm512_castsi512_pd(_mm512_mask_xor_epi64(
-                          _mm512_castpd_si512(ca), neg_c, _mm512_castpd_si512(ca), sign)));
+  _mm512_storeu_pd(s, _mm512_castsi512_pd(_mm512_mask_xor_epi64(_mm512_castpd_si512(sa), neg_s,
+                                                                _mm512_castpd_si512(sa), sign)));
+  _mm512_storeu_pd(c, _mm512_castsi512_pd(_mm512_mask_xor_epi64(_mm512_castpd_si512(ca), neg_c,
+                                                                _mm512_castpd_si512(ca), sign)));
 }
 
 // The frame rotations of a block of n <= 16 frames from their headings' sines and cosines (the
@@ -545,8 +565,8 @@ __attribute__((target("avx512f"))) void sin_cos8(const double* a, double* s, dou
 template <class F>
 __attribute__((target("avx512f"))) void displacements8(const F* f, std::size_t D, std::size_t t0,
                                                        std::size_t n, const double* sines,
-                                                       const double* cosines, double* C,
-                                                       double* S, double* dx, double* dz) {
+                                                       const double* cosines, double* C, double* S,
+                                                       double* dx, double* dz) {
   alignas(64) double vx[16], vz[16];
   for (std::size_t i = 0; i < n; ++i) {
     const std::size_t t = t0 + i;
@@ -555,7 +575,8 @@ __attribute__((target("avx512f"))) void displacements8(const F* f, std::size_t D
   }
   for (std::size_t i = 0; i < n; i += 8) {
     const __mmask8 m = first_lanes8(n - i);
-    const __m512d s = _mm512_maskz_loadu_pd(m, sines + i), c = _mm512_maskz_loadu_pd(m, cosines + i);
+    const __m512d s = _mm512_maskz_loadu_pd(m, sines + i),
+                  c = _mm512_maskz_loadu_pd(m, cosines + i);
     const __m512d two = _mm512_set1_pd(2.0);
     const __m512d Cv = _mm512_sub_pd(_mm512_set1_pd(1.0), _mm512_mul_pd(_mm512_mul_pd(two, s), s));
     const __m512d Sv = _mm512_mul_pd(_mm512_mul_pd(two, c), s);
@@ -587,16 +608,15 @@ std::atomic<int> vector_limit{2};
 // row_sum(); otherwise the block first); returns the index of the first value that is not
 // (kAllFinite when none).
 template <bool kCheck = false, class F, class O>
-std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* out,
-                        bool portable) {
+std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* out, bool portable) {
   const std::size_t D = feature_dim(joints);
 #ifdef H3D_DECODE_AVX
   const int limit = portable ? 0 : vector_limit.load(std::memory_order_relaxed);
   const bool avx = limit >= 1 && have_avx() && D >= 3 * joints + 3;
   // (The AVX-512 check reads whole aligned 64-byte chunks as values: it needs the values at
   // multiples of their size, as every caller's arrays are.)
-  const bool avx512 = avx && limit >= 2 && have_avx512() &&
-                      reinterpret_cast<std::uintptr_t>(f) % sizeof(F) == 0;
+  const bool avx512 =
+      avx && limit >= 2 && have_avx512() && reinterpret_cast<std::uintptr_t>(f) % sizeof(F) == 0;
 #else
   (void)portable;
   constexpr bool avx = false, avx512 = false;
@@ -676,12 +696,12 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
           avx512 && D >= 64 / sizeof(F)
               ? rotate_frames_avx512<kCheck>(ric, D, n, joints - 1, rot, o, joints * 3)
               : rotate_frames_avx<kCheck>(ric, D, n, joints - 1, rot, o, joints * 3);
-      if (!sums_ok && !detail::all_finite(f + t0 * D, n * D))
-        return first_bad();
+      if (!sums_ok && !detail::all_finite(f + t0 * D, n * D)) return first_bad();
       continue;
     }
 #endif
-    for (std::size_t i = 0; i < n; ++i) rotate_portable(ric + i * D, joints - 1, rot[i], o + i * joints * 3);
+    for (std::size_t i = 0; i < n; ++i)
+      rotate_portable(ric + i * D, joints - 1, rot[i], o + i * joints * 3);
   }
   return kAllFinite;
 }
@@ -715,7 +735,9 @@ void decode_portable(const double* f, std::size_t frames, std::size_t joints, do
 void decode_portable(const float* f, std::size_t frames, std::size_t joints, float* out) {
   decode_impl(f, frames, joints, out, true);
 }
-int limit_decode_vectors(int level) { return vector_limit.exchange(level); }
+int limit_decode_vectors(int level) {
+  return vector_limit.exchange(level);
+}
 void heading_sin_cos(double angle, double& sine, double& cosine) {
   sin_cos(angle, sine, cosine);
 }

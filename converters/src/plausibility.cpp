@@ -46,7 +46,7 @@ BoneBounds<V> bone_bounds(const Skeleton& skel, std::size_t j, double tol) {
 // Eight rows of 8 floats (r[0..8), each at its own address) into eight columns (c[k] holds value
 // k of every row, row i in lane i).
 __attribute__((target("avx2"))) inline void transpose8(const float* const* r, std::size_t col,
-                                                      __m256* c) {
+                                                       __m256* c) {
   const __m256 r0 = _mm256_loadu_ps(r[0] + col), r1 = _mm256_loadu_ps(r[1] + col),
                r2 = _mm256_loadu_ps(r[2] + col), r3 = _mm256_loadu_ps(r[3] + col),
                r4 = _mm256_loadu_ps(r[4] + col), r5 = _mm256_loadu_ps(r[5] + col),
@@ -77,8 +77,8 @@ __attribute__((target("avx2"))) inline void transpose8(const float* const* r, st
 // col[v][i] is value v (joint v / 3, coordinate v % 3) of sampled frame i; lanes past n up to the
 // next multiple of 8 hold the last frame again.
 __attribute__((target("avx2"))) void transpose_frames(const float* joints, std::size_t J,
-                                                     std::size_t n, const std::size_t* frame_of,
-                                                     float (*col)[64]) {
+                                                      std::size_t n, const std::size_t* frame_of,
+                                                      float (*col)[64]) {
   const std::size_t L = 3 * J, groups = (n + 7) / 8;
   for (std::size_t g = 0; g < groups; ++g) {
     const float* rows[8];
@@ -99,8 +99,8 @@ __attribute__((target("avx2"))) void transpose_frames(const float* joints, std::
 // + dz dz in double): the same bits. sum[j]: the sum of bone j's n values (in some order).
 // col: transpose_frames()'s.
 __attribute__((target("avx2"))) void squared_lengths_avx2(const float (*col)[64], std::size_t J,
-                                                         std::size_t n, const Skeleton& skel,
-                                                         double* d2, double* sum) {
+                                                          std::size_t n, const Skeleton& skel,
+                                                          double* d2, double* sum) {
   for (std::size_t j = 1; j < J; ++j) {
     const float* cj = col[3 * j];
     const float* pj = col[3 * static_cast<std::size_t>(skel.parents[j])];
@@ -112,8 +112,8 @@ __attribute__((target("avx2"))) void squared_lengths_avx2(const float (*col)[64]
                                        _mm256_cvtps_pd(_mm_loadu_ps(pj + 64 + o)));
       const __m256d dz = _mm256_sub_pd(_mm256_cvtps_pd(_mm_loadu_ps(cj + 128 + o)),
                                        _mm256_cvtps_pd(_mm_loadu_ps(pj + 128 + o)));
-      const __m256d v = _mm256_add_pd(
-          _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+      const __m256d v = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)),
+                                      _mm256_mul_pd(dz, dz));
       _mm256_storeu_pd(d2 + 64 * j + o, v);
       // Lanes past n hold the last frame again: left out of the sum.
       const int keep = n - o >= 4 ? 0xF : (1 << (n - o)) - 1;
@@ -129,9 +129,9 @@ __attribute__((target("avx2"))) void squared_lengths_avx2(const float (*col)[64]
 
 // How many of n values (readable up to the next multiple of 4; of 8 for the AVX-512 version) are
 // below lo2 and above hi2.
-__attribute__((target("avx2"))) void count_outside_avx2(const double* v, std::size_t n,
-                                                       double lo2, double hi2, std::size_t& below,
-                                                       std::size_t& above) {
+__attribute__((target("avx2"))) void count_outside_avx2(const double* v, std::size_t n, double lo2,
+                                                        double hi2, std::size_t& below,
+                                                        std::size_t& above) {
   const __m256d lo = _mm256_set1_pd(lo2), hi = _mm256_set1_pd(hi2);
   below = above = 0;
   for (std::size_t o = 0; o < n; o += 4) {
@@ -164,8 +164,8 @@ __attribute__((target("avx512f"))) void squared_lengths_avx512(const float (*col
                                        _mm512_cvtps_pd(_mm256_load_ps(pj + 64 + o)));
       const __m512d dz = _mm512_sub_pd(_mm512_cvtps_pd(_mm256_load_ps(cj + 128 + o)),
                                        _mm512_cvtps_pd(_mm256_load_ps(pj + 128 + o)));
-      const __m512d v = _mm512_add_pd(
-          _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+      const __m512d v = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)),
+                                      _mm512_mul_pd(dz, dz));
       _mm512_storeu_pd(d2 + 64 * j + o, v);
       // Lanes past n hold the last frame again: left out of the sum.
       const auto keep = static_cast<__mmask8>(n - o >= 8 ? 0xFF : (1u << (n - o)) - 1);
@@ -198,8 +198,8 @@ __attribute__((target("avx512f"))) void count_outside_avx512(const double* v, st
 // fused multiply-add: the same bits, the same counts). For 3 to 32 joints.
 // col: transpose_frames()'s.
 __attribute__((target("avx2"))) bool bones_pass_avx2(const float (*col)[64], std::size_t J,
-                                                    std::size_t n, std::size_t k,
-                                                    const Skeleton& skel, double tol) {
+                                                     std::size_t n, std::size_t k,
+                                                     const Skeleton& skel, double tol) {
   const std::size_t groups = (n + 7) / 8;
   // The last group's lanes past n do not count.
   const unsigned last = n % 8 == 0 ? 0xFFu : (1u << (n % 8)) - 1;
@@ -244,9 +244,9 @@ bool have_avx512() {
 template <class V>
 // cols: the sampled frames transposed (transpose_frames()) where the vector path takes the clip,
 // else null.
-bool passes_by_counting(const V* joints, std::size_t J, std::size_t n,
-                        const std::size_t* frame_of, std::size_t k, const Skeleton& skel,
-                        const PlausibilityLimits& lim, const float (*cols)[64]) {
+bool passes_by_counting(const V* joints, std::size_t J, std::size_t n, const std::size_t* frame_of,
+                        std::size_t k, const Skeleton& skel, const PlausibilityLimits& lim,
+                        const float (*cols)[64]) {
   const double tol = lim.bone_rel_error;
   if (!(tol > 0 && tol < 1)) return false;
   std::size_t root_below = 0, root_above = 0;
@@ -256,9 +256,9 @@ bool passes_by_counting(const V* joints, std::size_t J, std::size_t n,
     root_above += !(y <= lim.root_max);
   }
   if (root_below > k || root_above > n - 1 - k) return false;
-  // Bone by bone (counters in registers), in the joints' own type: float32 joints give squared
-  // lengths within 4e-7 (relative) of the exact ones, inside the 1e-6 by which the bounds are
-  // tightened (bone_bounds()).
+    // Bone by bone (counters in registers), in the joints' own type: float32 joints give squared
+    // lengths within 4e-7 (relative) of the exact ones, inside the 1e-6 by which the bounds are
+    // tightened (bone_bounds()).
 #ifdef H3D_PLAUSIBILITY_AVX
   if (cols) return bones_pass_avx2(cols, J, n, k, skel, tol);
 #endif
@@ -307,7 +307,7 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
   // limit (or with NaN) compute medians, so that the warnings are exactly those of the medians.
   const std::size_t k = n / 2;
   // The vector paths' transposed frames, made once for the counting and the exact path.
-  const float (*cols)[64] = nullptr;
+  const float(*cols)[64] = nullptr;
 #ifdef H3D_PLAUSIBILITY_AVX
   alignas(32) float col[3 * kMaxPlausibilityJoints][64];
   if constexpr (sizeof(V) == 4) {

@@ -9,8 +9,8 @@
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
-#include <cstdlib>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <mutex>
@@ -182,7 +182,9 @@ void HeldFile::close() {
   size_ = 0;
 }
 
-std::size_t map_threshold(std::size_t bytes) { return map_min.exchange(bytes); }
+std::size_t map_threshold(std::size_t bytes) {
+  return map_min.exchange(bytes);
+}
 
 void HeldFile::open(const std::string& path) {
   close();

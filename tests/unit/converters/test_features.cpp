@@ -400,8 +400,11 @@ void check_heading_bits() {
     // theta[t + 1] = theta[t] + f[t, 0]: aim at k pi/4 (+ a few ulp), at random, or far away.
     const int kind = static_cast<int>(t % 5);
     const double k = std::round(u(rng) * 40);
-    double next = kind == 0 ? k * quarter : kind == 1 ? std::nextafter(k * quarter, 1e9)
-                : kind == 2 ? 8 * u(rng) : kind == 3 ? 1e-300 * u(rng) : 3e6 * u(rng);
+    double next = kind == 0   ? k * quarter
+                  : kind == 1 ? std::nextafter(k * quarter, 1e9)
+                  : kind == 2 ? 8 * u(rng)
+                  : kind == 3 ? 1e-300 * u(rng)
+                              : 3e6 * u(rng);
     f[t * D] = next - theta;
     theta += f[t * D];
   }
@@ -461,7 +464,8 @@ void check_decode_finite() {
     std::vector<V> huge = clean;
     for (std::size_t t = 0; t < T; ++t)
       for (std::size_t c = 3 * J + 1; c < D; ++c)
-        huge[t * D + c] = (c % 2 ? 1 : -1) * std::numeric_limits<V>::max() * static_cast<V>(c % 3 ? 1 : 0.75);
+        huge[t * D + c] =
+            (c % 2 ? 1 : -1) * std::numeric_limits<V>::max() * static_cast<V>(c % 3 ? 1 : 0.75);
     ASSERT_EQ(decode_finite(huge.data(), T, J, got.data()), kAllFinite) << J;
     ASSERT_EQ(std::memcmp(got.data(), want.data(), got.size() * sizeof(float)), 0) << J;
   }
@@ -638,7 +642,8 @@ void check_WarnsExactlyWhereTheMediansPassALimit() {
 
 // On every vector path the processor has (AVX-512, AVX2, the scalar loops), capped in turn.
 TEST(Plausibility, WarnsExactlyWhereTheMediansPassALimit) {
-  on_every_vector_path(detail::limit_plausibility_vectors, {2, 1, 0}, check_WarnsExactlyWhereTheMediansPassALimit);
+  on_every_vector_path(detail::limit_plausibility_vectors, {2, 1, 0},
+                       check_WarnsExactlyWhereTheMediansPassALimit);
 }
 
 // The bone a warning names, and its length, are those of the medians: the first of the worst
@@ -651,12 +656,14 @@ void check_WarningNamesTheMediansWorstBone() {
   for (double sc : {1.3000001, 1.5, 2.0, 0.5, 0.69, 10.0}) {
     std::vector<double> j = base;
     for (std::size_t t = 0; t < T; ++t)
-      for (std::size_t k = 0; k < 66; ++k) j[t * 66 + k] = base[t * 66 + k % 3] + sc * (base[t * 66 + k] - base[t * 66 + k % 3]);
+      for (std::size_t k = 0; k < 66; ++k)
+        j[t * 66 + k] = base[t * 66 + k % 3] + sc * (base[t * 66 + k] - base[t * 66 + k % 3]);
     clips.push_back(j);
   }
   for (std::size_t stretched : {3, 9, 15, 20}) {  // one joint (and what hangs below it) moved off
     std::vector<double> j = base;
-    for (std::size_t t = 0; t < T; ++t) j[(t * 22 + stretched) * 3 + 1] += 0.4 + 0.01 * static_cast<double>(stretched);
+    for (std::size_t t = 0; t < T; ++t)
+      j[(t * 22 + stretched) * 3 + 1] += 0.4 + 0.01 * static_cast<double>(stretched);
     clips.push_back(j);
   }
   std::mt19937 rng(5);
@@ -695,8 +702,8 @@ void check_WarningNamesTheMediansWorstBone() {
                   "Mean/Std pair, or features that need --denorm?",
                   medians_by_sorting(j, T)[0], -0.10, 2.00);
     const std::vector<float> jf(j.begin(), j.end());
-    for (const auto& w : {plausibility_warnings(j.data(), T, sk()),
-                          plausibility_warnings(jf.data(), T, sk())}) {
+    for (const auto& w :
+         {plausibility_warnings(j.data(), T, sk()), plausibility_warnings(jf.data(), T, sk())}) {
       ASSERT_FALSE(w.empty());
       EXPECT_EQ(w.back(), want) << dy;
     }
@@ -705,7 +712,8 @@ void check_WarningNamesTheMediansWorstBone() {
 
 // On every vector path the processor has (AVX-512, AVX2, the scalar loops), capped in turn.
 TEST(Plausibility, WarningNamesTheMediansWorstBone) {
-  on_every_vector_path(detail::limit_plausibility_vectors, {2, 1, 0}, check_WarningNamesTheMediansWorstBone);
+  on_every_vector_path(detail::limit_plausibility_vectors, {2, 1, 0},
+                       check_WarningNamesTheMediansWorstBone);
 }
 
 TEST(Synth, RestPoseAndMotionsAreOnTheTargetSkeleton) {
