@@ -559,9 +559,9 @@ __attribute__((target("avx512f"))) void sin_cos8(const double* a, double* s, dou
                                                                 _mm512_castpd_si512(ca), sign)));
 }
 
-// The frame rotations of a block of n <= 16 frames from their headings' sines and cosines (the
-// loop of decode_impl(), C and S and the root's displacements eight frames per instruction, then
-// the displacements added in order: the same operations, the same bits).
+// C, S and the root's displacements (dx, dz) of a block of n <= 16 frames from their headings'
+// sines and cosines, eight frames per instruction: decode_impl()'s scalar loop in the same
+// operations (the same bits); decode_impl() adds the displacements in order.
 template <class F>
 __attribute__((target("avx512f"))) void displacements8(const F* f, std::size_t D, std::size_t t0,
                                                        std::size_t n, const double* sines,
@@ -646,41 +646,38 @@ std::size_t decode_impl(const F* f, std::size_t frames, std::size_t joints, O* o
     }
     std::size_t i0 = 0;
 #ifdef H3D_DECODE_AVX
-    if (avx512) {
+    if (avx512)
       for (; i0 + 8 <= n; i0 += 8) sin_cos8(thetas + i0, sines + i0, cosines + i0);
-      for (; i0 < n; ++i0) sin_cos(thetas[i0], sines[i0], cosines[i0]);
-      alignas(64) double C[kBlock], S[kBlock], dx[kBlock], dz[kBlock];
-      displacements8(f, D, t0, n, sines, cosines, C, S, dx, dz);
-      for (std::size_t i = 0; i < n; ++i) {
-        const std::size_t t = t0 + i;
-        if (t > 0) {
-          px += dx[i];
-          pz += dz[i];
-        }
-        rot[i] = {C[i], S[i], px, pz};
-        O* o = out + t * joints * 3;
-        o[0] = static_cast<O>(px);
-        o[1] = static_cast<O>(static_cast<double>(f[t * D + 3]));
-        o[2] = static_cast<O>(pz);
-      }
-    }
-    if (avx && !avx512)
+    if (avx)
       for (; i0 + 4 <= n; i0 += 4) sin_cos4(thetas + i0, sines + i0, cosines + i0);
 #endif
     for (std::size_t i = i0; i < n; ++i) sin_cos(thetas[i], sines[i], cosines[i]);
-    for (std::size_t i = avx512 ? n : 0; i < n; ++i) {
-      const std::size_t t = t0 + i;
-      // q[t] = (cos theta, 0, sin theta, 0); rotating by q^-1 is a rotation about Y by -2 theta:
-      // x' = C x - S z, z' = S x + C z with C = 1 - 2 sin^2, S = 2 sin cos (the reference's
-      // qrot, expanded).
-      const double c = cosines[i], s = sines[i];
-      const double C = 1.0 - 2.0 * s * s, S = 2.0 * c * s;
-      if (t > 0) {
-        const double vx = f[(t - 1) * D + 1], vz = f[(t - 1) * D + 2];
-        px += C * vx - S * vz;
-        pz += S * vx + C * vz;
+    // q[t] = (cos theta, 0, sin theta, 0); rotating by q^-1 is a rotation about Y by -2 theta:
+    // x' = C x - S z, z' = S x + C z with C = 1 - 2 sin^2, S = 2 sin cos (the reference's qrot,
+    // expanded); the root moves by the rotated velocity (dx, dz) of the frame before.
+    alignas(64) double C[kBlock], S[kBlock], dx[kBlock], dz[kBlock];
+#ifdef H3D_DECODE_AVX
+    if (avx512)
+      displacements8(f, D, t0, n, sines, cosines, C, S, dx, dz);
+    else
+#endif
+      for (std::size_t i = 0; i < n; ++i) {
+        const std::size_t t = t0 + i;
+        const double c = cosines[i], s = sines[i];
+        C[i] = 1.0 - 2.0 * s * s;
+        S[i] = 2.0 * c * s;
+        const double vx = t > 0 ? static_cast<double>(f[(t - 1) * D + 1]) : 0.0,
+                     vz = t > 0 ? static_cast<double>(f[(t - 1) * D + 2]) : 0.0;
+        dx[i] = C[i] * vx - S[i] * vz;
+        dz[i] = S[i] * vx + C[i] * vz;
       }
-      rot[i] = {C, S, px, pz};
+    for (std::size_t i = 0; i < n; ++i) {  // in order: the same sums on every path
+      const std::size_t t = t0 + i;
+      if (t > 0) {
+        px += dx[i];
+        pz += dz[i];
+      }
+      rot[i] = {C[i], S[i], px, pz};
       O* o = out + t * joints * 3;
       o[0] = static_cast<O>(px);
       o[1] = static_cast<O>(static_cast<double>(f[t * D + 3]));

@@ -256,12 +256,12 @@ bool passes_by_counting(const V* joints, std::size_t J, std::size_t n, const std
     root_above += !(y <= lim.root_max);
   }
   if (root_below > k || root_above > n - 1 - k) return false;
-    // Bone by bone (counters in registers), in the joints' own type: float32 joints give squared
-    // lengths within 4e-7 (relative) of the exact ones, inside the 1e-6 by which the bounds are
-    // tightened (bone_bounds()).
 #ifdef H3D_PLAUSIBILITY_AVX
   if (cols) return bones_pass_avx2(cols, J, n, k, skel, tol);
 #endif
+  // Bone by bone (counters in registers), in the joints' own type: float32 joints give squared
+  // lengths within 4e-7 (relative) of the exact ones, inside the 1e-6 by which the bounds are
+  // tightened (bone_bounds()).
   std::array<const V*, 64> rows{};
   for (std::size_t i = 0; i < n; ++i) rows[i] = joints + frame_of[i] * J * 3;
   for (std::size_t j = 1; j < J; ++j) {
@@ -324,23 +324,35 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
   // Squared lengths, rows of 64: the median of the squares is the square of the median (sqrt is
   // monotonic), so one sqrt per bone gives exactly the length sqrt would give that frame.
   constexpr std::size_t S = 64;
-  // (On the stack for the skeletons the vector path takes: no allocation, no zeroing.)
+  // (On the stack for the skeletons the vector path takes: no allocation, no zeroing.) The bones'
+  // squared lengths and their sums, and below their order and estimates.
   std::array<double, kMaxPlausibilityJoints * S> d2_stack;
-  std::array<double, kMaxPlausibilityJoints> sums_stack;
-  std::vector<double> d2_heap, sums_heap;
+  std::array<double, kMaxPlausibilityJoints> sums_stack, estimate_stack;
+  std::array<std::size_t, kMaxPlausibilityJoints> order_stack;
+  std::vector<double> d2_heap, sums_heap, estimate_heap;
+  std::vector<std::size_t> order_heap;
   double* d2 = d2_stack.data();
   double* sums = sums_stack.data();
+  double* estimate = estimate_stack.data();
+  std::size_t* order = order_stack.data();
   if (J > kMaxPlausibilityJoints) {
     d2_heap.resize(J * S);
     sums_heap.resize(J);
+    estimate_heap.resize(J);
+    order_heap.resize(J);
     d2 = d2_heap.data();
     sums = sums_heap.data();
+    estimate = estimate_heap.data();
+    order = order_heap.data();
   }
   std::fill(sums, sums + J, 0.0);
   bool vectorised = false;
 #ifdef H3D_PLAUSIBILITY_AVX
+  // One choice for the squared lengths and their counts (the AVX-512 rows are filled, and read, up
+  // to the next multiple of 8).
+  const bool wide = cols && have_avx512();
   if (cols) {
-    if (have_avx512())
+    if (wide)
       squared_lengths_avx512(cols, J, n, skel, d2, sums);
     else
       squared_lengths_avx2(cols, J, n, skel, d2, sums);
@@ -387,7 +399,7 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
     std::size_t below = 0, above = 0;
 #ifdef H3D_PLAUSIBILITY_AVX
     if (vectorised) {
-      if (have_avx512())
+      if (wide)
         count_outside_avx512(d2 + j * S, n, lo2, hi2, below, above);
       else
         count_outside_avx2(d2 + j * S, n, lo2, hi2, below, above);
@@ -400,19 +412,6 @@ std::vector<std::string> warnings(const V* joints, std::size_t frames, const Ske
     }
     return below <= k && above <= n - 1 - k;
   };
-  // (On the stack where the skeleton fits, as d2.)
-  std::array<std::size_t, kMaxPlausibilityJoints> order_stack;
-  std::array<double, kMaxPlausibilityJoints> estimate_stack;
-  std::vector<std::size_t> order_heap;
-  std::vector<double> estimate_heap;
-  std::size_t* order = order_stack.data();
-  double* estimate = estimate_stack.data();
-  if (J > kMaxPlausibilityJoints) {
-    order_heap.resize(J);
-    estimate_heap.resize(J);
-    order = order_heap.data();
-    estimate = estimate_heap.data();
-  }
   for (std::size_t j = 1; j < J; ++j) {
     order[j - 1] = j;
     estimate[j] =
