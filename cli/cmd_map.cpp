@@ -294,9 +294,9 @@ void add_map(CLI::App& app, Registry& reg) {
       ->check(CLI::Range(0.01, 199.0));
   c->add_option("--guard", a->guard,
                 "net: frames whose angles put a pair in contact are re-solved by the IK from the "
-                "network's angles (and from the frame before where that ends in contact or worse "
-                "than the network), with at most this many evaluations per limb group and start "
-                "(default 400; 0 = off)")
+                "network's angles (the frame before's within a run of such frames; the other "
+                "start too where that ends in contact or worse than the network), with at most "
+                "this many evaluations per limb group and start (default 400; 0 = off)")
       ->check(CLI::NonNegativeNumber);
   c->add_flag("--per-frame", a->per_frame,
               "Per-frame records in NAME.npy.ik.json (converged, iterations, NPR, errors, "

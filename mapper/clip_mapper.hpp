@@ -31,8 +31,9 @@ struct MappingSetup {
   /// from the network's angles, with at most this many evaluations per group (0 = off), so that no
   /// frame is written in contact. The network is trained with the same collision term: the guard
   /// is a safety net for the few frames it misses, and the summary counts them. Started from the
-  /// network's angles, and also from the frame before where that ends in contact or further from
-  /// the target than the network was; the lower objective is kept. 400: deep contacts (sitting on
+  /// network's angles (within a run of guarded frames: from the frame before's, next to the
+  /// solution, a third of the evaluations), and also from the other of the two where that ends
+  /// in contact or further from the target than the network was; the lower objective is kept. 400: deep contacts (sitting on
   /// the floor) need up to about 460 evaluations over a frame's groups and starts; cut at 200, the
   /// IK's end point moved with float32 rounding of the input (a clip turned by 180 degrees mapped
   /// up to 0.26 rad apart on 3 frames of a reference clip), at 400 it does not.

@@ -56,7 +56,9 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
   const std::array<double, 4> lengths = limb_lengths(model_);
   double pred[28];
   double clip_min = std::numeric_limits<double>::infinity();
+  bool prev_guarded = false;
   for (std::size_t t = 0; t < T; ++t) {
+    bool guarded_now = false;
     for (std::size_t i = 0; i < dof; ++i) {  // float32 sigmoid outputs: a few ulps outside
       const Eigen::Index k = static_cast<Eigen::Index>(i);
       q[t * dof + i] =
@@ -75,22 +77,26 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
       if (collision_) {
         // Exact below the clip's running minimum (kept at or below 0, so that every contact is
         // found): the clip's minimum and its contact frames are exact, most frames cheap.
-        f.min_distance = collision_->min_distance(
-            fk_, setup_.per_frame_json ? std::numeric_limits<double>::infinity()
-                                       : std::max(clip_min, 0.0));
+        f.min_distance = collision_->min_distance(fk_, setup_.per_frame_json
+                                                           ? std::numeric_limits<double>::infinity()
+                                                           : std::max(clip_min, 0.0));
         if (f.min_distance < 0 && guard_) {
           // Two starts, the better kept: the network's angles, and the frame before (written
           // free of contact), which carries a run of contact frames along as the IK's warm starts
           // do; from the network's angles alone a deep contact can end far from the target.
+          // Within a run of guarded frames the frame before comes first (it is next to this
+          // frame's solution: a third of the evaluations), at a run's first frame the network's.
           double* qt = q + t * dof;
           const double network_npr = f.npr.total;
+          const bool carried = t > 0 && prev_guarded;
           guard_q_.assign(qt, qt + dof);
+          if (carried) std::copy(qt - dof, qt, qt);
           guard_->solve(spec + t * 28, qt, true, nullptr, f);
           // The second start only where the first ends in contact or further from the target
           // than the network was (a run of deep contacts); elsewhere it changes nothing (the
           // 7 reference clips: NPR 10.60 either way) and costs a fifth of the run.
           if (t > 0 && (f.min_distance < 0 || f.npr.total > network_npr)) {
-            std::copy(qt - dof, qt, guard_q_.begin());
+            if (!carried) std::copy(qt - dof, qt, guard_q_.begin());
             IkFrameSummary g;
             guard_->solve(spec + t * 28, guard_q_.data(), true, nullptr, g);
             if (g.cost < f.cost) {
@@ -99,6 +105,7 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
               f = g;
             }
           }
+          guarded_now = true;
           f.message = "network + collision guard";
           ++summary.guarded_frames;
         }
@@ -106,6 +113,7 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
       }
     }
     f.converged = true;
+    prev_guarded = guarded_now;
   }
   const std::size_t guarded = summary.guarded_frames;
   summary.finish();
