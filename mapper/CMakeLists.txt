@@ -13,6 +13,9 @@ file(GLOB H3D_CERES_STAMP_HEADERS CONFIGURE_DEPENDS ${H3D_ROOT}/formats/*.hpp ${
 h3d_module_stamp(ceres ${H3D_CERES_STAMP_HEADERS})
 add_library(h3d_mapper ${H3D_MAPPER_SOURCES})
 add_library(h3d::mapper ALIAS h3d_mapper)
+# The collision search's AVX-512 path repeats the scalar arithmetic operation for operation (the
+# same distances to the bit): no fused multiply-adds there.
+set_source_files_properties(src/collision.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 target_include_directories(h3d_mapper PUBLIC ${H3D_ROOT})
 target_include_directories(h3d_mapper SYSTEM PRIVATE ${urdfdom_INCLUDE_DIRS})
 target_link_libraries(h3d_mapper

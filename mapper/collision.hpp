@@ -17,6 +17,7 @@
 
 #include <Eigen/Core>
 #include <cstddef>
+#include <cstdint>
 #include <limits>
 #include <string>
 #include <vector>
@@ -140,7 +141,19 @@ class SelfCollision {
   std::vector<int> collision_links_;             // the links that have capsules
   std::vector<int> pair_order_;                  // pairs(), closest at the default pose first
   std::vector<std::vector<int>> pair_capsules_;  // per pair: its capsule pairs, closest first
+  // For the vector path: per capsule a (rows of 32), its checked partners b > a... as the summed
+  // bounding radii at [a * 32 + b], -inf elsewhere; and the rows that hold a partner.
+  std::vector<double> reach_rows_;
+  std::vector<int> reach_row_ids_;
+  double min_distance_avx512(const FkData<double>& fk, double below) const;
   std::vector<std::vector<ChainDof>> chains_;
 };
+
+namespace detail {
+/// @brief Caps the vector path of SelfCollision::min_distance(), process-wide: 0 the scalar
+/// search, 2 AVX-512 (the default, where the processor has it); for tests that both give the
+/// same distances to the bit. @return the cap before.
+int limit_collision_vectors(int level);
+}  // namespace detail
 
 }  // namespace h3d::mapper

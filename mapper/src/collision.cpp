@@ -5,14 +5,30 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <limits>
 #include <numeric>
 
+#if defined(__x86_64__)
+#define H3D_COLLISION_AVX512 1
+#include <immintrin.h>
+#else
+#define H3D_COLLISION_AVX512 0
+#endif
+
 namespace h3d::mapper {
 
 namespace {
+
+// detail::limit_collision_vectors()'s cap.
+std::atomic<int> vector_limit{2};
+
+[[maybe_unused]] bool have_avx512() {
+  static const bool avx512 = __builtin_cpu_supports("avx512f");
+  return avx512 && vector_limit.load(std::memory_order_relaxed) >= 2;
+}
 
 std::string link_pair_name(const RobotModel& m, int a, int b) {
   std::string x = m.links()[static_cast<std::size_t>(a)].name;
@@ -240,9 +256,174 @@ SelfCollision::SelfCollision(const RobotModel& model, double exclude_m) : model_
   std::stable_sort(pair_order_.begin(), pair_order_.end(), [&](int x, int y) {
     return pair_default[static_cast<std::size_t>(x)] < pair_default[static_cast<std::size_t>(y)];
   });
+  // The vector path's table of pairs: capsule pair (a, b) at row a, column b.
+  if (capsules_.size() <= 32) {
+    reach_rows_.assign(capsules_.size() * 32, -std::numeric_limits<double>::infinity());
+    for (const CapsulePair& cp : capsule_pairs_) {
+      const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
+      reach_rows_[ia * 32 + ib] = bound_[ia] + bound_[ib];
+    }
+    for (std::size_t i = 0; i < capsules_.size(); ++i)
+      for (std::size_t j = 0; j < 32; ++j)
+        if (std::isfinite(reach_rows_[i * 32 + j])) {
+          reach_row_ids_.push_back(static_cast<int>(i));
+          break;
+        }
+  }
 }
 
+#if H3D_COLLISION_AVX512
+namespace {
+
+// A lambda inside an AVX-512 function is compiled for AVX-512 too.
+#define H3D_AVX512_LAMBDA __attribute__((target("avx512f")))
+
+// std::clamp(x, lo, hi) lane by lane, NaN kept as std::clamp keeps it.
+__attribute__((target("avx512f"))) inline __m512d clamp8(__m512d x, __m512d lo, __m512d hi) {
+  x = _mm512_mask_blend_pd(_mm512_cmp_pd_mask(x, lo, _CMP_LT_OQ), x, lo);
+  return _mm512_mask_blend_pd(_mm512_cmp_pd_mask(hi, x, _CMP_LT_OQ), x, hi);
+}
+
+// a . b as Eigen's dot of two 3-vectors: (ax bx + ay by) + az bz, not contracted (the file is
+// compiled with -ffp-contract=off).
+__attribute__((target("avx512f"))) inline __m512d dot3(__m512d ax, __m512d ay, __m512d az,
+                                                       __m512d bx, __m512d by, __m512d bz) {
+  return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(ax, bx), _mm512_mul_pd(ay, by)),
+                       _mm512_mul_pd(az, bz));
+}
+
+}  // namespace
+
+// Every capsule pair's sphere test against `below`, a capsule against 8 others per instruction
+// (the pairs as a table, capsule a's row holding its partners b); then capsule_closest()'s
+// arithmetic, operation for operation (its branches as lane masks), for eight of the pairs that
+// pass at a time: the same distances to the bit as the scalar search
+// (Collision.MinDistanceIsTheMinimumOfTheDistances checks both), without its branches, which the
+// varying cases of the segments mispredict.
+__attribute__((target("avx512f"))) double SelfCollision::min_distance_avx512(
+    const FkData<double>& fk, double below) const {
+  constexpr std::size_t kMax = 32;  // capsules (the caller checks)
+  const std::size_t nc = capsules_.size();
+  alignas(64) double e[6][kMax] = {}, mid[3][kMax] = {};
+  for (std::size_t i = 0; i < nc; ++i) {
+    const Frame<double>& X = fk.X_BL[static_cast<std::size_t>(capsules_[i].link)];
+    const Eigen::Vector3d a = X.R * capsules_[i].a + X.p, b = X.R * capsules_[i].b + X.p;
+    const Eigen::Vector3d m = 0.5 * (a + b);
+    for (int c = 0; c < 3; ++c) e[c][i] = a[c], e[3 + c][i] = b[c], mid[c][i] = m[c];
+  }
+  // The pairs that pass, as structure of arrays: [a0 x y z, a1 x y z, b0 ..., b1 ...], radii;
+  // room for a chunk of padding after them.
+  constexpr std::size_t kCap = 8 * 32;
+  alignas(64) double pe[12][kCap + 8], pr[2][kCap + 8];
+  std::size_t np = 0;
+  const __m512d zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1.0);
+  const __m512d vinf = _mm512_set1_pd(std::numeric_limits<double>::infinity());
+  const __m512d vbelow = _mm512_set1_pd(below);
+  const std::size_t chunks = (nc + 7) / 8;
+  double best_scalar = below;  // the minimum of chunks already measured when the table overflows
+  auto measure = [&]() H3D_AVX512_LAMBDA {
+    const __m512d eps = _mm512_set1_pd(1e-18);
+    __m512d best = _mm512_set1_pd(best_scalar);
+    for (std::size_t q = 0; q < 12; ++q) std::fill(pe[q] + np, pe[q] + np + 8, 0.0);
+    for (std::size_t c = 0; c < np; c += 8) {
+      const auto lanes = static_cast<__mmask8>(np - c >= 8 ? 0xffu : (1u << (np - c)) - 1);
+      __m512d a0[3], b0[3], u[3], v[3], w[3];
+      for (int q = 0; q < 3; ++q) {
+        a0[q] = _mm512_load_pd(pe[q] + c);
+        b0[q] = _mm512_load_pd(pe[6 + q] + c);
+        u[q] = _mm512_sub_pd(_mm512_load_pd(pe[3 + q] + c), a0[q]);
+        v[q] = _mm512_sub_pd(_mm512_load_pd(pe[9 + q] + c), b0[q]);
+        w[q] = _mm512_sub_pd(a0[q], b0[q]);
+      }
+      const __m512d uu = dot3(u[0], u[1], u[2], u[0], u[1], u[2]);
+      const __m512d vv = dot3(v[0], v[1], v[2], v[0], v[1], v[2]);
+      const __m512d uv = dot3(u[0], u[1], u[2], v[0], v[1], v[2]);
+      const __m512d uw = dot3(u[0], u[1], u[2], w[0], w[1], w[2]);
+      const __m512d vw = dot3(v[0], v[1], v[2], w[0], w[1], w[2]);
+      const __mmask8 upoint = _mm512_cmp_pd_mask(uu, eps, _CMP_LE_OQ);
+      const __mmask8 vpoint = _mm512_cmp_pd_mask(vv, eps, _CMP_LE_OQ);
+      const __m512d neg_uw = _mm512_castsi512_pd(  // -uw: the sign bit flipped, as unary minus
+          _mm512_xor_si512(_mm512_castpd_si512(uw), _mm512_set1_epi64(INT64_MIN)));
+      // Two segments: s from the lines' closest points, t from s, then the ends' cases.
+      const __m512d den = _mm512_sub_pd(_mm512_mul_pd(uu, vv), _mm512_mul_pd(uv, uv));
+      const __mmask8 skew =
+          _mm512_cmp_pd_mask(den, _mm512_mul_pd(_mm512_mul_pd(eps, uu), vv), _CMP_GT_OQ);
+      __m512d s = _mm512_maskz_mov_pd(
+          skew,
+          clamp8(_mm512_div_pd(_mm512_sub_pd(_mm512_mul_pd(uv, vw), _mm512_mul_pd(vv, uw)), den),
+                 zero, one));
+      __m512d t = _mm512_div_pd(_mm512_add_pd(_mm512_mul_pd(uv, s), vw), vv);
+      const __mmask8 t_low = _mm512_cmp_pd_mask(t, zero, _CMP_LT_OQ);
+      const auto t_high = static_cast<__mmask8>(_mm512_cmp_pd_mask(t, one, _CMP_GT_OQ) & ~t_low);
+      const __m512d s_low = clamp8(_mm512_div_pd(neg_uw, uu), zero, one);
+      const __m512d s_high = clamp8(_mm512_div_pd(_mm512_sub_pd(uv, uw), uu), zero, one);
+      s = _mm512_mask_blend_pd(t_low, s, s_low);
+      s = _mm512_mask_blend_pd(t_high, s, s_high);
+      t = _mm512_mask_blend_pd(t_low, t, zero);
+      t = _mm512_mask_blend_pd(t_high, t, one);
+      // A point and a segment, or two points.
+      const __m512d t_point = clamp8(_mm512_div_pd(vw, vv), zero, one);
+      const auto only_u = static_cast<__mmask8>(upoint & ~vpoint);
+      const auto only_v = static_cast<__mmask8>(vpoint & ~upoint);
+      const auto both = static_cast<__mmask8>(upoint & vpoint);
+      s = _mm512_mask_blend_pd(only_u, s, zero);
+      t = _mm512_mask_blend_pd(only_u, t, t_point);
+      s = _mm512_mask_blend_pd(only_v, s, s_low);
+      t = _mm512_mask_blend_pd(only_v, t, zero);
+      s = _mm512_mask_blend_pd(both, s, zero);
+      t = _mm512_mask_blend_pd(both, t, zero);
+      __m512d dp[3];
+      for (int q = 0; q < 3; ++q)
+        dp[q] = _mm512_sub_pd(_mm512_add_pd(a0[q], _mm512_mul_pd(s, u[q])),
+                              _mm512_add_pd(b0[q], _mm512_mul_pd(t, v[q])));
+      const __m512d norm =
+          _mm512_maskz_sqrt_pd(0xff, dot3(dp[0], dp[1], dp[2], dp[0], dp[1], dp[2]));
+      const __m512d dist =
+          _mm512_sub_pd(_mm512_sub_pd(norm, _mm512_load_pd(pr[0] + c)), _mm512_load_pd(pr[1] + c));
+      // std::min(best, d): best kept on a tie and for a NaN d (vminpd returns its second
+      // operand).
+      best = _mm512_mask_min_pd(best, lanes, dist, best);
+    }
+    alignas(64) double lanes_out[8];
+    _mm512_store_pd(lanes_out, best);
+    for (double x : lanes_out) best_scalar = x < best_scalar ? x : best_scalar;
+    np = 0;
+  };
+  for (int row : reach_row_ids_) {
+    const auto i = static_cast<std::size_t>(row);
+    const __m512d mx = _mm512_set1_pd(mid[0][i]), my = _mm512_set1_pd(mid[1][i]),
+                  mz = _mm512_set1_pd(mid[2][i]);
+    for (std::size_t c = 0; c < chunks; ++c) {
+      const std::size_t j0 = c * 8;
+      const __m512d dx = _mm512_sub_pd(mx, _mm512_load_pd(mid[0] + j0));
+      const __m512d dy = _mm512_sub_pd(my, _mm512_load_pd(mid[1] + j0));
+      const __m512d dz = _mm512_sub_pd(mz, _mm512_load_pd(mid[2] + j0));
+      const __m512d d2 = dot3(dx, dy, dz, dx, dy, dz);
+      const __m512d reach =
+          _mm512_add_pd(_mm512_loadu_pd(reach_rows_.data() + i * 32 + j0), vbelow);
+      // Near, as the scalar search's beyond() is false: reach >= 0 and (reach = inf or d2 <=
+      // reach^2); the table's -inf never is.
+      const unsigned near =
+          static_cast<unsigned>(_mm512_cmp_pd_mask(reach, zero, _CMP_GE_OQ)) &
+          (static_cast<unsigned>(_mm512_cmp_pd_mask(reach, vinf, _CMP_EQ_OQ)) |
+           static_cast<unsigned>(_mm512_cmp_pd_mask(d2, _mm512_mul_pd(reach, reach), _CMP_LE_OQ)));
+      for (unsigned m = near; m != 0; m &= m - 1) {
+        const std::size_t j = j0 + static_cast<std::size_t>(__builtin_ctz(m));
+        for (std::size_t q = 0; q < 6; ++q) pe[q][np] = e[q][i], pe[6 + q][np] = e[q][j];
+        pr[0][np] = capsules_[i].radius, pr[1][np] = capsules_[j].radius;
+        if (++np == kCap) measure();
+      }
+    }
+  }
+  if (np > 0) measure();
+  return best_scalar;
+}
+#endif
+
 double SelfCollision::min_distance(const FkData<double>& fk, double below) const {
+#if H3D_COLLISION_AVX512
+  if (capsules_.size() <= 32 && have_avx512()) return min_distance_avx512(fk, below);
+#endif
   // Link pairs closest-at-the-default-pose first; a link pair is skipped when the spheres around
   // its links' capsules cannot beat the best distance so far, a capsule pair likewise; the end
   // points of a link's capsules are transformed when first needed.
@@ -404,5 +585,11 @@ double SelfCollision::penalty(const FkData<double>& fk, const CollisionPenalty& 
   }
   return total;
 }
+
+namespace detail {
+int limit_collision_vectors(int level) {
+  return vector_limit.exchange(level);
+}
+}  // namespace detail
 
 }  // namespace h3d::mapper

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <random>
+#include <string>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -255,9 +256,21 @@ TEST(Collision, IkAvoidsContactTheTargetAsksFor) {
   }
 }
 
+void check_min_distance();
+
 TEST(Collision, MinDistanceIsTheMinimumOfTheDistances) {
   // The pruned searches give exactly the smallest of distances() and its contacts, in contact and
-  // far from it, and with a bound exactly what is below it.
+  // far from it, and with a bound exactly what is below it: on the vector path (AVX-512, where
+  // the processor has it) and on the scalar search, to the bit.
+  for (const int level : {2, 0}) {
+    SCOPED_TRACE("vector level " + std::to_string(level));
+    const int before = detail::limit_collision_vectors(level);
+    check_min_distance();
+    detail::limit_collision_vectors(before);
+  }
+}
+
+void check_min_distance() {
   const RobotModel& m = RobotModel::nao();
   const SelfCollision sc(m);
   std::mt19937 rng(13);
