@@ -33,10 +33,11 @@ struct MappingSetup {
   /// is a safety net for the few frames it misses, and the summary counts them. Started from the
   /// network's angles (within a run of guarded frames: from the frame before's, next to the
   /// solution, a third of the evaluations), and also from the other of the two where that ends
-  /// in contact or further from the target than the network was; the lower objective is kept. 400: deep contacts (sitting on
-  /// the floor) need up to about 460 evaluations over a frame's groups and starts; cut at 200, the
-  /// IK's end point moved with float32 rounding of the input (a clip turned by 180 degrees mapped
-  /// up to 0.26 rad apart on 3 frames of a reference clip), at 400 it does not.
+  /// in contact or further from the target than the network was; the lower objective is kept. 400:
+  /// deep contacts (sitting on the floor) need up to about 460 evaluations over a frame's groups
+  /// and starts; cut at 200, the IK's end point moved with float32 rounding of the input (a clip
+  /// turned by 180 degrees mapped up to 0.26 rad apart on 3 frames of a reference clip), at 400 it
+  /// does not.
   int guard_iterations = 400;
   /// Write the per-frame records in the .ik.json (summary_json()); off, it holds the clip's
   /// figures only.
@@ -47,10 +48,10 @@ struct MappingSetup {
 struct MapClip {
   converters::ClipWorkspace clip;  ///< clip.input: the array to map (set by the caller)
   converters::ClipOutput decoded;
-  std::vector<double> spec, q;       ///< T x 28, T x dof (rad, double)
-  std::vector<float> angles;         ///< T x dof: q as written (angle_within())
-  IkClipSummary summary;             ///< what map() filled
-  std::vector<std::string> warnings; ///< from decoding and the limb specification
+  std::vector<double> spec, q;        ///< T x 28, T x dof (rad, double)
+  std::vector<float> angles;          ///< T x dof: q as written (angle_within())
+  IkClipSummary summary;              ///< what map() filled
+  std::vector<std::string> warnings;  ///< from decoding and the limb specification
 };
 
 /// @brief (T, 4, 7), (4, 7) or (T, 28) limb specifications (leading size-1 dimensions ignored):
@@ -96,6 +97,7 @@ class ClipMapper {
   std::vector<float> specf_, qf_;
   std::vector<double> guard_q_;
   FkData<double> fk_;
+  std::vector<FkData<double>> fk_block_;  // the frames of a block (detail::fk_block_lanes())
 };
 
 /// @brief float32 of an angle clamped to [lo, hi] that stays within them after rounding (how

@@ -11,6 +11,7 @@
 #include "formats/error.hpp"
 #include "formats/npy.hpp"
 #include "mapper/npr.hpp"
+#include "mapper/src/kinematics_block.hpp"
 
 namespace h3d::mapper {
 
@@ -57,19 +58,33 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
   double pred[28];
   double clip_min = std::numeric_limits<double>::infinity();
   bool prev_guarded = false;
-  for (std::size_t t = 0; t < T; ++t) {
-    bool guarded_now = false;
+  for (std::size_t t = 0; t < T; ++t)
     for (std::size_t i = 0; i < dof; ++i) {  // float32 sigmoid outputs: a few ulps outside
       const Eigen::Index k = static_cast<Eigen::Index>(i);
       q[t * dof + i] =
           std::clamp(static_cast<double>(qf_[t * dof + i]), model_.lower()[k], model_.upper()[k]);
     }
+  // The summary's forward kinematics 8 frames at a time where the processor can (AVX-512), of
+  // the network's angles (a guarded frame changes only its own).
+  const std::size_t lanes = solver_ ? 0 : detail::fk_block_lanes();
+  if (fk_block_.size() < lanes) fk_block_.resize(lanes);
+  for (std::size_t t = 0; t < T; ++t) {
+    bool guarded_now = false;
     IkFrameSummary& f = summary.frames[t];
     if (solver_) {
       solver_->solve(spec + t * 28, q + t * dof, true, nullptr, f);
       f.message = "network + IK refinement";
     } else {
-      robot_spec(model_, q + t * dof, fk_, pred);
+      const FkData<double>* fk = &fk_;
+      if (lanes > 0) {
+        if (t % lanes == 0)
+          detail::forward_kinematics_block(model_, q + t * dof, dof, std::min(lanes, T - t),
+                                           fk_block_.data());
+        fk = &fk_block_[t % lanes];
+      } else {
+        forward_kinematics(model_, q + t * dof, fk_);
+      }
+      robot_spec(model_, *fk, pred);
       f = IkFrameSummary{};
       f.npr = npr_report(pred, spec + t * 28, lengths);
       f.cost = f.npr.total;
@@ -77,7 +92,7 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
       if (collision_) {
         // Exact below the clip's running minimum (kept at or below 0, so that every contact is
         // found): the clip's minimum and its contact frames are exact, most frames cheap.
-        f.min_distance = collision_->min_distance(fk_, setup_.per_frame_json
+        f.min_distance = collision_->min_distance(*fk, setup_.per_frame_json
                                                            ? std::numeric_limits<double>::infinity()
                                                            : std::max(clip_min, 0.0));
         if (f.min_distance < 0 && guard_) {

@@ -1,5 +1,6 @@
-// ClipMapper: the IK path is IkSolver::solve_clip's; the network path's angles are within the limits
-// and its summary is the NPR of those angles; IK refinement of the network's angles lowers the error.
+// ClipMapper: the IK path is IkSolver::solve_clip's; the network path's angles are within the
+// limits and its summary is the NPR of those angles; IK refinement of the network's angles lowers
+// the error.
 
 #include <gtest/gtest.h>
 #include <algorithm>
@@ -80,7 +81,8 @@ TEST(ClipMapper, NetworkAnglesWithinLimitsAndSummaryIsTheirNpr) {
       EXPECT_LE(q[t * m.dof() + i], m.upper()[k]);
     }
     robot_spec(m, q.data() + t * m.dof(), fk, pred);
-    EXPECT_NEAR(s.frames[t].npr.total, npr_report(pred, spec.data() + t * 28, lengths).total, 1e-12);
+    EXPECT_NEAR(s.frames[t].npr.total, npr_report(pred, spec.data() + t * 28, lengths).total,
+                1e-12);
   }
   // Refinement from the network's angles: lower error, still within the limits.
   setup.refine_iterations = 30;
@@ -107,7 +109,8 @@ TEST(ClipMapper, AngleWithinStaysWithinAfterRounding) {
   EXPECT_LE(static_cast<double>(angle_within(hi, lo, hi)), hi);
   EXPECT_FLOAT_EQ(angle_within(0.2, lo, hi), 0.2f);
   // Several float32 ulps outside (the network's sigmoid at a limit): clamped.
-  const float above = std::nextafter(std::nextafter(std::nextafter(static_cast<float>(hi), 1.f), 1.f), 1.f);
+  const float above =
+      std::nextafter(std::nextafter(std::nextafter(static_cast<float>(hi), 1.f), 1.f), 1.f);
   EXPECT_LE(static_cast<double>(angle_within(above, lo, hi)), hi);
   EXPECT_GE(static_cast<double>(angle_within(-5.0, lo, hi)), lo);
 }
@@ -116,7 +119,7 @@ TEST(ClipMapper, CollisionGuardLeavesNoFrameInContact) {
   // Targets that ask for contact (the robot spec of random poses with a pair 10 mm or more inside
   // each other, as one clip): the network's angles touch in some frames; with the guard (the
   // default) no frame is written in contact and those frames are counted; without it the contacts
-  // are reported. Either way the clip's closest distance is exactly the minimum over its frames.
+  // are reported. Either way the clip's closest distance is the minimum over its frames.
   const RobotModel& m = RobotModel::nao();
   const AngleNet net = AngleNet::load(default_model_path());
   const SelfCollision sc(m);
@@ -165,7 +168,9 @@ TEST(ClipMapper, CollisionGuardLeavesNoFrameInContact) {
       clip_min = std::min(clip_min, dt);
     }
     EXPECT_EQ(s.contact_frames, contacts) << "guard " << guard;
-    EXPECT_DOUBLE_EQ(s.min_distance, clip_min) << "guard " << guard;
+    // To 1e-15 m: the summary's forward kinematics is the block path's where the processor has
+    // AVX-512 (kinematics_block.hpp), within about 1e-16 m of forward_kinematics().
+    EXPECT_NEAR(s.min_distance, clip_min, 1e-15) << "guard " << guard;
     if (guard == 0) {
       contacts_without = contacts;
       EXPECT_GT(contacts, 0u);
