@@ -141,10 +141,13 @@ class SelfCollision {
   std::vector<int> collision_links_;             // the links that have capsules
   std::vector<int> pair_order_;                  // pairs(), closest at the default pose first
   std::vector<std::vector<int>> pair_capsules_;  // per pair: its capsule pairs, closest first
-  // For the vector path: per capsule a (rows of 32), its checked partners b > a... as the summed
+  // For the vector path: per capsule a (rows of 32), its checked partners b as the summed
   // bounding radii at [a * 32 + b], -inf elsewhere; and the rows that hold a partner.
   std::vector<double> reach_rows_;
-  std::vector<int> reach_row_ids_;
+  struct RowChunks {
+    int row, first, last;  // a capsule and the chunks of 8 columns that hold its partners
+  };
+  std::vector<RowChunks> reach_row_chunks_;
   double min_distance_avx512(const FkData<double>& fk, double below) const;
   std::vector<std::vector<ChainDof>> chains_;
 };

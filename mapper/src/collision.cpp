@@ -263,12 +263,15 @@ SelfCollision::SelfCollision(const RobotModel& model, double exclude_m) : model_
       const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
       reach_rows_[ia * 32 + ib] = bound_[ia] + bound_[ib];
     }
-    for (std::size_t i = 0; i < capsules_.size(); ++i)
+    for (std::size_t i = 0; i < capsules_.size(); ++i) {
+      int first = -1, last = -1;
       for (std::size_t j = 0; j < 32; ++j)
         if (std::isfinite(reach_rows_[i * 32 + j])) {
-          reach_row_ids_.push_back(static_cast<int>(i));
-          break;
+          if (first < 0) first = static_cast<int>(j / 8);
+          last = static_cast<int>(j / 8);
         }
+      if (first >= 0) reach_row_chunks_.push_back({static_cast<int>(i), first, last});
+    }
   }
 }
 
@@ -319,7 +322,6 @@ __attribute__((target("avx512f"))) double SelfCollision::min_distance_avx512(
   const __m512d zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1.0);
   const __m512d vinf = _mm512_set1_pd(std::numeric_limits<double>::infinity());
   const __m512d vbelow = _mm512_set1_pd(below);
-  const std::size_t chunks = (nc + 7) / 8;
   double best_scalar = below;  // the minimum of chunks already measured when the table overflows
   auto measure = [&]() H3D_AVX512_LAMBDA {
     const __m512d eps = _mm512_set1_pd(1e-18);
@@ -389,12 +391,17 @@ __attribute__((target("avx512f"))) double SelfCollision::min_distance_avx512(
     for (double x : lanes_out) best_scalar = x < best_scalar ? x : best_scalar;
     np = 0;
   };
-  for (int row : reach_row_ids_) {
-    const auto i = static_cast<std::size_t>(row);
+  // The table's rows, each over the chunks of 8 columns that hold its partners: the pairs that
+  // pass as codes i * 32 + j, compressed into `codes` without a branch.
+  alignas(64) std::int64_t codes[32 * 32 + 8];
+  std::size_t nq = 0;
+  const __m512i iota = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
+  for (const RowChunks& rc : reach_row_chunks_) {
+    const auto i = static_cast<std::size_t>(rc.row);
     const __m512d mx = _mm512_set1_pd(mid[0][i]), my = _mm512_set1_pd(mid[1][i]),
                   mz = _mm512_set1_pd(mid[2][i]);
-    for (std::size_t c = 0; c < chunks; ++c) {
-      const std::size_t j0 = c * 8;
+    for (int c = rc.first; c <= rc.last; ++c) {
+      const std::size_t j0 = static_cast<std::size_t>(c) * 8;
       const __m512d dx = _mm512_sub_pd(mx, _mm512_load_pd(mid[0] + j0));
       const __m512d dy = _mm512_sub_pd(my, _mm512_load_pd(mid[1] + j0));
       const __m512d dz = _mm512_sub_pd(mz, _mm512_load_pd(mid[2] + j0));
@@ -403,17 +410,24 @@ __attribute__((target("avx512f"))) double SelfCollision::min_distance_avx512(
           _mm512_add_pd(_mm512_loadu_pd(reach_rows_.data() + i * 32 + j0), vbelow);
       // Near, as the scalar search's beyond() is false: reach >= 0 and (reach = inf or d2 <=
       // reach^2); the table's -inf never is.
-      const unsigned near =
-          static_cast<unsigned>(_mm512_cmp_pd_mask(reach, zero, _CMP_GE_OQ)) &
-          (static_cast<unsigned>(_mm512_cmp_pd_mask(reach, vinf, _CMP_EQ_OQ)) |
-           static_cast<unsigned>(_mm512_cmp_pd_mask(d2, _mm512_mul_pd(reach, reach), _CMP_LE_OQ)));
-      for (unsigned m = near; m != 0; m &= m - 1) {
-        const std::size_t j = j0 + static_cast<std::size_t>(__builtin_ctz(m));
-        for (std::size_t q = 0; q < 6; ++q) pe[q][np] = e[q][i], pe[6 + q][np] = e[q][j];
-        pr[0][np] = capsules_[i].radius, pr[1][np] = capsules_[j].radius;
-        if (++np == kCap) measure();
-      }
+      const auto near =
+          static_cast<__mmask8>(_mm512_cmp_pd_mask(reach, zero, _CMP_GE_OQ) &
+                                (_mm512_cmp_pd_mask(reach, vinf, _CMP_EQ_OQ) |
+                                 _mm512_cmp_pd_mask(d2, _mm512_mul_pd(reach, reach), _CMP_LE_OQ)));
+      const __m512i code =
+          _mm512_add_epi64(_mm512_set1_epi64(static_cast<long long>(i * 32 + j0)), iota);
+      // Compressed in a register and stored whole (a compressing store to memory is
+      // microcoded on AMD's Zen, about 20x slower).
+      _mm512_storeu_si512(codes + nq, _mm512_maskz_compress_epi64(near, code));
+      nq += static_cast<std::size_t>(__builtin_popcount(near));
     }
+  }
+  for (std::size_t k = 0; k < nq; ++k) {
+    const auto i = static_cast<std::size_t>(codes[k] >> 5),
+               j = static_cast<std::size_t>(codes[k] & 31);
+    for (std::size_t q = 0; q < 6; ++q) pe[q][np] = e[q][i], pe[6 + q][np] = e[q][j];
+    pr[0][np] = capsules_[i].radius, pr[1][np] = capsules_[j].radius;
+    if (++np == kCap) measure();
   }
   if (np > 0) measure();
   return best_scalar;
