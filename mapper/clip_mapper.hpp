@@ -17,6 +17,10 @@
 
 namespace h3d::mapper {
 
+namespace detail {
+struct FkBlock;
+}
+
 /// @brief How clips are mapped.
 struct MappingSetup {
   bool use_net = false;           ///< the network instead of the IK
@@ -70,6 +74,7 @@ class ClipMapper {
  public:
   /// @throws h3d::Error when the IK options are invalid or use_net without a network.
   ClipMapper(const RobotModel& model, const MappingSetup& setup);
+  ~ClipMapper();
 
   /// @brief Maps T frames of limb specifications (T x 28, row-major) to joint angles q (T x dof,
   /// rad, within the limits). Fills `summary` (per frame NPR and the closest pair; the network's
@@ -97,7 +102,7 @@ class ClipMapper {
   std::vector<float> specf_, qf_;
   std::vector<double> guard_q_;
   FkData<double> fk_;
-  std::vector<FkData<double>> fk_block_;  // the frames of a block (detail::fk_block_lanes())
+  std::unique_ptr<detail::FkBlock> block_;  // the frames of a block (detail::fk_block_lanes())
 };
 
 /// @brief float32 of an angle clamped to [lo, hi] that stays within them after rounding (how

@@ -115,6 +115,13 @@ class SelfCollision {
   double min_distance(const FkData<double>& fk,
                       double below = std::numeric_limits<double>::infinity()) const;
 
+  /// @brief min_distance(fk, below) of n <= 8 frames at once (out[0..n)), their link frames in
+  /// lanes: link l's X_BL at frames + 96 l, its 9 rotation entries (row-major) and 3 position
+  /// entries each as 8 doubles, one per frame (the layout of the network mapper's block forward
+  /// kinematics). Faster than frame by frame where the processor has AVX-512; the same values
+  /// within 1e-16 m.
+  /// @throws h3d::Error for n > 8.
+  void min_distance8(const double* frames, std::size_t n, double below, double* out) const;
   /// @brief The penalty summed over every capsule pair, for frames computed by the full
   /// forward_kinematics() (X_RL), and optionally its gradient with respect to the controlled
   /// angles (grad: model.dof() values, overwritten). Analytic: d(distance)/dq = n . (dp_a/dq -
@@ -149,6 +156,7 @@ class SelfCollision {
   };
   std::vector<RowChunks> reach_row_chunks_;
   double min_distance_avx512(const FkData<double>& fk, double below) const;
+  void min_distance8_avx512(const double* frames, std::size_t n, double below, double* out) const;
   std::vector<std::vector<ChainDof>> chains_;
 };
 

@@ -41,6 +41,8 @@ ClipMapper::ClipMapper(const RobotModel& model, const MappingSetup& setup)
   }
 }
 
+ClipMapper::~ClipMapper() = default;
+
 void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary& summary) {
   if (!setup_.use_net) {
     solver_->solve_clip(spec, T, q, summary);
@@ -64,10 +66,14 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
       q[t * dof + i] =
           std::clamp(static_cast<double>(qf_[t * dof + i]), model_.lower()[k], model_.upper()[k]);
     }
-  // The summary's forward kinematics 8 frames at a time where the processor can (AVX-512), of
-  // the network's angles (a guarded frame changes only its own).
+  // The summary's forward kinematics and closest pairs 8 frames at a time where the processor
+  // can (AVX-512), of the network's angles (a guarded frame changes only its own). Each block's
+  // closest pairs exact below the larger of the clip's minimum before it and 0 (so that every
+  // contact is found): the clip's minimum and its contact frames are exact, most pairs cheap.
   const std::size_t lanes = solver_ ? 0 : detail::fk_block_lanes();
-  if (fk_block_.size() < lanes) fk_block_.resize(lanes);
+  if (lanes > 0 && !block_) block_ = std::make_unique<detail::FkBlock>();
+  const double inf = std::numeric_limits<double>::infinity();
+  double block_dist[8];
   for (std::size_t t = 0; t < T; ++t) {
     bool guarded_now = false;
     IkFrameSummary& f = summary.frames[t];
@@ -75,26 +81,24 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
       solver_->solve(spec + t * 28, q + t * dof, true, nullptr, f);
       f.message = "network + IK refinement";
     } else {
-      const FkData<double>* fk = &fk_;
+      const double below = setup_.per_frame_json ? inf : std::max(clip_min, 0.0);
       if (lanes > 0) {
-        if (t % lanes == 0)
-          detail::forward_kinematics_block(model_, q + t * dof, dof, std::min(lanes, T - t),
-                                           fk_block_.data());
-        fk = &fk_block_[t % lanes];
+        if (t % lanes == 0) {
+          const std::size_t n = std::min(lanes, T - t);
+          detail::forward_kinematics_block(model_, q + t * dof, dof, n, *block_);
+          if (collision_) collision_->min_distance8(block_->X.data()->v[0], n, below, block_dist);
+        }
+        detail::block_frame(*block_, t % lanes, model_.limb_links(), fk_);
       } else {
         forward_kinematics(model_, q + t * dof, fk_);
       }
-      robot_spec(model_, *fk, pred);
+      robot_spec(model_, fk_, pred);
       f = IkFrameSummary{};
       f.npr = npr_report(pred, spec + t * 28, lengths);
       f.cost = f.npr.total;
       f.message = "network";
       if (collision_) {
-        // Exact below the clip's running minimum (kept at or below 0, so that every contact is
-        // found): the clip's minimum and its contact frames are exact, most frames cheap.
-        f.min_distance = collision_->min_distance(*fk, setup_.per_frame_json
-                                                           ? std::numeric_limits<double>::infinity()
-                                                           : std::max(clip_min, 0.0));
+        f.min_distance = lanes > 0 ? block_dist[t % lanes] : collision_->min_distance(fk_, below);
         if (f.min_distance < 0 && guard_) {
           // Two starts, the better kept: the network's angles, and the frame before (written
           // free of contact), which carries a run of contact frames along as the IK's warm starts

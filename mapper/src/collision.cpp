@@ -3,6 +3,8 @@
 
 #include "mapper/collision.hpp"
 
+#include "formats/error.hpp"
+
 #include <algorithm>
 #include <array>
 #include <atomic>
@@ -10,6 +12,7 @@
 #include <cstdio>
 #include <limits>
 #include <numeric>
+#include <string>
 
 #if defined(__x86_64__)
 #define H3D_COLLISION_AVX512 1
@@ -295,6 +298,65 @@ __attribute__((target("avx512f"))) inline __m512d dot3(__m512d ax, __m512d ay, _
                        _mm512_mul_pd(az, bz));
 }
 
+// capsule_closest()'s distance for 8 pairs of capsules at once, operation for operation (its
+// branches as lane masks): the same bits.
+__attribute__((target("avx512f"))) inline __m512d capsule_distance8(const __m512d a0[3],
+                                                                    const __m512d a1[3], __m512d ra,
+                                                                    const __m512d b0[3],
+                                                                    const __m512d b1[3],
+                                                                    __m512d rb) {
+  const __m512d zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1.0);
+  const __m512d eps = _mm512_set1_pd(1e-18);
+  __m512d u[3], v[3], w[3];
+  for (int q = 0; q < 3; ++q) {
+    u[q] = _mm512_sub_pd(a1[q], a0[q]);
+    v[q] = _mm512_sub_pd(b1[q], b0[q]);
+    w[q] = _mm512_sub_pd(a0[q], b0[q]);
+  }
+  const __m512d uu = dot3(u[0], u[1], u[2], u[0], u[1], u[2]);
+  const __m512d vv = dot3(v[0], v[1], v[2], v[0], v[1], v[2]);
+  const __m512d uv = dot3(u[0], u[1], u[2], v[0], v[1], v[2]);
+  const __m512d uw = dot3(u[0], u[1], u[2], w[0], w[1], w[2]);
+  const __m512d vw = dot3(v[0], v[1], v[2], w[0], w[1], w[2]);
+  const __mmask8 upoint = _mm512_cmp_pd_mask(uu, eps, _CMP_LE_OQ);
+  const __mmask8 vpoint = _mm512_cmp_pd_mask(vv, eps, _CMP_LE_OQ);
+  const __m512d neg_uw = _mm512_castsi512_pd(  // -uw: the sign bit flipped, as unary minus
+      _mm512_xor_si512(_mm512_castpd_si512(uw), _mm512_set1_epi64(INT64_MIN)));
+  // Two segments: s from the lines' closest points, t from s, then the ends' cases.
+  const __m512d den = _mm512_sub_pd(_mm512_mul_pd(uu, vv), _mm512_mul_pd(uv, uv));
+  const __mmask8 skew =
+      _mm512_cmp_pd_mask(den, _mm512_mul_pd(_mm512_mul_pd(eps, uu), vv), _CMP_GT_OQ);
+  __m512d s = _mm512_maskz_mov_pd(
+      skew, clamp8(_mm512_div_pd(_mm512_sub_pd(_mm512_mul_pd(uv, vw), _mm512_mul_pd(vv, uw)), den),
+                   zero, one));
+  __m512d t = _mm512_div_pd(_mm512_add_pd(_mm512_mul_pd(uv, s), vw), vv);
+  const __mmask8 t_low = _mm512_cmp_pd_mask(t, zero, _CMP_LT_OQ);
+  const auto t_high = static_cast<__mmask8>(_mm512_cmp_pd_mask(t, one, _CMP_GT_OQ) & ~t_low);
+  const __m512d s_low = clamp8(_mm512_div_pd(neg_uw, uu), zero, one);
+  const __m512d s_high = clamp8(_mm512_div_pd(_mm512_sub_pd(uv, uw), uu), zero, one);
+  s = _mm512_mask_blend_pd(t_low, s, s_low);
+  s = _mm512_mask_blend_pd(t_high, s, s_high);
+  t = _mm512_mask_blend_pd(t_low, t, zero);
+  t = _mm512_mask_blend_pd(t_high, t, one);
+  // A point and a segment, or two points.
+  const __m512d t_point = clamp8(_mm512_div_pd(vw, vv), zero, one);
+  const auto only_u = static_cast<__mmask8>(upoint & ~vpoint);
+  const auto only_v = static_cast<__mmask8>(vpoint & ~upoint);
+  const auto both = static_cast<__mmask8>(upoint & vpoint);
+  s = _mm512_mask_blend_pd(only_u, s, zero);
+  t = _mm512_mask_blend_pd(only_u, t, t_point);
+  s = _mm512_mask_blend_pd(only_v, s, s_low);
+  t = _mm512_mask_blend_pd(only_v, t, zero);
+  s = _mm512_mask_blend_pd(both, s, zero);
+  t = _mm512_mask_blend_pd(both, t, zero);
+  __m512d dp[3];
+  for (int q = 0; q < 3; ++q)
+    dp[q] = _mm512_sub_pd(_mm512_add_pd(a0[q], _mm512_mul_pd(s, u[q])),
+                          _mm512_add_pd(b0[q], _mm512_mul_pd(t, v[q])));
+  const __m512d norm = _mm512_maskz_sqrt_pd(0xff, dot3(dp[0], dp[1], dp[2], dp[0], dp[1], dp[2]));
+  return _mm512_sub_pd(_mm512_sub_pd(norm, ra), rb);
+}
+
 }  // namespace
 
 // Every capsule pair's sphere test against `below`, a capsule against 8 others per instruction
@@ -319,69 +381,22 @@ __attribute__((target("avx512f"))) double SelfCollision::min_distance_avx512(
   constexpr std::size_t kCap = 8 * 32;
   alignas(64) double pe[12][kCap + 8], pr[2][kCap + 8];
   std::size_t np = 0;
-  const __m512d zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1.0);
+  const __m512d zero = _mm512_setzero_pd();
   const __m512d vinf = _mm512_set1_pd(std::numeric_limits<double>::infinity());
   const __m512d vbelow = _mm512_set1_pd(below);
   double best_scalar = below;  // the minimum of chunks already measured when the table overflows
   auto measure = [&]() H3D_AVX512_LAMBDA {
-    const __m512d eps = _mm512_set1_pd(1e-18);
     __m512d best = _mm512_set1_pd(best_scalar);
     for (std::size_t q = 0; q < 12; ++q) std::fill(pe[q] + np, pe[q] + np + 8, 0.0);
     for (std::size_t c = 0; c < np; c += 8) {
       const auto lanes = static_cast<__mmask8>(np - c >= 8 ? 0xffu : (1u << (np - c)) - 1);
-      __m512d a0[3], b0[3], u[3], v[3], w[3];
+      __m512d a0[3], a1[3], b0[3], b1[3];
       for (int q = 0; q < 3; ++q) {
-        a0[q] = _mm512_load_pd(pe[q] + c);
-        b0[q] = _mm512_load_pd(pe[6 + q] + c);
-        u[q] = _mm512_sub_pd(_mm512_load_pd(pe[3 + q] + c), a0[q]);
-        v[q] = _mm512_sub_pd(_mm512_load_pd(pe[9 + q] + c), b0[q]);
-        w[q] = _mm512_sub_pd(a0[q], b0[q]);
+        a0[q] = _mm512_load_pd(pe[q] + c), a1[q] = _mm512_load_pd(pe[3 + q] + c);
+        b0[q] = _mm512_load_pd(pe[6 + q] + c), b1[q] = _mm512_load_pd(pe[9 + q] + c);
       }
-      const __m512d uu = dot3(u[0], u[1], u[2], u[0], u[1], u[2]);
-      const __m512d vv = dot3(v[0], v[1], v[2], v[0], v[1], v[2]);
-      const __m512d uv = dot3(u[0], u[1], u[2], v[0], v[1], v[2]);
-      const __m512d uw = dot3(u[0], u[1], u[2], w[0], w[1], w[2]);
-      const __m512d vw = dot3(v[0], v[1], v[2], w[0], w[1], w[2]);
-      const __mmask8 upoint = _mm512_cmp_pd_mask(uu, eps, _CMP_LE_OQ);
-      const __mmask8 vpoint = _mm512_cmp_pd_mask(vv, eps, _CMP_LE_OQ);
-      const __m512d neg_uw = _mm512_castsi512_pd(  // -uw: the sign bit flipped, as unary minus
-          _mm512_xor_si512(_mm512_castpd_si512(uw), _mm512_set1_epi64(INT64_MIN)));
-      // Two segments: s from the lines' closest points, t from s, then the ends' cases.
-      const __m512d den = _mm512_sub_pd(_mm512_mul_pd(uu, vv), _mm512_mul_pd(uv, uv));
-      const __mmask8 skew =
-          _mm512_cmp_pd_mask(den, _mm512_mul_pd(_mm512_mul_pd(eps, uu), vv), _CMP_GT_OQ);
-      __m512d s = _mm512_maskz_mov_pd(
-          skew,
-          clamp8(_mm512_div_pd(_mm512_sub_pd(_mm512_mul_pd(uv, vw), _mm512_mul_pd(vv, uw)), den),
-                 zero, one));
-      __m512d t = _mm512_div_pd(_mm512_add_pd(_mm512_mul_pd(uv, s), vw), vv);
-      const __mmask8 t_low = _mm512_cmp_pd_mask(t, zero, _CMP_LT_OQ);
-      const auto t_high = static_cast<__mmask8>(_mm512_cmp_pd_mask(t, one, _CMP_GT_OQ) & ~t_low);
-      const __m512d s_low = clamp8(_mm512_div_pd(neg_uw, uu), zero, one);
-      const __m512d s_high = clamp8(_mm512_div_pd(_mm512_sub_pd(uv, uw), uu), zero, one);
-      s = _mm512_mask_blend_pd(t_low, s, s_low);
-      s = _mm512_mask_blend_pd(t_high, s, s_high);
-      t = _mm512_mask_blend_pd(t_low, t, zero);
-      t = _mm512_mask_blend_pd(t_high, t, one);
-      // A point and a segment, or two points.
-      const __m512d t_point = clamp8(_mm512_div_pd(vw, vv), zero, one);
-      const auto only_u = static_cast<__mmask8>(upoint & ~vpoint);
-      const auto only_v = static_cast<__mmask8>(vpoint & ~upoint);
-      const auto both = static_cast<__mmask8>(upoint & vpoint);
-      s = _mm512_mask_blend_pd(only_u, s, zero);
-      t = _mm512_mask_blend_pd(only_u, t, t_point);
-      s = _mm512_mask_blend_pd(only_v, s, s_low);
-      t = _mm512_mask_blend_pd(only_v, t, zero);
-      s = _mm512_mask_blend_pd(both, s, zero);
-      t = _mm512_mask_blend_pd(both, t, zero);
-      __m512d dp[3];
-      for (int q = 0; q < 3; ++q)
-        dp[q] = _mm512_sub_pd(_mm512_add_pd(a0[q], _mm512_mul_pd(s, u[q])),
-                              _mm512_add_pd(b0[q], _mm512_mul_pd(t, v[q])));
-      const __m512d norm =
-          _mm512_maskz_sqrt_pd(0xff, dot3(dp[0], dp[1], dp[2], dp[0], dp[1], dp[2]));
       const __m512d dist =
-          _mm512_sub_pd(_mm512_sub_pd(norm, _mm512_load_pd(pr[0] + c)), _mm512_load_pd(pr[1] + c));
+          capsule_distance8(a0, a1, _mm512_load_pd(pr[0] + c), b0, b1, _mm512_load_pd(pr[1] + c));
       // std::min(best, d): best kept on a tie and for a NaN d (vminpd returns its second
       // operand).
       best = _mm512_mask_min_pd(best, lanes, dist, best);
@@ -433,6 +448,86 @@ __attribute__((target("avx512f"))) double SelfCollision::min_distance_avx512(
   return best_scalar;
 }
 #endif
+
+#if H3D_COLLISION_AVX512
+// min_distance() of up to 8 frames, a frame per lane: every capsule's end points for the 8
+// frames, then each capsule pair's sphere test and, where a lane passes, its exact distance in all
+// 8 (the frames of a clip's block are close: the same pairs pass in most of them).
+__attribute__((target("avx512f"))) void SelfCollision::min_distance8_avx512(const double* frames,
+                                                                            std::size_t n,
+                                                                            double below,
+                                                                            double* out) const {
+  constexpr std::size_t kMax = 32;
+  const std::size_t nc = capsules_.size();
+  __m512d a[kMax][3], b[kMax][3], m[kMax][3];
+  const __m512d half = _mm512_set1_pd(0.5);
+  for (std::size_t i = 0; i < nc; ++i) {
+    const Capsule& c = capsules_[i];
+    const double* X = frames + 96 * static_cast<std::size_t>(c.link);  // R rows, then p
+    for (int r = 0; r < 3; ++r) {
+      const __m512d R0 = _mm512_load_pd(X + 8 * (3 * r)), R1 = _mm512_load_pd(X + 8 * (3 * r + 1)),
+                    R2 = _mm512_load_pd(X + 8 * (3 * r + 2)), p = _mm512_load_pd(X + 8 * (9 + r));
+      // X.R * e + X.p as ((R0 ex + R1 ey) + R2 ez) + p, not fused: the scalar search's end points
+      // to the bit in most frames, within an ulp in the rest.
+      auto end = [&](const Eigen::Vector3d& e) H3D_AVX512_LAMBDA {
+        const __m512d t = _mm512_add_pd(_mm512_mul_pd(R0, _mm512_set1_pd(e.x())),
+                                        _mm512_mul_pd(R1, _mm512_set1_pd(e.y())));
+        return _mm512_add_pd(_mm512_add_pd(t, _mm512_mul_pd(R2, _mm512_set1_pd(e.z()))), p);
+      };
+      a[i][r] = end(c.a);
+      b[i][r] = end(c.b);
+      m[i][r] = _mm512_mul_pd(half, _mm512_add_pd(a[i][r], b[i][r]));
+    }
+  }
+  const auto lanes = static_cast<__mmask8>((1u << n) - 1);
+  __m512d best = _mm512_set1_pd(below);
+  for (const CapsulePair& cp : capsule_pairs_) {
+    const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
+    const double reach = bound_[ia] + bound_[ib] + below;
+    if (reach < 0) continue;  // as the scalar search's beyond()
+    __mmask8 near = lanes;
+    if (std::isfinite(reach)) {
+      const __m512d dx = _mm512_sub_pd(m[ia][0], m[ib][0]), dy = _mm512_sub_pd(m[ia][1], m[ib][1]),
+                    dz = _mm512_sub_pd(m[ia][2], m[ib][2]);
+      near &= _mm512_cmp_pd_mask(dot3(dx, dy, dz, dx, dy, dz), _mm512_set1_pd(reach * reach),
+                                 _CMP_LE_OQ);
+    }
+    if (!near) continue;
+    const __m512d d = capsule_distance8(a[ia], b[ia], _mm512_set1_pd(capsules_[ia].radius), a[ib],
+                                        b[ib], _mm512_set1_pd(capsules_[ib].radius));
+    best = _mm512_mask_min_pd(best, near, d, best);  // std::min(best, d) in the lanes that pass
+  }
+  alignas(64) double o[8];
+  _mm512_store_pd(o, best);
+  std::copy(o, o + n, out);
+}
+#endif
+
+void SelfCollision::min_distance8(const double* frames, std::size_t n, double below,
+                                  double* out) const {
+  if (n == 0) return;
+  if (n > 8) throw Error("min_distance8: at most 8 frames, got " + std::to_string(n));
+#if H3D_COLLISION_AVX512
+  if (capsules_.size() <= 32 && have_avx512()) {
+    min_distance8_avx512(frames, n, below, out);
+    return;
+  }
+#endif
+  // Frame by frame from the lanes.
+  const std::size_t L = model_->links().size();
+  FkData<double> fk;
+  fk.X_BL.resize(L);
+  for (std::size_t f = 0; f < n; ++f) {
+    for (std::size_t l = 0; l < L; ++l) {
+      const double* X = frames + 96 * l;
+      for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 3; ++c) fk.X_BL[l].R(r, c) = X[8 * (3 * r + c) + f];
+        fk.X_BL[l].p[r] = X[8 * (9 + r) + f];
+      }
+    }
+    out[f] = min_distance(fk, below);
+  }
+}
 
 double SelfCollision::min_distance(const FkData<double>& fk, double below) const {
 #if H3D_COLLISION_AVX512

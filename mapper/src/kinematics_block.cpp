@@ -7,7 +7,10 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <string>
 #include <vector>
+
+#include "formats/error.hpp"
 
 #if defined(__x86_64__)
 #define H3D_FK_BLOCK 1
@@ -36,11 +39,6 @@ bool have_avx512() {
   static const bool avx512 = __builtin_cpu_supports("avx512f");
   return avx512;
 }
-
-// One link's frame for 8 frames: R (row-major) then p, each 8 lanes.
-struct alignas(64) LaneFrame {
-  double v[12][8];
-};
 
 #define H3D_AVX512 __attribute__((target("avx512f")))
 
@@ -116,11 +114,11 @@ H3D_AVX512 inline void sin_cos_lanes(__m512d x, __m512d& s, __m512d& c) {
 }
 
 H3D_AVX512 void block_avx512(const RobotModel& model, const double* q, std::size_t stride,
-                             std::size_t n, FkData<double>* fk) {
+                             std::size_t n, FkBlock& out) {
   const auto& links = model.links();
   const auto& joints = model.joints();
   const std::size_t L = links.size();
-  thread_local std::vector<LaneFrame> X;
+  std::vector<LaneFrame>& X = out.X;
   X.resize(L);
   auto load = [&](std::size_t l, int i) H3D_AVX512 { return _mm512_load_pd(X[l].v[i]); };
   auto store = [&](std::size_t l, int i, __m512d v) H3D_AVX512 { _mm512_store_pd(X[l].v[i], v); };
@@ -235,13 +233,6 @@ H3D_AVX512 void block_avx512(const RobotModel& model, const double* q, std::size
                               _mm512_fmadd_pd(Rb[3 + r], p[1], _mm512_mul_pd(Rb[r], p[0]))));
       }
     }
-    for (std::size_t f = 0; f < n; ++f) {
-      Frame<double>& F = fk[f].X_BL[l];
-      for (int r = 0; r < 3; ++r) {
-        for (int c = 0; c < 3; ++c) F.R(r, c) = X[l].v[3 * r + c][f];
-        F.p[r] = X[l].v[9 + r][f];
-      }
-    }
   }
 }
 
@@ -257,19 +248,42 @@ std::size_t fk_block_lanes() {
 }
 
 void forward_kinematics_block(const RobotModel& model, const double* q, std::size_t stride,
-                              std::size_t n, FkData<double>* fk) {
-  const std::size_t L = model.links().size();
-  for (std::size_t f = 0; f < n; ++f) {
-    fk[f].X_RL.resize(L);
-    fk[f].X_BL.resize(L);
-  }
-  if (n == 0) return;
+                              std::size_t n, FkBlock& out) {
+  if (n == 0 || n > fk_block_lanes())
+    throw Error("forward_kinematics_block: no block path for " + std::to_string(n) + " frames");
 #if H3D_FK_BLOCK
+  block_avx512(model, q, stride, n, out);
+#else
+  (void)model, (void)q, (void)stride, (void)out;
+#endif
+}
+
+void block_frame(const FkBlock& block, std::size_t lane, const std::vector<int>& links,
+                 FkData<double>& fk) {
+  fk.X_RL.resize(block.X.size());
+  fk.X_BL.resize(block.X.size());
+  for (int li : links) {
+    const auto l = static_cast<std::size_t>(li);
+    Frame<double>& F = fk.X_BL[l];
+    const LaneFrame& X = block.X[l];
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) F.R(r, c) = X.v[3 * r + c][lane];
+      F.p[r] = X.v[9 + r][lane];
+    }
+  }
+}
+
+void forward_kinematics_block(const RobotModel& model, const double* q, std::size_t stride,
+                              std::size_t n, FkData<double>* fk) {
+  if (n == 0) return;
   if (fk_block_lanes() >= n) {
-    block_avx512(model, q, stride, n, fk);
+    FkBlock block;
+    forward_kinematics_block(model, q, stride, n, block);
+    std::vector<int> all(model.links().size());
+    for (std::size_t l = 0; l < all.size(); ++l) all[l] = static_cast<int>(l);
+    for (std::size_t f = 0; f < n; ++f) block_frame(block, f, all, fk[f]);
     return;
   }
-#endif
   for (std::size_t f = 0; f < n; ++f) forward_kinematics(model, q + f * stride, fk[f]);
 }
 

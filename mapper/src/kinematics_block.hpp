@@ -6,6 +6,7 @@
 // fk` keep forward_kinematics().
 
 #include <cstddef>
+#include <vector>
 
 #include "mapper/kinematics.hpp"
 #include "mapper/robot_model.hpp"
@@ -16,9 +17,31 @@ namespace h3d::mapper::detail {
 /// limit_fk_block(0)); callers then use forward_kinematics() frame by frame.
 std::size_t fk_block_lanes();
 
-/// @brief X_BL of every link for n <= fk_block_lanes() frames of angles (row f at q + f * stride,
-/// model.dof() values each) into fk[0..n) (X_RL is resized, not filled). Values up to about 1e5
-/// rad; the angles of a clip are clamped to the joint limits before.
+/// @brief One link's frame for the 8 frames of a block: R (row-major, 9 rows) then p (3 rows),
+/// each row the 8 frames' values.
+struct alignas(64) LaneFrame {
+  double v[12][8];
+};
+
+/// @brief X_BL of every link (indexed by link) for a block of frames.
+struct FkBlock {
+  std::vector<LaneFrame> X;
+};
+
+/// @brief X_BL of every link for n frames of angles (row f at q + f * stride, model.dof() values
+/// each), frame f in lane f (lanes past n repeat the last frame). Values up to about 1e5 rad; the
+/// angles of a clip are clamped to the joint limits before.
+/// @throws h3d::Error unless 0 < n <= fk_block_lanes().
+void forward_kinematics_block(const RobotModel& model, const double* q, std::size_t stride,
+                              std::size_t n, FkBlock& out);
+
+/// @brief The X_BL of `links` at one lane of a block into fk (resized to the block's links; the
+/// other entries and X_RL are not filled).
+void block_frame(const FkBlock& block, std::size_t lane, const std::vector<int>& links,
+                 FkData<double>& fk);
+
+/// @brief The same into fk[0..n) (every link's X_BL; X_RL resized, not filled), for any n: by
+/// forward_kinematics() frame by frame where fk_block_lanes() < n.
 void forward_kinematics_block(const RobotModel& model, const double* q, std::size_t stride,
                               std::size_t n, FkData<double>* fk);
 

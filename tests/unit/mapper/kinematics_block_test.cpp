@@ -16,6 +16,7 @@
 #include "converters/synth.hpp"
 #include "mapper/angle_net.hpp"
 #include "mapper/clip_mapper.hpp"
+#include "mapper/collision.hpp"
 #include "mapper/kinematics.hpp"
 #include "mapper/limb_spec.hpp"
 #include "mapper/robot_model.hpp"
@@ -229,4 +230,36 @@ TEST(KinematicsBlock, NetworkMapperGivesTheSameResultsEitherWay) {
     guarded += on.guarded_frames;
   }
   RecordProperty("guarded_frames", std::to_string(guarded));
+}
+
+TEST(KinematicsBlock, BlockClosestPairsAreTheScalarSearchs) {
+  // SelfCollision::min_distance8 on a block's lanes against min_distance() on each frame's
+  // frames taken from the same block: the same values within 1e-16 m (the end points' products
+  // are summed in Eigen's order, not always its bits), with and without a bound, in contact and far
+  // from it, for blocks of 1 to 8 frames.
+  if (detail::fk_block_lanes() == 0) GTEST_SKIP() << "no block path on this processor";
+  const RobotModel& m = RobotModel::nao();
+  const SelfCollision sc(m);
+  std::mt19937 rng(5);
+  std::vector<int> all(m.links().size());
+  for (std::size_t l = 0; l < all.size(); ++l) all[l] = static_cast<int>(l);
+  int contacts = 0;
+  for (int rep = 0; rep < 300; ++rep) {
+    const std::size_t n = 1 + static_cast<std::size_t>(rep % 8);
+    const std::vector<double> q = random_angles(m, n, rng);
+    detail::FkBlock block;
+    detail::forward_kinematics_block(m, q.data(), m.dof(), n, block);
+    for (const double below : {std::numeric_limits<double>::infinity(), 0.0, 0.01, -0.005}) {
+      double got[8];
+      sc.min_distance8(block.X.data()->v[0], n, below, got);
+      FkData<double> fk;
+      for (std::size_t f = 0; f < n; ++f) {
+        detail::block_frame(block, f, all, fk);
+        const double want = sc.min_distance(fk, below);
+        EXPECT_NEAR(got[f], want, 1e-16) << rep << " " << f << " below " << below;
+        contacts += below > 1e9 && want < 0;
+      }
+    }
+  }
+  EXPECT_GT(contacts, 50);
 }
