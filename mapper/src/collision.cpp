@@ -465,8 +465,9 @@ __attribute__((target("avx512f"))) void SelfCollision::min_distance8_avx512(cons
     const Capsule& c = capsules_[i];
     const double* X = frames + 96 * static_cast<std::size_t>(c.link);  // R rows, then p
     for (int r = 0; r < 3; ++r) {
-      const __m512d R0 = _mm512_load_pd(X + 8 * (3 * r)), R1 = _mm512_load_pd(X + 8 * (3 * r + 1)),
-                    R2 = _mm512_load_pd(X + 8 * (3 * r + 2)), p = _mm512_load_pd(X + 8 * (9 + r));
+      const __m512d R0 = _mm512_loadu_pd(X + 8 * (3 * r)),
+                    R1 = _mm512_loadu_pd(X + 8 * (3 * r + 1)),
+                    R2 = _mm512_loadu_pd(X + 8 * (3 * r + 2)), p = _mm512_loadu_pd(X + 8 * (9 + r));
       // X.R * e + X.p as ((R0 ex + R1 ey) + R2 ez) + p, not fused: the scalar search's end points
       // to the bit in most frames, within an ulp in the rest.
       auto end = [&](const Eigen::Vector3d& e) H3D_AVX512_LAMBDA {

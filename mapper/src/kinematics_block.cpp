@@ -83,7 +83,9 @@ H3D_AVX512 inline void sin_cos8_avx512(__m512d x, __m512d& s_out, __m512d& c_out
   _mm512_store_pd(fq, fn);
   unsigned swap = 0, neg_s = 0, neg_c = 0;
   for (int k = 0; k < 8; ++k) {
-    const auto q = static_cast<unsigned>(static_cast<long long>(fq[k]) & 3);
+    // (lanes beyond 1e5 rad, NaN included, are libm's: their quadrant is not converted)
+    const long long nk = fq[k] > -1e15 && fq[k] < 1e15 ? static_cast<long long>(fq[k]) : 0;
+    const auto q = static_cast<unsigned>(nk & 3);
     swap |= (q & 1u) << k;
     neg_s |= (q >> 1) << k;
     neg_c |= (((q + 1) >> 1) & 1u) << k;
