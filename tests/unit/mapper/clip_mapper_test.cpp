@@ -81,8 +81,11 @@ TEST(ClipMapper, NetworkAnglesWithinLimitsAndSummaryIsTheirNpr) {
       EXPECT_LE(q[t * m.dof() + i], m.upper()[k]);
     }
     robot_spec(m, q.data() + t * m.dof(), fk, pred);
+    // To 1e-9: the summary's forward kinematics is the block path's where the processor has
+    // AVX-512 (within 1e-15 of forward_kinematics()), and the NPR's rotation errors are angles
+    // (acos): near zero an ulp of a frame becomes 1e-8 rad.
     EXPECT_NEAR(s.frames[t].npr.total, npr_report(pred, spec.data() + t * 28, lengths).total,
-                1e-12);
+                1e-9);
   }
   // Refinement from the network's angles: lower error, still within the limits.
   setup.refine_iterations = 30;
