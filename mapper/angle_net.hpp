@@ -10,14 +10,14 @@
 /// - full (the seed's): one MLP 28 -> hidden... -> 21.
 /// - limbs (h3dkit's): the kinematic structure built in. An arm MLP maps one arm's 7 spec values
 ///   (and, with LimbNetSpec::arm_sees_legs, both legs') to that arm's joints, a leg MLP maps one
-///   leg's 7 values and the other leg's 7 to that leg's joints; the right limbs go through the same MLPs in the mirrored world (y -> -y: the right
-///   leg's sample is [mirror(right leg), mirror(left leg)], the left's [left leg, right leg]), and a joint both legs
-///   share (NAO's HipYawPitch) takes the mean of the two legs' raw outputs. Both sides stay within
-///   their own limits (the sigmoid output), the coupling holds by construction, and a frame costs a
-///   fraction of the full MLP's arithmetic for the same accuracy. Tensors "arm.network.K..." and
-///   "leg.network.K...", the joint layout in "limb_arm_joints", "limb_leg_joints" (2 x n, controlled
-///   joint indices, left row first) and "limb_arm_sign", "limb_leg_sign" (right = sign x mirrored
-///   left).
+///   leg's 7 values and the other leg's 7 to that leg's joints; the right limbs go through the same
+///   MLPs in the mirrored world (y -> -y: the right leg's sample is [mirror(right leg), mirror(left
+///   leg)], the left's [left leg, right leg]), and a joint both legs share (NAO's HipYawPitch)
+///   takes the mean of the two legs' raw outputs. Both sides stay within their own limits (the
+///   sigmoid output), the coupling holds by construction, and a frame costs a fraction of the full
+///   MLP's arithmetic for the same accuracy. Tensors "arm.network.K..." and "leg.network.K...", the
+///   joint layout in "limb_arm_joints", "limb_leg_joints" (2 x n, controlled joint indices, left
+///   row first) and "limb_arm_sign", "limb_leg_sign" (right = sign x mirrored left).
 
 #include <Eigen/Core>
 #include <array>
@@ -122,11 +122,14 @@ class AngleNet {
  public:
   AngleNet() = default;
   /// @brief A fresh network with joint limits (one entry per output).
-  AngleNet(const nn::MlpSpec& spec, Eigen::VectorXd lower, Eigen::VectorXd upper);
+  /// trainable = false (what load() makes): the networks' gradients and optimiser moments are
+  /// made when training first needs them.
+  AngleNet(const nn::MlpSpec& spec, Eigen::VectorXd lower, Eigen::VectorXd upper,
+           bool trainable = true);
   /// @brief A fresh limbs network: `batch_norm`, `activation` of `spec` are used for both the arm
   /// and the leg MLP, their widths and inputs come from `limbs`.
   AngleNet(const nn::MlpSpec& spec, const LimbNetSpec& limbs, const LimbLayout& layout,
-           Eigen::VectorXd lower, Eigen::VectorXd upper);
+           Eigen::VectorXd lower, Eigen::VectorXd upper, bool trainable = true);
 
   NetArch arch() const { return arch_; }
   NetOutput output() const { return output_; }
@@ -150,6 +153,8 @@ class AngleNet {
   void zero_grad();
   /// @brief Named tensors (see the file comment) and their loading.
   std::vector<nn::Tensor> state() const;
+  /// @brief state()'s names, in its order, without copying the values.
+  std::vector<std::string> state_names() const;
   void load_state(const std::vector<nn::Tensor>& tensors, const std::string& source);
 
   /// @brief Loads a model file (the seed's weights or one written by save()); the architecture is

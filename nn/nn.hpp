@@ -56,7 +56,13 @@ class Rng {
 template <class S>
 struct Param {
   Mat<S> value, grad, m, v;
+  /// @brief value, grad, m and v: zeros of rows x cols.
   void resize(Eigen::Index rows, Eigen::Index cols);
+  /// @brief value only (zeros), for a network that is only evaluated: grad, m and v stay empty
+  /// until ensure_grad() (a loaded model's network no longer touches 3x its size at start-up).
+  void resize_value(Eigen::Index rows, Eigen::Index cols);
+  /// @brief grad, m and v as zeros of value's shape where they do not have it.
+  void ensure_grad();
 };
 
 enum class Activation { kReLU, kELU, kNone };
@@ -87,7 +93,10 @@ template <class S>
 class Mlp {
  public:
   Mlp() = default;
-  explicit Mlp(const MlpSpec& spec);
+  explicit Mlp(const MlpSpec& spec) : Mlp(spec, true) {}
+  /// @brief trainable = false: the parameters' gradients and moments are made when first needed
+  /// (backward(), zero_grad(), Adam::step()), not here.
+  Mlp(const MlpSpec& spec, bool trainable);
 
   const MlpSpec& spec() const { return spec_; }
   /// @brief Xavier-normal weights (gain 1), zero biases, BatchNorm weight 1 and bias 0, fresh
@@ -113,6 +122,8 @@ class Mlp {
   /// ".bias", ".running_mean", ".running_var" (K the module index: Linear, BatchNorm, activation,
   /// ...).
   std::vector<Tensor> state() const;
+  /// @brief The names of state()'s tensors, in its order, without copying their values.
+  std::vector<std::string> state_names() const;
   /// @brief Loads tensors by name (all of state()'s names must be present, shapes equal).
   /// @throws h3d::Error naming the missing or mismatched tensor.
   void load_state(const std::vector<Tensor>& tensors, const std::string& source);

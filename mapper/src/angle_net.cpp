@@ -40,8 +40,9 @@ std::string resolve_model_path(const std::string& arg) {
   return arg;
 }
 
-AngleNet::AngleNet(const nn::MlpSpec& spec, Eigen::VectorXd lower, Eigen::VectorXd upper)
-    : mlp_(spec), lower_(std::move(lower)), upper_(std::move(upper)) {
+AngleNet::AngleNet(const nn::MlpSpec& spec, Eigen::VectorXd lower, Eigen::VectorXd upper,
+                   bool trainable)
+    : mlp_(spec, trainable), lower_(std::move(lower)), upper_(std::move(upper)) {
   if (lower_.size() != spec.outputs || upper_.size() != spec.outputs)
     throw Error("angle network: " + std::to_string(spec.outputs) + " outputs but " +
                 std::to_string(lower_.size()) + " joint limits");
@@ -59,12 +60,14 @@ nn::MlpSpec sub_spec(const nn::MlpSpec& spec, int inputs, const std::vector<int>
 }  // namespace
 
 AngleNet::AngleNet(const nn::MlpSpec& spec, const LimbNetSpec& limbs, const LimbLayout& layout,
-                   Eigen::VectorXd lower, Eigen::VectorXd upper)
+                   Eigen::VectorXd lower, Eigen::VectorXd upper, bool trainable)
     : arch_(NetArch::kLimbs),
       mlp_(sub_spec(spec, limbs.arm_inputs(), limbs.arm_hidden,
-                    static_cast<int>(layout.arm[0].size()))),
+                    static_cast<int>(layout.arm[0].size())),
+           trainable),
       leg_(sub_spec(spec, 2 * limbs.limb_inputs(), limbs.leg_hidden,
-                    static_cast<int>(layout.leg[0].size()))),
+                    static_cast<int>(layout.leg[0].size())),
+           trainable),
       layout_(layout),
       limbs_(limbs),
       lower_(std::move(lower)),
@@ -287,6 +290,14 @@ std::vector<nn::Tensor> AngleNet::state() const {
   return t;
 }
 
+std::vector<std::string> AngleNet::state_names() const {
+  if (arch_ == NetArch::kFull) return mlp_.state_names();
+  std::vector<std::string> names;
+  for (const auto& n : mlp_.state_names()) names.push_back("arm." + n);
+  for (const auto& n : leg_.state_names()) names.push_back("leg." + n);
+  return names;
+}
+
 void AngleNet::load_state(const std::vector<nn::Tensor>& tensors, const std::string& source) {
   if (arch_ == NetArch::kFull) {
     mlp_.load_state(tensors, source);
@@ -409,16 +420,19 @@ AngleNet AngleNet::load(const std::string& path) {
     hi[i] = lim.data[2 * static_cast<std::size_t>(i) + 1];
     if (!(lo[i] < hi[i])) throw Error(path, "joint_limits row " + std::to_string(i) + " is empty");
   }
-  AngleNet net = limbs ? AngleNet(spec, limbs_spec, layout, lo, hi) : AngleNet(spec, lo, hi);
+  // Not trainable: the networks' gradients and moments (3x the weights) are made only if the
+  // model is ever trained further, not at every start of h3d map.
+  AngleNet net =
+      limbs ? AngleNet(spec, limbs_spec, layout, lo, hi, false) : AngleNet(spec, lo, hi, false);
   std::vector<nn::Tensor> tensors;
-  for (const auto& t : net.state()) {
-    if (!a.contains(t.name)) {
-      if (t.name.size() > 20 && t.name.compare(t.name.size() - 19, 19, "num_batches_tracked") == 0)
+  for (const std::string& name : net.state_names()) {
+    if (!a.contains(name)) {
+      if (name.size() > 20 && name.compare(name.size() - 19, 19, "num_batches_tracked") == 0)
         continue;
-      throw Error(path, "has no tensor '" + t.name + "'");
+      throw Error(path, "has no tensor '" + name + "'");
     }
-    const auto v = a.get<double>(t.name);
-    tensors.push_back({t.name, v.shape, v.data});
+    auto v = a.get<double>(name);
+    tensors.push_back({name, std::move(v.shape), std::move(v.data)});
   }
   net.load_state(tensors, path);
   net.output_ = output == "clamp" ? NetOutput::kClamp : NetOutput::kSigmoid;

@@ -45,7 +45,7 @@ void Rng::fill_normal(float* out, std::size_t n) {
     const Eigen::Index H = static_cast<Eigen::Index>(h);
     for (Eigen::Index k = 0; k < H; ++k) {
       u1[k] = static_cast<double>((next() >> 11) + 1) * (1.0 / 9007199254740992.0);  // (0, 1]
-      u2[k] = static_cast<float>(next() >> 40) * (1.0f / 16777216.0f);              // [0, 1)
+      u2[k] = static_cast<float>(next() >> 40) * (1.0f / 16777216.0f);               // [0, 1)
     }
     r.head(H) = (-2.0 * u1.head(H).log()).sqrt().cast<float>();
     t.head(H) = static_cast<float>(2 * M_PI) * u2.head(H);
@@ -69,6 +69,20 @@ void Param<S>::resize(Eigen::Index rows, Eigen::Index cols) {
   v = Mat<S>::Zero(rows, cols);
 }
 
+template <class S>
+void Param<S>::resize_value(Eigen::Index rows, Eigen::Index cols) {
+  value = Mat<S>::Zero(rows, cols);
+  grad.resize(0, 0), m.resize(0, 0), v.resize(0, 0);
+}
+
+template <class S>
+void Param<S>::ensure_grad() {
+  const Eigen::Index r = value.rows(), c = value.cols();
+  if (grad.rows() != r || grad.cols() != c) grad = Mat<S>::Zero(r, c);
+  if (m.rows() != r || m.cols() != c) m = Mat<S>::Zero(r, c);
+  if (v.rows() != r || v.cols() != c) v = Mat<S>::Zero(r, c);
+}
+
 bool MlpSpec::IsValid(std::string* why) const {
   auto no = [why](const std::string& w) {
     if (why) *why = w;
@@ -86,7 +100,7 @@ bool MlpSpec::IsValid(std::string* why) const {
 // ------------------------------------------------------------------------------------------------
 
 template <class S>
-Mlp<S>::Mlp(const MlpSpec& spec) : spec_(spec) {
+Mlp<S>::Mlp(const MlpSpec& spec, bool trainable) : spec_(spec) {
   std::string why;
   if (!spec.IsValid(&why)) throw Error("invalid network: " + why);
   int in = spec.inputs;
@@ -94,14 +108,20 @@ Mlp<S>::Mlp(const MlpSpec& spec) : spec_(spec) {
     const bool hidden = i < spec.hidden.size();
     const int out = hidden ? spec.hidden[i] : spec.outputs;
     Layer l;
-    l.W.resize(out, in);
-    l.b.resize(out, 1);
+    auto make = [trainable](Param<S>& p, Eigen::Index r, Eigen::Index c) {
+      if (trainable)
+        p.resize(r, c);
+      else
+        p.resize_value(r, c);
+    };
+    make(l.W, out, in);
+    make(l.b, out, 1);
     l.bn = hidden && spec.batch_norm;
     l.act = hidden && spec.activation != Activation::kNone;
     if (l.bn) {
-      l.gamma.resize(out, 1);
+      make(l.gamma, out, 1);
       l.gamma.value.setOnes();
-      l.beta.resize(out, 1);
+      make(l.beta, out, 1);
       l.running_mean = Vec<S>::Zero(out);
       l.running_var = Vec<S>::Ones(out);
     }
@@ -217,7 +237,8 @@ void Mlp<S>::predict(const Eigen::Ref<const Mat<S>>& X, Mat<S>& out) const {
 
 template <class S>
 Mat<S> Mlp<S>::backward(const Mat<S>& dY_out) {
-  Mat<S> d = dY_out;  // gradient w.r.t. the current layer's output
+  for (Param<S>* p : params()) p->ensure_grad();  // a network made with trainable = false
+  Mat<S> d = dY_out;                              // gradient w.r.t. the current layer's output
   for (std::size_t i = layers.size(); i-- > 0;) {
     Layer& l = layers[i];
     Mat<S> dZ;
@@ -272,7 +293,10 @@ std::vector<Param<S>*> Mlp<S>::params() {
 
 template <class S>
 void Mlp<S>::zero_grad() {
-  for (Param<S>* p : params()) p->grad.setZero();
+  for (Param<S>* p : params()) {
+    p->ensure_grad();
+    p->grad.setZero();
+  }
 }
 
 using detail::flat;
@@ -300,6 +324,26 @@ std::vector<Tensor> Mlp<S>::state() const {
     if (l.act) ++k;
   }
   return t;
+}
+
+template <class S>
+std::vector<std::string> Mlp<S>::state_names() const {
+  std::vector<std::string> names;
+  int k = 0;
+  for (const Layer& l : layers) {
+    const std::string p = "network." + std::to_string(k) + ".";
+    names.push_back(p + "weight");
+    names.push_back(p + "bias");
+    ++k;
+    if (l.bn) {
+      const std::string q = "network." + std::to_string(k) + ".";
+      for (const char* n : {"weight", "bias", "running_mean", "running_var", "num_batches_tracked"})
+        names.push_back(q + n);
+      ++k;
+    }
+    if (l.act) ++k;
+  }
+  return names;
 }
 
 template <class S>
@@ -356,6 +400,7 @@ void Adam<S>::step(const std::vector<Param<S>*>& params) {
   const S step = static_cast<S>(o_.lr / bc1), sbc2 = static_cast<S>(std::sqrt(bc2)),
           eps = static_cast<S>(o_.eps);
   for (Param<S>* p : params) {
+    p->ensure_grad();
     Mat<S> g = p->grad;
     if (o_.weight_decay != 0) g += static_cast<S>(o_.weight_decay) * p->value;
     p->m = b1 * p->m + (S(1) - b1) * g;

@@ -194,9 +194,43 @@ TEST(Rng, FillNormalIsStandardNormalAndDeterministic) {
   EXPECT_NEAR(m3, 0, 0.02);
   EXPECT_NEAR(m4, 3, 0.03);
   EXPECT_NEAR(double(beyond2) / n, 0.0455, 0.001);  // P(|z| > 2)
-  EXPECT_NE(b[n - 1], 7.0f);                       // the odd last value is written
+  EXPECT_NE(b[n - 1], 7.0f);                        // the odd last value is written
   std::vector<float> c(1000);
   h3d::nn::Rng rc(6);
   rc.fill_normal(c.data(), c.size());
   EXPECT_NE(std::vector<float>(a.begin(), a.begin() + 1000), c);
+}
+
+TEST(Nn, ANetworkMadeForEvaluationTrainsLikeATrainableOne) {
+  // Mlp(spec, false) (what a loaded model's networks are) holds no gradients or moments until
+  // training needs them; then backward(), zero_grad() and Adam give the trainable network's
+  // values exactly.
+  MlpSpec spec;
+  spec.inputs = 5, spec.hidden = {7, 6}, spec.outputs = 3;
+  Mlp<double> a(spec), b(spec, false);
+  Rng r1(9), r2(9), rng(4);
+  a.init(r1);
+  b.init(r2);
+  for (auto* p : b.params()) EXPECT_EQ(p->grad.size(), 0);
+  const Mat<double> X0 = randn(rng, 5, 4);
+  EXPECT_EQ(a.forward(X0, false), b.forward(X0, false));
+  const AdamOptions ao{0.01, 0.9, 0.999, 1e-8, 0};
+  Adam<double> oa(ao), ob(ao);
+  for (int step = 0; step < 3; ++step) {
+    Rng data(100 + static_cast<std::uint64_t>(step));
+    const Mat<double> X = randn(data, 5, 8), C = randn(data, 3, 8);
+    if (step > 0) a.zero_grad(), b.zero_grad();
+    a.forward(X, true);
+    b.forward(X, true);
+    a.backward(C);
+    b.backward(C);
+    oa.step(a.params());
+    ob.step(b.params());
+  }
+  const auto pa = a.params(), pb = b.params();
+  ASSERT_EQ(pa.size(), pb.size());
+  for (std::size_t i = 0; i < pa.size(); ++i) {
+    EXPECT_EQ(pa[i]->value, pb[i]->value) << i;
+    EXPECT_EQ(pa[i]->grad, pb[i]->grad) << i;
+  }
 }
