@@ -236,7 +236,8 @@ TEST(KinematicsBlock, BlockClosestPairsAreTheScalarSearchs) {
   // SelfCollision::min_distance8 on a block's lanes against min_distance() on each frame's
   // frames taken from the same block: the same values within 1e-16 m (the end points' products
   // are summed in Eigen's order, not always its bits), with and without a bound, in contact and far
-  // from it, for blocks of 1 to 8 frames.
+  // from it, for blocks of 1 to 8 frames; and on the path of processors without AVX-512 (frame by
+  // frame), the scalar search's values to the bit.
   if (detail::fk_block_lanes() == 0) GTEST_SKIP() << "no block path on this processor";
   const RobotModel& m = RobotModel::nao();
   const SelfCollision sc(m);
@@ -250,13 +251,21 @@ TEST(KinematicsBlock, BlockClosestPairsAreTheScalarSearchs) {
     detail::FkBlock block;
     detail::forward_kinematics_block(m, q.data(), m.dof(), n, block);
     for (const double below : {std::numeric_limits<double>::infinity(), 0.0, 0.01, -0.005}) {
-      double got[8];
+      double got[8], scalar[8];
       sc.min_distance8(block.X.data()->v[0], n, below, got);
+      {  // the path of processors without AVX-512: frame by frame, the scalar search's own values
+        const int before = detail::limit_collision_vectors(0);
+        sc.min_distance8(block.X.data()->v[0], n, below, scalar);
+        detail::limit_collision_vectors(before);
+      }
       FkData<double> fk;
       for (std::size_t f = 0; f < n; ++f) {
         detail::block_frame(block, f, all, fk);
         const double want = sc.min_distance(fk, below);
         EXPECT_NEAR(got[f], want, 1e-16) << rep << " " << f << " below " << below;
+        const int before = detail::limit_collision_vectors(0);
+        EXPECT_EQ(scalar[f], sc.min_distance(fk, below)) << rep << " " << f << " below " << below;
+        detail::limit_collision_vectors(before);
         contacts += below > 1e9 && want < 0;
       }
     }
