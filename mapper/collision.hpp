@@ -17,7 +17,6 @@
 
 #include <Eigen/Core>
 #include <cstddef>
-#include <cstdint>
 #include <limits>
 #include <string>
 #include <vector>
@@ -148,13 +147,6 @@ class SelfCollision {
   std::vector<int> collision_links_;             // the links that have capsules
   std::vector<int> pair_order_;                  // pairs(), closest at the default pose first
   std::vector<std::vector<int>> pair_capsules_;  // per pair: its capsule pairs, closest first
-  // For the vector path: per capsule a (rows of 32), its checked partners b as the summed
-  // bounding radii at [a * 32 + b], -inf elsewhere; and the rows that hold a partner.
-  std::vector<double> reach_rows_;
-  struct RowChunks {
-    int row, first, last;  // a capsule and the chunks of 8 columns that hold its partners
-  };
-  std::vector<RowChunks> reach_row_chunks_;
   double min_distance_avx512(const FkData<double>& fk, double below) const;
   void min_distance8_avx512(const double* frames, std::size_t n, double below, double* out) const;
   std::vector<std::vector<ChainDof>> chains_;

@@ -4,11 +4,13 @@
 #include "mapper/collision.hpp"
 
 #include "formats/error.hpp"
+#include "mapper/src/kinematics_block.hpp"
 
 #include <algorithm>
 #include <array>
 #include <atomic>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <limits>
 #include <numeric>
@@ -259,23 +261,6 @@ SelfCollision::SelfCollision(const RobotModel& model, double exclude_m) : model_
   std::stable_sort(pair_order_.begin(), pair_order_.end(), [&](int x, int y) {
     return pair_default[static_cast<std::size_t>(x)] < pair_default[static_cast<std::size_t>(y)];
   });
-  // The vector path's table of pairs: capsule pair (a, b) at row a, column b.
-  if (capsules_.size() <= 32) {
-    reach_rows_.assign(capsules_.size() * 32, -std::numeric_limits<double>::infinity());
-    for (const CapsulePair& cp : capsule_pairs_) {
-      const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
-      reach_rows_[ia * 32 + ib] = bound_[ia] + bound_[ib];
-    }
-    for (std::size_t i = 0; i < capsules_.size(); ++i) {
-      int first = -1, last = -1;
-      for (std::size_t j = 0; j < 32; ++j)
-        if (std::isfinite(reach_rows_[i * 32 + j])) {
-          if (first < 0) first = static_cast<int>(j / 8);
-          last = static_cast<int>(j / 8);
-        }
-      if (first >= 0) reach_row_chunks_.push_back({static_cast<int>(i), first, last});
-    }
-  }
 }
 
 #if H3D_COLLISION_AVX512
@@ -357,113 +342,75 @@ __attribute__((target("avx512f"))) inline __m512d capsule_distance8(const __m512
   return _mm512_sub_pd(_mm512_sub_pd(norm, ra), rb);
 }
 
+// Capsule end points (and midpoints) of up to 8 frames, a frame per lane.
+struct LaneCapsules {
+  __m512d a[32][3], b[32][3], m[32][3];
+};
+
+// The smallest signed distance over the capsule pairs in each lane of `lanes`, below `below`
+// exactly (`below` where none beats it): each pair's sphere test as the scalar search's beyond()
+// and, where a lane passes, its exact distance in all 8 (capsule_distance8(): the same bits as
+// capsule_closest()); std::min(best, d) in the lanes that pass.
+__attribute__((target("avx512f"))) __m512d closest8(
+    const LaneCapsules& c, const std::vector<Capsule>& caps,
+    const std::vector<SelfCollision::CapsulePair>& pairs, const std::vector<double>& bound,
+    __mmask8 lanes, double below) {
+  __m512d best = _mm512_set1_pd(below);
+  for (const SelfCollision::CapsulePair& cp : pairs) {
+    const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
+    const double reach = bound[ia] + bound[ib] + below;
+    if (reach < 0) continue;  // as the scalar search's beyond()
+    __mmask8 near = lanes;
+    if (std::isfinite(reach)) {
+      const __m512d dx = _mm512_sub_pd(c.m[ia][0], c.m[ib][0]),
+                    dy = _mm512_sub_pd(c.m[ia][1], c.m[ib][1]),
+                    dz = _mm512_sub_pd(c.m[ia][2], c.m[ib][2]);
+      near &= _mm512_cmp_pd_mask(dot3(dx, dy, dz, dx, dy, dz), _mm512_set1_pd(reach * reach),
+                                 _CMP_LE_OQ);
+    }
+    if (!near) continue;
+    const __m512d d = capsule_distance8(c.a[ia], c.b[ia], _mm512_set1_pd(caps[ia].radius), c.a[ib],
+                                        c.b[ib], _mm512_set1_pd(caps[ib].radius));
+    // vminpd returns its second operand on a NaN: best kept, as std::min(best, d) keeps it.
+    best = _mm512_mask_min_pd(best, near, d, best);
+  }
+  return best;
+}
+
 }  // namespace
 
-// Every capsule pair's sphere test against `below`, a capsule against 8 others per instruction
-// (the pairs as a table, capsule a's row holding its partners b); then capsule_closest()'s
-// arithmetic, operation for operation (its branches as lane masks), for eight of the pairs that
-// pass at a time: the same distances to the bit as the scalar search
-// (Collision.MinDistanceIsTheMinimumOfTheDistances checks both), without its branches, which the
-// varying cases of the segments mispredict.
+// One frame in every lane, its end points as the scalar search computes them (Eigen's X.R e +
+// X.p): the same distances to the bit (Collision.MinDistanceIsTheMinimumOfTheDistances checks
+// both paths), without the scalar search's branches, which the varying cases of the segments
+// mispredict.
 __attribute__((target("avx512f"))) double SelfCollision::min_distance_avx512(
     const FkData<double>& fk, double below) const {
-  constexpr std::size_t kMax = 32;  // capsules (the caller checks)
-  const std::size_t nc = capsules_.size();
-  alignas(64) double e[6][kMax] = {}, mid[3][kMax] = {};
-  for (std::size_t i = 0; i < nc; ++i) {
+  LaneCapsules c;
+  for (std::size_t i = 0; i < capsules_.size(); ++i) {
     const Frame<double>& X = fk.X_BL[static_cast<std::size_t>(capsules_[i].link)];
     const Eigen::Vector3d a = X.R * capsules_[i].a + X.p, b = X.R * capsules_[i].b + X.p;
     const Eigen::Vector3d m = 0.5 * (a + b);
-    for (int c = 0; c < 3; ++c) e[c][i] = a[c], e[3 + c][i] = b[c], mid[c][i] = m[c];
+    for (int r = 0; r < 3; ++r)
+      c.a[i][r] = _mm512_set1_pd(a[r]), c.b[i][r] = _mm512_set1_pd(b[r]),
+      c.m[i][r] = _mm512_set1_pd(m[r]);
   }
-  // The pairs that pass, as structure of arrays: [a0 x y z, a1 x y z, b0 ..., b1 ...], radii;
-  // room for a chunk of padding after them.
-  constexpr std::size_t kCap = 8 * 32;
-  alignas(64) double pe[12][kCap + 8], pr[2][kCap + 8];
-  std::size_t np = 0;
-  const __m512d zero = _mm512_setzero_pd();
-  const __m512d vinf = _mm512_set1_pd(std::numeric_limits<double>::infinity());
-  const __m512d vbelow = _mm512_set1_pd(below);
-  double best_scalar = below;  // the minimum of chunks already measured when the table overflows
-  auto measure = [&]() H3D_AVX512_LAMBDA {
-    __m512d best = _mm512_set1_pd(best_scalar);
-    for (std::size_t q = 0; q < 12; ++q) std::fill(pe[q] + np, pe[q] + np + 8, 0.0);
-    for (std::size_t c = 0; c < np; c += 8) {
-      const auto lanes = static_cast<__mmask8>(np - c >= 8 ? 0xffu : (1u << (np - c)) - 1);
-      __m512d a0[3], a1[3], b0[3], b1[3];
-      for (int q = 0; q < 3; ++q) {
-        a0[q] = _mm512_load_pd(pe[q] + c), a1[q] = _mm512_load_pd(pe[3 + q] + c);
-        b0[q] = _mm512_load_pd(pe[6 + q] + c), b1[q] = _mm512_load_pd(pe[9 + q] + c);
-      }
-      const __m512d dist =
-          capsule_distance8(a0, a1, _mm512_load_pd(pr[0] + c), b0, b1, _mm512_load_pd(pr[1] + c));
-      // std::min(best, d): best kept on a tie and for a NaN d (vminpd returns its second
-      // operand).
-      best = _mm512_mask_min_pd(best, lanes, dist, best);
-    }
-    alignas(64) double lanes_out[8];
-    _mm512_store_pd(lanes_out, best);
-    for (double x : lanes_out) best_scalar = x < best_scalar ? x : best_scalar;
-    np = 0;
-  };
-  // The table's rows, each over the chunks of 8 columns that hold its partners: the pairs that
-  // pass as codes i * 32 + j, compressed into `codes` without a branch.
-  alignas(64) std::int64_t codes[32 * 32 + 8];
-  std::size_t nq = 0;
-  const __m512i iota = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
-  for (const RowChunks& rc : reach_row_chunks_) {
-    const auto i = static_cast<std::size_t>(rc.row);
-    const __m512d mx = _mm512_set1_pd(mid[0][i]), my = _mm512_set1_pd(mid[1][i]),
-                  mz = _mm512_set1_pd(mid[2][i]);
-    for (int c = rc.first; c <= rc.last; ++c) {
-      const std::size_t j0 = static_cast<std::size_t>(c) * 8;
-      const __m512d dx = _mm512_sub_pd(mx, _mm512_load_pd(mid[0] + j0));
-      const __m512d dy = _mm512_sub_pd(my, _mm512_load_pd(mid[1] + j0));
-      const __m512d dz = _mm512_sub_pd(mz, _mm512_load_pd(mid[2] + j0));
-      const __m512d d2 = dot3(dx, dy, dz, dx, dy, dz);
-      const __m512d reach =
-          _mm512_add_pd(_mm512_loadu_pd(reach_rows_.data() + i * 32 + j0), vbelow);
-      // Near, as the scalar search's beyond() is false: reach >= 0 and (reach = inf or d2 <=
-      // reach^2); the table's -inf never is.
-      const auto near =
-          static_cast<__mmask8>(_mm512_cmp_pd_mask(reach, zero, _CMP_GE_OQ) &
-                                (_mm512_cmp_pd_mask(reach, vinf, _CMP_EQ_OQ) |
-                                 _mm512_cmp_pd_mask(d2, _mm512_mul_pd(reach, reach), _CMP_LE_OQ)));
-      const __m512i code =
-          _mm512_add_epi64(_mm512_set1_epi64(static_cast<long long>(i * 32 + j0)), iota);
-      // Compressed in a register and stored whole (a compressing store to memory is
-      // microcoded on AMD's Zen, about 20x slower).
-      _mm512_storeu_si512(codes + nq, _mm512_maskz_compress_epi64(near, code));
-      nq += static_cast<std::size_t>(__builtin_popcount(near));
-    }
-  }
-  for (std::size_t k = 0; k < nq; ++k) {
-    const auto i = static_cast<std::size_t>(codes[k] >> 5),
-               j = static_cast<std::size_t>(codes[k] & 31);
-    for (std::size_t q = 0; q < 6; ++q) pe[q][np] = e[q][i], pe[6 + q][np] = e[q][j];
-    pr[0][np] = capsules_[i].radius, pr[1][np] = capsules_[j].radius;
-    if (++np == kCap) measure();
-  }
-  if (np > 0) measure();
-  return best_scalar;
+  alignas(64) double o[8];
+  _mm512_store_pd(o, closest8(c, capsules_, capsule_pairs_, bound_, 1, below));
+  return o[0];
 }
-#endif
 
-#if H3D_COLLISION_AVX512
 // min_distance() of up to 8 frames, a frame per lane: every capsule's end points for the 8
-// frames, then each capsule pair's sphere test and, where a lane passes, its exact distance in all
-// 8 (the frames of a clip's block are close: the same pairs pass in most of them).
+// frames from the lanes, then closest8() (the frames of a clip's block are close: the same pairs
+// pass in most of them).
 __attribute__((target("avx512f"))) void SelfCollision::min_distance8_avx512(const double* frames,
                                                                             std::size_t n,
                                                                             double below,
                                                                             double* out) const {
-  constexpr std::size_t kMax = 32;
-  const std::size_t nc = capsules_.size();
-  __m512d a[kMax][3], b[kMax][3], m[kMax][3];
+  LaneCapsules c;
   const __m512d half = _mm512_set1_pd(0.5);
-  for (std::size_t i = 0; i < nc; ++i) {
-    const Capsule& c = capsules_[i];
-    const double* X = frames + 96 * static_cast<std::size_t>(c.link);  // R rows, then p
+  for (std::size_t i = 0; i < capsules_.size(); ++i) {
+    const Capsule& cap = capsules_[i];
+    const double* X = frames + 96 * static_cast<std::size_t>(cap.link);  // R rows, then p
     for (int r = 0; r < 3; ++r) {
       const __m512d R0 = _mm512_loadu_pd(X + 8 * (3 * r)),
                     R1 = _mm512_loadu_pd(X + 8 * (3 * r + 1)),
@@ -475,31 +422,14 @@ __attribute__((target("avx512f"))) void SelfCollision::min_distance8_avx512(cons
                                         _mm512_mul_pd(R1, _mm512_set1_pd(e.y())));
         return _mm512_add_pd(_mm512_add_pd(t, _mm512_mul_pd(R2, _mm512_set1_pd(e.z()))), p);
       };
-      a[i][r] = end(c.a);
-      b[i][r] = end(c.b);
-      m[i][r] = _mm512_mul_pd(half, _mm512_add_pd(a[i][r], b[i][r]));
+      c.a[i][r] = end(cap.a);
+      c.b[i][r] = end(cap.b);
+      c.m[i][r] = _mm512_mul_pd(half, _mm512_add_pd(c.a[i][r], c.b[i][r]));
     }
   }
   const auto lanes = static_cast<__mmask8>((1u << n) - 1);
-  __m512d best = _mm512_set1_pd(below);
-  for (const CapsulePair& cp : capsule_pairs_) {
-    const auto ia = static_cast<std::size_t>(cp.a), ib = static_cast<std::size_t>(cp.b);
-    const double reach = bound_[ia] + bound_[ib] + below;
-    if (reach < 0) continue;  // as the scalar search's beyond()
-    __mmask8 near = lanes;
-    if (std::isfinite(reach)) {
-      const __m512d dx = _mm512_sub_pd(m[ia][0], m[ib][0]), dy = _mm512_sub_pd(m[ia][1], m[ib][1]),
-                    dz = _mm512_sub_pd(m[ia][2], m[ib][2]);
-      near &= _mm512_cmp_pd_mask(dot3(dx, dy, dz, dx, dy, dz), _mm512_set1_pd(reach * reach),
-                                 _CMP_LE_OQ);
-    }
-    if (!near) continue;
-    const __m512d d = capsule_distance8(a[ia], b[ia], _mm512_set1_pd(capsules_[ia].radius), a[ib],
-                                        b[ib], _mm512_set1_pd(capsules_[ib].radius));
-    best = _mm512_mask_min_pd(best, near, d, best);  // std::min(best, d) in the lanes that pass
-  }
   alignas(64) double o[8];
-  _mm512_store_pd(o, best);
+  _mm512_store_pd(o, closest8(c, capsules_, capsule_pairs_, bound_, lanes, below));
   std::copy(o, o + n, out);
 }
 #endif
@@ -519,13 +449,7 @@ void SelfCollision::min_distance8(const double* frames, std::size_t n, double be
   FkData<double> fk;
   fk.X_BL.resize(L);
   for (std::size_t f = 0; f < n; ++f) {
-    for (std::size_t l = 0; l < L; ++l) {
-      const double* X = frames + 96 * l;
-      for (int r = 0; r < 3; ++r) {
-        for (int c = 0; c < 3; ++c) fk.X_BL[l].R(r, c) = X[8 * (3 * r + c) + f];
-        fk.X_BL[l].p[r] = X[8 * (9 + r) + f];
-      }
-    }
+    for (std::size_t l = 0; l < L; ++l) detail::lane_frame(frames + 96 * l, f, fk.X_BL[l]);
     out[f] = min_distance(fk, below);
   }
 }

@@ -260,33 +260,20 @@ void forward_kinematics_block(const RobotModel& model, const double* q, std::siz
 #endif
 }
 
+void lane_frame(const double* frame, std::size_t lane, Frame<double>& X) {
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) X.R(r, c) = frame[8 * (3 * r + c) + lane];
+    X.p[r] = frame[8 * (9 + r) + lane];
+  }
+}
+
 void block_frame(const FkBlock& block, std::size_t lane, const std::vector<int>& links,
                  FkData<double>& fk) {
   fk.X_RL.resize(block.X.size());
   fk.X_BL.resize(block.X.size());
-  for (int li : links) {
-    const auto l = static_cast<std::size_t>(li);
-    Frame<double>& F = fk.X_BL[l];
-    const LaneFrame& X = block.X[l];
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) F.R(r, c) = X.v[3 * r + c][lane];
-      F.p[r] = X.v[9 + r][lane];
-    }
-  }
-}
-
-void forward_kinematics_block(const RobotModel& model, const double* q, std::size_t stride,
-                              std::size_t n, FkData<double>* fk) {
-  if (n == 0) return;
-  if (fk_block_lanes() >= n) {
-    FkBlock block;
-    forward_kinematics_block(model, q, stride, n, block);
-    std::vector<int> all(model.links().size());
-    for (std::size_t l = 0; l < all.size(); ++l) all[l] = static_cast<int>(l);
-    for (std::size_t f = 0; f < n; ++f) block_frame(block, f, all, fk[f]);
-    return;
-  }
-  for (std::size_t f = 0; f < n; ++f) forward_kinematics(model, q + f * stride, fk[f]);
+  for (int l : links)
+    lane_frame(block.X[static_cast<std::size_t>(l)].v[0], lane,
+               fk.X_BL[static_cast<std::size_t>(l)]);
 }
 
 void sin_cos8(const double* x, double* s, double* c) {

@@ -35,15 +35,13 @@ struct FkBlock {
 void forward_kinematics_block(const RobotModel& model, const double* q, std::size_t stride,
                               std::size_t n, FkBlock& out);
 
+/// @brief One lane of one link's frame in that layout (a LaneFrame's 96 doubles at `frame`).
+void lane_frame(const double* frame, std::size_t lane, Frame<double>& X);
+
 /// @brief The X_BL of `links` at one lane of a block into fk (resized to the block's links; the
 /// other entries and X_RL are not filled).
 void block_frame(const FkBlock& block, std::size_t lane, const std::vector<int>& links,
                  FkData<double>& fk);
-
-/// @brief The same into fk[0..n) (every link's X_BL; X_RL resized, not filled), for any n: by
-/// forward_kinematics() frame by frame where fk_block_lanes() < n.
-void forward_kinematics_block(const RobotModel& model, const double* q, std::size_t stride,
-                              std::size_t n, FkData<double>* fk);
 
 /// @brief sin and cos of 8 values: within an ulp of libm's for |x| <= 100, two up to 1e5; beyond
 /// that (and for NaN, infinity) libm's, lane by lane. For the tests.

@@ -1,9 +1,9 @@
 // The block forward kinematics (8 frames at once, its own sines and cosines; the network mapper's
 // summary) against forward_kinematics(): its sine and cosine within an ulp of libm's (to 100 rad;
-// 2 to 1e5), its frames
-// within 1e-15 of the scalar path's for NAO and for a model with what NAO lacks (origins with a
-// rotation, a prismatic joint, a base link that is not the root), and the network mapper's
-// results equal with the block path on and off.
+// 2 to 1e5), its frames within 1e-15 of the scalar path's for NAO and for a model with what NAO
+// lacks (origins with a rotation, a prismatic joint, a base link that is not the root), the block's
+// closest pairs against the scalar search, and the network mapper's results equal with the block
+// path on and off.
 
 #include <cmath>
 #include <limits>
@@ -14,6 +14,7 @@
 #include <gtest/gtest.h>
 
 #include "converters/synth.hpp"
+#include "formats/error.hpp"
 #include "mapper/angle_net.hpp"
 #include "mapper/clip_mapper.hpp"
 #include "mapper/collision.hpp"
@@ -42,6 +43,12 @@ void expect_frames_near(const FkData<double>& got, const FkData<double>& want, d
   }
 }
 
+std::vector<int> all_links(const RobotModel& m) {
+  std::vector<int> all(m.links().size());
+  for (std::size_t l = 0; l < all.size(); ++l) all[l] = static_cast<int>(l);
+  return all;
+}
+
 std::vector<double> random_angles(const RobotModel& m, std::size_t frames, std::mt19937& rng) {
   std::vector<double> q(frames * m.dof());
   for (std::size_t f = 0; f < frames; ++f)
@@ -64,12 +71,13 @@ void check_model(const RobotModel& m, std::mt19937& rng) {
       std::copy(rows.begin() + static_cast<long>(f * m.dof()),
                 rows.begin() + static_cast<long>((f + 1) * m.dof()),
                 q.begin() + static_cast<long>(f * stride));
-    std::vector<FkData<double>> block(n);
-    detail::forward_kinematics_block(m, q.data(), stride, n, block.data());
+    detail::FkBlock block;
+    detail::forward_kinematics_block(m, q.data(), stride, n, block);
     for (std::size_t f = 0; f < n; ++f) {
-      FkData<double> want;
+      FkData<double> got, want;
+      detail::block_frame(block, f, all_links(m), got);
       forward_kinematics(m, q.data() + f * stride, want);
-      expect_frames_near(block[f], want, 1e-15);
+      expect_frames_near(got, want, 1e-15);
     }
   }
 }
@@ -178,18 +186,14 @@ TEST(KinematicsBlock, FramesAreTheScalarPathsWithin1e15) {
     ASSERT_NE(odd.base_link(), odd.root_link());
     check_model(odd, rng);
   }
-  // Capped off, the same function is forward_kinematics() itself.
+  // Capped off there is no block path, and asking for one is an error (callers use
+  // forward_kinematics() then: NetworkMapperGivesTheSameResultsEitherWay).
   const BlockCap off(0);
   EXPECT_EQ(detail::fk_block_lanes(), 0u);
   const RobotModel& m = RobotModel::nao();
-  const std::vector<double> q = random_angles(m, 3, rng);
-  std::vector<FkData<double>> block(3);
-  detail::forward_kinematics_block(m, q.data(), m.dof(), 3, block.data());
-  for (std::size_t f = 0; f < 3; ++f) {
-    FkData<double> want;
-    forward_kinematics(m, q.data() + f * m.dof(), want);
-    expect_frames_near(block[f], want, 0.0);
-  }
+  const std::vector<double> q = random_angles(m, 1, rng);
+  detail::FkBlock block;
+  EXPECT_THROW(detail::forward_kinematics_block(m, q.data(), m.dof(), 1, block), Error);
 }
 
 TEST(KinematicsBlock, NetworkMapperGivesTheSameResultsEitherWay) {
@@ -242,8 +246,7 @@ TEST(KinematicsBlock, BlockClosestPairsAreTheScalarSearchs) {
   const RobotModel& m = RobotModel::nao();
   const SelfCollision sc(m);
   std::mt19937 rng(5);
-  std::vector<int> all(m.links().size());
-  for (std::size_t l = 0; l < all.size(); ++l) all[l] = static_cast<int>(l);
+  const std::vector<int> all = all_links(m);
   int contacts = 0;
   for (int rep = 0; rep < 300; ++rep) {
     const std::size_t n = 1 + static_cast<std::size_t>(rep % 8);
