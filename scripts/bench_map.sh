@@ -2,8 +2,9 @@
 # Whole-process throughput of the mapping, side by side in one run: `h3d map --method nlopt` (the
 # IK), `h3d map --method net` with the bundled default and fast models, and `h3d pipeline
 # --no-figures`, each as a user runs it (start-up, reading, the spec, the mapping, the summaries and
-# writing included), on all cores. Prints a table (frames/s, x NLopt) and writes it to
-# $OUT/map.md.
+# writing included), on all cores; beside them two floors of `map --method net` without h3d: the
+# copy of its output files and its network alone in memory, both on all cores. Prints a table
+# (frames/s, x NLopt) and writes it to $OUT/map.md.
 #
 #   bash scripts/bench_map.sh
 #
@@ -74,6 +75,29 @@ ALLF=$((CLIPS * 200))
 timed "map --method nlopt" "$IKF" "$W/o" "$H3D" map --method nlopt -q -j"$NPROC" "$W/ik" -o "$W/o"
 timed "map --method net (default model)" "$ALLF" "$W/o" "$H3D" map --method net -q -j"$NPROC" "$W/joints" -o "$W/o"
 timed "map --method net --model fast" "$ALLF" "$W/o" "$H3D" map --method net --model fast -q -j"$NPROC" "$W/joints" -o "$W/o"
+# The floor of writing, no h3d: the default network's 4,000 outputs (angle files and .ik.json)
+# copied into a new folder by $NPROC cp processes at once (one file creation and the same bytes
+# each, as h3d writes them).
+"$H3D" map --method net -q -j"$NPROC" "$W/joints" -o "$W/net_outputs" >/dev/null
+copy_outputs() {
+  mkdir -p "$1"
+  find "$W/net_outputs" -maxdepth 1 -type f -print0 | xargs -0 -P"$NPROC" -n 500 cp -t "$1"
+}
+timed "cp of map --method net's outputs (no h3d; the floor of writing)" "$ALLF" "$W/o" copy_outputs "$W/o"
+rm -rf "$W/net_outputs"
+# The floor of the arithmetic, no h3d process: the default network alone in memory on every core
+# (h3d_bench_ik's BM_Net/synth/default, one process per core at once; their frames/s summed).
+H3D_BUILD_DIR="$BUILD" bash scripts/build.sh --target h3d_bench_ik >/dev/null
+for ((c = 0; c < NPROC; c++)); do
+  "$BUILD/tests/bench/h3d_bench_ik" --benchmark_filter='^BM_Net/synth/default/' \
+    --benchmark_format=csv >"$W/net_alone.$c.csv" 2>/dev/null &
+done
+wait
+awk -F, -v frames="$ALLF" '
+  FNR == 1 { for (i = 1; i <= NF; ++i) { gsub(/"/, "", $i); col[$i] = i }; next }
+  { fps += $col["frames/s"] }
+  END { printf "the default network alone, in memory (h3d_bench_ik, one per core)\t%d\t%.4f\n", frames, frames / fps }
+' "$W"/net_alone.*.csv >>"$RES"
 timed "pipeline --no-figures (default model)" "$ALLF" "$W/o" "$H3D" pipeline --no-figures -q -j"$NPROC" "$W/features" -o "$W/o"
 timed "pipeline --no-figures --model fast" "$ALLF" "$W/o" "$H3D" pipeline --no-figures --model fast -q -j"$NPROC" "$W/features" -o "$W/o"
 
@@ -89,7 +113,8 @@ L = ["# h3d map and pipeline, whole process", "",
      "Command: `bash scripts/bench_map.sh` (revision %s; %s x %s; -j%s; best of %s runs)." % (rev, nproc, cpu, nproc, reps), "",
      "| command | frames | wall s | frames/s | x NLopt |", "|---|---|---|---|---|"]
 for n, f, s in rows:
-    L.append("| `h3d %s` | %s | %.3f | %s | %.0f |" % (n, f, float(s), format(round(fps[n]), ","), fps[n] / base))
+    cmd = "`h3d %s`" % n if n.startswith(("map ", "pipeline ")) else n
+    L.append("| %s | %s | %.3f | %s | %.0f |" % (cmd, f, float(s), format(round(fps[n]), ","), fps[n] / base))
 text = "\n".join(L) + "\n"
 open(md, "w").write(text)
 print(text)
