@@ -204,7 +204,10 @@ std::string resolve_model_path(const std::string& arg);
 /// for the limbs architecture: 16 frames x 2 sides) go through register-blocked loops whose tile
 /// fits the instruction set's registers (AVX-512: 8 outputs x 32 samples; AVX2 + FMA: 6 x 16;
 /// otherwise 4 x 8 of 4-wide vectors), one variant chosen at run time (detail::predictor_isa(),
-/// $H3D_ISA); the output sigmoid is a vectorised polynomial exp.
+/// $H3D_ISA); the output sigmoid is a vectorised polynomial exp. An input that is zero in every
+/// sample of a tile (a ReLU unit off in all its frames: 44% of the default model's hidden inputs
+/// over 16 consecutive frames) is left out of that tile's sums, which adding w * 0 would not change
+/// (the layer's weights are all finite; only a sum of exactly -0 could come out +0 instead).
 class AnglePredictor {
  public:
   explicit AnglePredictor(const AngleNet& net);
@@ -217,6 +220,7 @@ class AnglePredictor {
   struct Layer {
     int in = 0, out = 0, out_padded = 0;
     bool relu = false, elu = false;
+    bool finite = true;  // every weight finite: zero inputs may be skipped
     std::vector<float> W, b;
   };
 
@@ -229,6 +233,7 @@ class AnglePredictor {
   bool clamp_ = false;
   std::vector<float> lower_, range_, upper_;
   std::vector<float> a_, b_, c_, d_, z_, S_;  // block activations, (width x block) each
+  std::vector<int> active_;                   // a layer's non-zero inputs, per tile
 };
 
 }  // namespace h3d::mapper

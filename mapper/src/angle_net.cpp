@@ -673,6 +673,31 @@ __attribute__((target("avx2,fma"))) void lanes_to_frames8(const float* z, std::s
     }
   }
 }
+
+// active_inputs() of AVX-512's tiles (32 samples) and AVX2's (16): the inputs i < in of X (rows of
+// kBlock, the tile's first sample at X) with any of the tile's samples not zero (NaN counts, -0
+// does not), into act; returns their count. A call per layer and tile.
+__attribute__((target("avx512f,avx2,fma"))) int active_inputs32(const float* X, int in, int* act) {
+  const __m512 z = _mm512_setzero_ps();
+  int n = 0;
+  for (int i = 0; i < in; ++i, X += kBlock) {
+    act[n] = i;
+    n += (_mm512_cmp_ps_mask(_mm512_loadu_ps(X), z, _CMP_NEQ_UQ) |
+          _mm512_cmp_ps_mask(_mm512_loadu_ps(X + 16), z, _CMP_NEQ_UQ)) != 0;
+  }
+  return n;
+}
+__attribute__((target("avx2,fma"))) int active_inputs16(const float* X, int in, int* act) {
+  const __m256 z = _mm256_setzero_ps();
+  int n = 0;
+  for (int i = 0; i < in; ++i, X += kBlock) {
+    act[n] = i;
+    n += _mm256_movemask_ps(_mm256_or_ps(_mm256_cmp_ps(_mm256_loadu_ps(X), z, _CMP_NEQ_UQ),
+                                         _mm256_cmp_ps(_mm256_loadu_ps(X + 8), z, _CMP_NEQ_UQ))) !=
+         0;
+  }
+  return n;
+}
 #else
 template <class I>
 inline constexpr bool kAvx2Transposes = false;
@@ -756,15 +781,41 @@ H3D_VEC_INLINE typename I::Vec vexpm1(typename I::Vec x) {
   return e.scale * e.q + (e.scale - 1.0f);
 }
 
+// The inputs of X (in x kBlock) that tile `tile` (samples [tile * kTile, +kTile)) needs: those
+// not zero in all its samples (every input unless `skip`), in ascending order, into act; returns
+// their count. -0 counts as zero, NaN as not.
+template <class I>
+H3D_VEC_INLINE int active_inputs(const float* X, int in, int tile, bool skip, int* act) {
+  if (!skip) {
+    for (int i = 0; i < in; ++i) act[i] = i;
+    return in;
+  }
+  X += tile * I::kTile;
+#if H3D_X86_VARIANTS
+  if constexpr (I::kTile == 32 && I::kLanes == 16) return active_inputs32(X, in, act);
+  if constexpr (I::kTile == 16 && I::kLanes == 8) return active_inputs16(X, in, act);
+#endif
+  int n = 0;
+  for (int i = 0; i < in; ++i, X += kBlock) {
+    bool any = false;
+    for (int k = 0; k < I::kTile; ++k) any = any || !(X[k] == 0.0f);
+    act[n] = i;
+    n += any ? 1 : 0;
+  }
+  return n;
+}
+
 // Rows o0 .. o0 + R - 1 of Y (out x kBlock) = act(W X + b) for X (in x kBlock), samples [0, width)
 // (a multiple of kTile): tiles of R outputs x kCols vectors of samples whose accumulators stay in
-// registers over the whole input loop (per input: kCols loads, R broadcasts, R * kCols FMAs). Row
-// o's weight for input i is W[(o / 8 * in + i) * 8 + o % 8]. With OneGroup (the caller knows the
-// rows are in one weight group) they are read at constant offsets from one pointer (AVX-512's 8
+// registers over the whole input loop (per input: kCols loads, R broadcasts, R * kCols FMAs); the
+// loop runs over tile t's inputs act[t * in ...] (nact[t] of them: active_inputs()). Row o's
+// weight for input i is W[(o / 8 * in + i) * 8 + o % 8]. With OneGroup (the caller knows the rows
+// are in one weight group) they are read at constant offsets from one pointer (AVX-512's 8
 // pointers would not leave the loop enough general registers); else each row has its own pointer.
 template <class I, int R, bool OneGroup>
 H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, bool relu,
-                               const float* X, float* Y, int width) {
+                               const float* X, float* Y, int width, const int* act,
+                               const int* nact) {
   using V = typename I::Vec;
   constexpr int L = I::kLanes, C = I::kCols, S = C * L;
   const float* w[R];
@@ -773,14 +824,17 @@ H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, b
     const auto o = static_cast<std::size_t>(o0 + r);
     w[r] = W + o / kGroup * static_cast<std::size_t>(in) * kGroup + o % kGroup;
   }
-  for (int s0 = 0; s0 < width; s0 += S) {
+  for (int s0 = 0, t = 0; s0 < width; s0 += S, ++t) {
     V acc[R][C];
 #pragma GCC unroll 8
     for (int r = 0; r < R; ++r)
 #pragma GCC unroll 4
       for (int c = 0; c < C; ++c) acc[r][c] = splat<V>(B[o0 + r]);
-    const float* x = X + s0;
-    for (std::size_t i = 0; i < static_cast<std::size_t>(in); ++i, x += kBlock) {
+    const int* const a = act + static_cast<std::size_t>(t) * static_cast<std::size_t>(in);
+    const int na = nact[t];
+    for (int k = 0; k < na; ++k) {
+      const auto i = static_cast<std::size_t>(a[k]);
+      const float* const x = X + s0 + i * kBlock;
       V xv[C];
 #pragma GCC unroll 4
       for (int c = 0; c < C; ++c) xv[c] = load<V>(x + c * L);
@@ -808,22 +862,25 @@ H3D_VEC_INLINE void layer_rows(const float* W, const float* B, int in, int o0, b
 // Rows of a layer fewer than a tile: `rows` (< R) of them from o0.
 template <class I, int R, bool OneGroup>
 H3D_VEC_INLINE void layer_tail(const float* W, const float* B, int in, int o0, int rows, bool relu,
-                               const float* X, float* Y, int width) {
+                               const float* X, float* Y, int width, const int* act,
+                               const int* nact) {
   if constexpr (R > 1) {
     if (rows == R - 1)
-      layer_rows<I, R - 1, OneGroup>(W, B, in, o0, relu, X, Y, width);
+      layer_rows<I, R - 1, OneGroup>(W, B, in, o0, relu, X, Y, width, act, nact);
     else
-      layer_tail<I, R - 1, OneGroup>(W, B, in, o0, rows, relu, X, Y, width);
+      layer_tail<I, R - 1, OneGroup>(W, B, in, o0, rows, relu, X, Y, width, act, nact);
   }
 }
 
 // Y (out x kBlock) = act(W X + b) for X (in x kBlock), samples [0, width): tiles of kRows outputs,
-// then the rest; only the `out` real rows (the next layer reads no padding). A rest of less than
+// then the rest; only the `out` real rows (the next layer reads no padding). After a ReLU layer
+// (after_relu) with finite weights, each tile leaves out the inputs that are zero in all its
+// samples (act: scratch for their indices): adding w * 0 would change no sum. A rest of less than
 // half a tile goes with the last whole tile into two tiles of about equal rows: a tile of few rows
 // has too few accumulators to keep the FMA pipes busy.
 template <class I>
-H3D_VEC_INLINE void layer_impl(const AnglePredictor::Layer& l, const float* X, float* Y,
-                               int width) {
+H3D_VEC_INLINE void layer_impl(const AnglePredictor::Layer& l, const float* X, float* Y, int width,
+                               bool after_relu, int* act) {
   using V = typename I::Vec;
   constexpr int R = I::kRows;
   // Locals: the stores are byte copies, after which members would be read again.
@@ -831,20 +888,24 @@ H3D_VEC_INLINE void layer_impl(const AnglePredictor::Layer& l, const float* X, f
   const bool relu = l.relu, elu = l.elu;
   const float* const W = l.W.data();
   const float* const B = l.b.data();
+  int nact[kBlock / I::kTile] = {};
+  for (int t = 0; t * I::kTile < width; ++t)
+    nact[t] = active_inputs<I>(X, in, t, after_relu && l.finite,
+                               act + static_cast<std::size_t>(t) * static_cast<std::size_t>(in));
   // Tiles from multiples of R are in one weight group where R divides the group.
   constexpr bool aligned = kGroup % R == 0;
   int tiles = out / R;
   if (const int rest = out % R; rest > 0 && 2 * rest < R && tiles > 0) --tiles;
   int o0 = 0;
   for (int t = 0; t < tiles; ++t, o0 += R)
-    layer_rows<I, R, aligned>(W, B, in, o0, relu, X, Y, width);
+    layer_rows<I, R, aligned>(W, B, in, o0, relu, X, Y, width, act, nact);
   if (out - o0 > R) {  // the last whole tile and a small rest
     const int a = (out - o0 + 1) / 2;
-    layer_tail<I, R, aligned>(W, B, in, o0, a, relu, X, Y, width);
+    layer_tail<I, R, aligned>(W, B, in, o0, a, relu, X, Y, width, act, nact);
     o0 += a;
-    layer_tail<I, R, false>(W, B, in, o0, out - o0, relu, X, Y, width);
+    layer_tail<I, R, false>(W, B, in, o0, out - o0, relu, X, Y, width, act, nact);
   } else {
-    layer_tail<I, R, aligned>(W, B, in, o0, out - o0, relu, X, Y, width);
+    layer_tail<I, R, aligned>(W, B, in, o0, out - o0, relu, X, Y, width, act, nact);
   }
   if (elu) {  // on the values written, in L1
     const V zero{};
@@ -916,6 +977,7 @@ struct Block {
   const std::vector<AnglePredictor::Layer>* arm;  // the full MLP, or the arm MLP
   const std::vector<AnglePredictor::Layer>* leg;  // limbs only
   const LimbLayout* layout;
+  int* active;  // scratch of layer_impl: (tiles x in) input indices
   int features;
   bool arm_sees_legs;
   bool clamp;
@@ -926,9 +988,11 @@ struct Block {
 
 template <class I>
 H3D_VEC_INLINE float* run_layers(const std::vector<AnglePredictor::Layer>& layers, float* x,
-                                 float* y, int width) {
+                                 float* y, int width, int* active) {
+  bool after_relu = false;
   for (const auto& l : layers) {
-    layer_impl<I>(l, x, y, width);
+    layer_impl<I>(l, x, y, width, after_relu, active);
+    after_relu = l.relu;
     std::swap(x, y);
   }
   return x;
@@ -952,7 +1016,7 @@ H3D_VEC_INLINE void full_block(const Block& b, const float* spec, std::size_t n,
   constexpr auto S = static_cast<std::size_t>(I::kTile);
   const std::size_t width = (n + S - 1) / S * S;
   spec_to_lanes<I>(spec, n, width, false, b.xa, kBlock);
-  float* y = run_layers<I>(*b.arm, b.xa, b.ya, static_cast<int>(width));
+  float* y = run_layers<I>(*b.arm, b.xa, b.ya, static_cast<int>(width), b.active);
   finish_block<I>(b, y, kBlock, static_cast<int>(width), n, q);
 }
 
@@ -980,8 +1044,8 @@ H3D_VEC_INLINE void limbs_block(const Block& b, const float* spec, std::size_t n
   limb_rows<I>(b.S, 3, false, b.features, b.xl + ni * kBlock, h);
   limb_rows<I>(b.S, 3, true, b.features, b.xl + hs, h);
   limb_rows<I>(b.S, 2, true, b.features, b.xl + ni * kBlock + hs, h);
-  const float* ya = run_layers<I>(*b.arm, b.xa, b.ya, 2 * h);
-  const float* yl = run_layers<I>(*b.leg, b.xl, b.yl, 2 * h);
+  const float* ya = run_layers<I>(*b.arm, b.xa, b.ya, 2 * h, b.active);
+  const float* yl = run_layers<I>(*b.leg, b.xl, b.yl, 2 * h, b.active);
   const LimbLayout& Lay = *b.layout;
   for (std::size_t j = 0; j < b.out; ++j)
     for (int c = 0; c < h; c += L) store(b.z + j * kHalf + c, V{});
@@ -1072,6 +1136,7 @@ AnglePredictor::Layer fold(const nn::Mlp<double>& mlp, const nn::Mlp<double>::La
           static_cast<float>(scale * L.W.value(o, i));
     l.b[static_cast<std::size_t>(o)] = static_cast<float>(scale * L.b.value(o, 0) + shift);
   }
+  for (const float w : l.W) l.finite = l.finite && std::isfinite(w);
   return l;
 }
 
@@ -1153,6 +1218,7 @@ AnglePredictor::AnglePredictor(const AngleNet& net)
   std::size_t width = max_width(layers_);
   if (!leg_layers_.empty()) width = std::max(width, max_width(leg_layers_));
   for (auto* v : {&a_, &b_, &c_, &d_}) v->assign(width * kBlock, 0.0f);
+  active_.assign(width * kBlock, 0);  // at most kBlock tiles of at most `width` inputs
   z_.assign(static_cast<std::size_t>(net.outputs()) * kBlock, 0.0f);
   S_.assign(28 * kHalf, 0.0f);
   for (Eigen::Index i = 0; i < net.lower().size(); ++i) {
@@ -1169,9 +1235,9 @@ AnglePredictor::AnglePredictor(const AngleNet& net)
 void AnglePredictor::predict(const float* spec, std::size_t frames, float* q) {
   if (frames == 0) return;
   const std::size_t out = lower_.size();
-  const Block b{&layers_,      &leg_layers_,  &layout_,      features_, arm_sees_legs_, clamp_,
-                lower_.data(), range_.data(), upper_.data(), out,       S_.data(),      a_.data(),
-                b_.data(),     c_.data(),     d_.data(),     z_.data()};
+  const Block b{&layers_,  &leg_layers_,  &layout_,      active_.data(), features_, arm_sees_legs_,
+                clamp_,    lower_.data(), range_.data(), upper_.data(),  out,       S_.data(),
+                a_.data(), b_.data(),     c_.data(),     d_.data(),      z_.data()};
   // Frames per block: 32 (full), 16 (limbs: each frame gives two arm and two leg samples).
   const bool full = arch_ == NetArch::kFull;
   const BlockFns fns = block_fns(detail::predictor_isa());

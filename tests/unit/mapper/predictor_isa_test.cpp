@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <string>
 #include <vector>
 
@@ -177,6 +178,54 @@ TEST(AngleNetIsa, EveryVariantAgreesWithTheForwardPassAndTheOthers) {
       for (std::size_t k = 0; k < by_isa[0].size(); ++k)
         d = std::max(d, static_cast<double>(std::fabs(by_isa[a][k] - by_isa[0][k])));
       EXPECT_LT(d, 4e-6) << detail::isa_name(isas[a]) << " vs " << detail::isa_name(isas[0]);
+    }
+  }
+}
+
+// After a ReLU layer, an input that is zero in every sample of a tile is left out of the tile's
+// sums. Here half the first hidden units are dead (always zero: left out of every tile) and the
+// others are off in some frames only (left out where a tile holds none of those frames): every
+// frame's angles are the same bits alone (a tile of one frame and its padding) as among 44 others,
+// and agree with the double pass, on every variant.
+TEST(AngleNetIsa, InputsZeroInAWholeTileAreLeftOutWithoutChangingABit) {
+  IsaGuard guard;
+  const int T = 45;
+  const nn::Mat<double> X = random_specs(T, 7);
+  std::vector<float> spec(static_cast<std::size_t>(T) * 28);
+  for (int t = 0; t < T; ++t)
+    for (int k = 0; k < 28; ++k)
+      spec[static_cast<std::size_t>(t * 28 + k)] = static_cast<float>(X(k, t));
+  for (const NetArch arch : {NetArch::kFull, NetArch::kLimbs}) {
+    SCOPED_TRACE(arch == NetArch::kFull ? "full" : "limbs");
+    Config c{"", arch, NetOutput::kClamp, nn::Activation::kReLU, false, {32, 24}, {24, 32}, 2};
+    AngleNet net = make_net(c, 5);
+    for (auto* mlp : {&net.mlp(), &net.leg_mlp()}) {
+      if (mlp->layers.empty()) continue;
+      auto& first = mlp->layers.front();
+      for (Eigen::Index o = 0; o < first.b.value.rows(); ++o)
+        first.b.value(o, 0) = o % 2 == 0 ? -1e3 : first.b.value(o, 0) - 0.3;
+    }
+    nn::Mat<double> Q = net.forward(X, false);
+    net.scale_outputs(Q);
+    const int J = net.outputs();
+    for (PredictorIsa isa : supported_isas()) {
+      SCOPED_TRACE(detail::isa_name(isa));
+      detail::set_predictor_isa(isa);
+      AnglePredictor pred(net);
+      std::vector<float> q(static_cast<std::size_t>(T * J)), one(static_cast<std::size_t>(J));
+      pred.predict(spec.data(), static_cast<std::size_t>(T), q.data());
+      int differ = 0;
+      double worst = 0;
+      for (int t = 0; t < T; ++t) {
+        pred.predict(spec.data() + t * 28, 1, one.data());
+        for (int j = 0; j < J; ++j) {
+          const float v = q[static_cast<std::size_t>(t * J + j)];
+          differ += std::memcmp(&v, &one[static_cast<std::size_t>(j)], sizeof v) != 0;
+          worst = std::max(worst, std::fabs(v - Q(j, t)));
+        }
+      }
+      EXPECT_EQ(differ, 0);
+      EXPECT_LT(worst, 2e-5);
     }
   }
 }
