@@ -278,15 +278,10 @@ void AngleNet::zero_grad() {
 
 std::vector<nn::Tensor> AngleNet::state() const {
   if (arch_ == NetArch::kFull) return mlp_.state();
-  std::vector<nn::Tensor> t;
-  for (auto x : mlp_.state()) {
-    x.name = "arm." + x.name;
-    t.push_back(std::move(x));
-  }
-  for (auto x : leg_.state()) {
-    x.name = "leg." + x.name;
-    t.push_back(std::move(x));
-  }
+  std::vector<nn::Tensor> t = mlp_.state();
+  for (auto& x : leg_.state()) t.push_back(std::move(x));
+  const std::vector<std::string> names = state_names();  // "arm." and "leg." prefixed
+  for (std::size_t i = 0; i < t.size(); ++i) t[i].name = names[i];
   return t;
 }
 

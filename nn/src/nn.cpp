@@ -301,27 +301,28 @@ void Mlp<S>::zero_grad() {
 
 using detail::flat;
 
+// state(), state_names() and load_state() walk the layers in the same order: per layer its
+// weight and bias, then with BatchNorm its weight, bias, running_mean, running_var and
+// num_batches_tracked; the names are state_names()'s.
 template <class S>
 std::vector<Tensor> Mlp<S>::state() const {
+  const std::vector<std::string> names = state_names();
   std::vector<Tensor> t;
-  int k = 0;
+  auto add = [&](std::vector<std::size_t> shape, std::vector<double> data) {
+    t.push_back({names[t.size()], std::move(shape), std::move(data)});
+  };
   for (const Layer& l : layers) {
-    const std::string p = "network." + std::to_string(k) + ".";
     const auto out = static_cast<std::size_t>(l.W.value.rows()),
                in = static_cast<std::size_t>(l.W.value.cols());
-    t.push_back({p + "weight", {out, in}, flat(l.W.value)});
-    t.push_back({p + "bias", {out}, flat(l.b.value)});
-    ++k;
+    add({out, in}, flat(l.W.value));
+    add({out}, flat(l.b.value));
     if (l.bn) {
-      const std::string q = "network." + std::to_string(k) + ".";
-      t.push_back({q + "weight", {out}, flat(l.gamma.value)});
-      t.push_back({q + "bias", {out}, flat(l.beta.value)});
-      t.push_back({q + "running_mean", {out}, flat(l.running_mean)});
-      t.push_back({q + "running_var", {out}, flat(l.running_var)});
-      t.push_back({q + "num_batches_tracked", {}, {static_cast<double>(l.batches_tracked)}});
-      ++k;
+      add({out}, flat(l.gamma.value));
+      add({out}, flat(l.beta.value));
+      add({out}, flat(l.running_mean));
+      add({out}, flat(l.running_var));
+      add({}, {static_cast<double>(l.batches_tracked)});
     }
-    if (l.act) ++k;
   }
   return t;
 }
@@ -362,29 +363,26 @@ void Mlp<S>::load_state(const std::vector<Tensor>& tensors, const std::string& s
     for (Eigen::Index r = 0; r < m.rows(); ++r)
       for (Eigen::Index c = 0; c < m.cols(); ++c) m(r, c) = static_cast<S>(t.data[k++]);
   };
-  int k = 0;
+  const std::vector<std::string> names = state_names();
+  std::size_t n = 0;
   for (Layer& l : layers) {
-    const std::string p = "network." + std::to_string(k) + ".";
-    const Tensor& w = find(p + "weight");
+    const std::string& weight = names[n];
+    const Tensor& w = find(weight);
     if (w.shape.size() != 2 || w.shape[0] != static_cast<std::size_t>(l.W.value.rows()) ||
         w.shape[1] != static_cast<std::size_t>(l.W.value.cols()))
-      throw Error(source, "tensor '" + p + "weight' has the wrong shape for this network");
-    fill(p + "weight", l.W.value);
-    fill(p + "bias", l.b.value);
-    ++k;
+      throw Error(source, "tensor '" + weight + "' has the wrong shape for this network");
+    fill(names[n++], l.W.value);
+    fill(names[n++], l.b.value);
     if (l.bn) {
-      const std::string q = "network." + std::to_string(k) + ".";
-      fill(q + "weight", l.gamma.value);
-      fill(q + "bias", l.beta.value);
-      fill(q + "running_mean", l.running_mean);
-      fill(q + "running_var", l.running_var);
+      fill(names[n++], l.gamma.value);
+      fill(names[n++], l.beta.value);
+      fill(names[n++], l.running_mean);
+      fill(names[n++], l.running_var);
+      const std::string& tracked = names[n++];
       bool have = false;
-      for (const Tensor& t : tensors) have |= t.name == q + "num_batches_tracked";
-      l.batches_tracked =
-          have ? static_cast<std::int64_t>(find(q + "num_batches_tracked").data.at(0)) : 0;
-      ++k;
+      for (const Tensor& t : tensors) have |= t.name == tracked;
+      l.batches_tracked = have ? static_cast<std::int64_t>(find(tracked).data.at(0)) : 0;
     }
-    if (l.act) ++k;
   }
 }
 
