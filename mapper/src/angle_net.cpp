@@ -1213,7 +1213,8 @@ AnglePredictor::AnglePredictor(const AngleNet& net)
   std::size_t width = max_width(layers_);
   if (!leg_layers_.empty()) width = std::max(width, max_width(leg_layers_));
   for (auto* v : {&a_, &b_, &c_, &d_}) v->assign(width * kBlock, 0.0f);
-  active_.assign(width * kBlock, 0);  // at most kBlock tiles of at most `width` inputs
+  // A layer's input indices per tile: at most `width` of them for each of the smallest tiles.
+  active_.assign(width * (kBlock / IsaDefault::kTile), 0);
   z_.assign(static_cast<std::size_t>(net.outputs()) * kBlock, 0.0f);
   S_.assign(28 * kHalf, 0.0f);
   for (Eigen::Index i = 0; i < net.lower().size(); ++i) {

@@ -59,7 +59,6 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
   const std::array<double, 4> lengths = limb_lengths(model_);
   double pred[28];
   double clip_min = std::numeric_limits<double>::infinity();
-  bool prev_guarded = false;
   for (std::size_t t = 0; t < T; ++t)
     for (std::size_t i = 0; i < dof; ++i) {  // float32 sigmoid outputs: a few ulps outside
       const Eigen::Index k = static_cast<Eigen::Index>(i);
@@ -74,6 +73,7 @@ void ClipMapper::map(const double* spec, std::size_t T, double* q, IkClipSummary
   if (lanes > 0 && !block_) block_ = std::make_unique<detail::FkBlock>();
   const double inf = std::numeric_limits<double>::infinity();
   double block_dist[8];
+  bool prev_guarded = false;
   for (std::size_t t = 0; t < T; ++t) {
     bool guarded_now = false;
     IkFrameSummary& f = summary.frames[t];
