@@ -22,6 +22,7 @@
 #include "mapper/limb_spec.hpp"
 #include "mapper/robot_model.hpp"
 #include "mapper/src/kinematics_block.hpp"
+#include "tests/unit/mapper/joint_maps.hpp"
 
 using namespace h3d;
 using namespace h3d::mapper;
@@ -105,19 +106,8 @@ const char* kOdd = R"(<?xml version="1.0"?>
 // The odd model: a fixed first joint with a rotated origin, a general axis, a prismatic joint, a
 // negative coordinate axis, and the base link one joint below the root.
 RobotModel odd_model() {
-  JointMap map;
-  map.robot = "odd";
-  map.base_link = "base";
-  map.joints = {"j1", "slide", "j2"};
-  for (const char* n : {"left_arm", "right_arm", "left_leg", "right_leg"}) {
-    LimbFrame f;
-    f.name = n;
-    f.link = "tip";
-    f.length = 1;
-    map.limbs.push_back(f);
-  }
-  map.default_pose = {0, 0, 0};
-  return RobotModel::from_urdf_string(kOdd, "odd.urdf", map);
+  return RobotModel::from_urdf_string(
+      kOdd, "odd.urdf", testing_maps::tip_limbs_map("odd", {"j1", "slide", "j2"}));
 }
 
 // Restores the block path's cap at the end of a scope.

@@ -14,6 +14,7 @@
 #include "mapper/kinematics.hpp"
 #include "mapper/robot_model.hpp"
 #include "tests/support/test_support.hpp"
+#include "tests/unit/mapper/joint_maps.hpp"
 
 namespace fs = std::filesystem;
 using namespace h3d;
@@ -78,19 +79,7 @@ std::string write(const std::string& dir, const std::string& name, const std::st
 
 // A two-joint arm; the joint map names its joints and frames.
 JointMap tiny_map() {
-  JointMap m;
-  m.robot = "tiny";
-  m.base_link = "base";
-  m.joints = {"j1", "j2"};
-  for (const char* n : {"left_arm", "right_arm", "left_leg", "right_leg"}) {
-    LimbFrame f;
-    f.name = n;
-    f.link = "tip";
-    f.length = 1;
-    m.limbs.push_back(f);
-  }
-  m.default_pose = {0, 0};
-  return m;
+  return testing_maps::tip_limbs_map("tiny", {"j1", "j2"});
 }
 
 const char* kTiny = R"(<?xml version="1.0"?>
