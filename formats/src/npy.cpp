@@ -512,10 +512,13 @@ Header parse_header_prefix(const char* bytes, std::size_t avail, std::size_t siz
   }
   const std::size_t item = static_cast<std::size_t>(h.dtype.size);
   const std::size_t have = size - h.data_offset;
-  if (count > have / item + 1)  // cheap pre-check that also prevents overflow below
-    fail(name, "truncated data: shape " + shape_str(h.shape) + " " + h.dtype.name() +
-                   " needs more than " + std::to_string(have) + " bytes, the file has " +
-                   std::to_string(have) + " bytes of data");
+  if (count > have / item + 1) {  // cheap pre-check that also prevents overflow below
+    const std::size_t most = std::numeric_limits<std::size_t>::max();
+    fail(name, "truncated data: shape " + shape_str(h.shape) + " " + h.dtype.name() + " needs " +
+                   (count <= most / item ? std::to_string(count * item)
+                                         : "more than " + std::to_string(most)) +
+                   " bytes, the file has " + std::to_string(have));
+  }
   const std::size_t need = count * item;
   if (need > have)
     fail(name, "truncated data: shape " + shape_str(h.shape) + " " + h.dtype.name() + " needs " +
@@ -634,12 +637,12 @@ void save(const std::string& path, const std::vector<std::size_t>& shape, const 
   files::write_atomic(path, buf);
 }
 
-#define H3D_NPY_INSTANTIATE_READ(T)                                                 \
-  template void convert_elements<T>(const DType&, const char*, std::size_t, T*,     \
-                                    const std::string&);                            \
+#define H3D_NPY_INSTANTIATE_READ(T)                                                      \
+  template void convert_elements<T>(const DType&, const char*, std::size_t, T*,          \
+                                    const std::string&);                                 \
   template void fortran_order_to_c<T>(const std::vector<std::size_t>&, std::vector<T>&); \
-  template void decode<T>(const char*, std::size_t, const std::string&, Array<T>&); \
-  template void load<T>(const std::string&, Array<T>&, std::vector<char>&);         \
+  template void decode<T>(const char*, std::size_t, const std::string&, Array<T>&);      \
+  template void load<T>(const std::string&, Array<T>&, std::vector<char>&);              \
   template Array<T> load<T>(const std::string&);
 #define H3D_NPY_INSTANTIATE_WRITE(T)                                                \
   template void encode<T>(const std::vector<std::size_t>&, const T*, std::string&); \

@@ -630,6 +630,9 @@ TEST(NpyErrors, ShapeDisagreesWithFileSizeBothWays) {
   const std::string data = raw_bytes(std::vector<float>(6, 1.0f), false);
   // Too little data for the shape.
   EXPECT_TRUE(FailsWith(npy_image("<f4", false, "(2, 4)", data), "truncated data"));
+  EXPECT_TRUE(FailsWith(npy_image("<f4", false, "(200, 22, 3)", data),
+                        "truncated data: shape (200, 22, 3) float32 needs 52800 bytes, the file "
+                        "has 24"));
   EXPECT_TRUE(FailsWith(npy_image("<f8", false, "(2, 3)", data), "truncated data"));
   EXPECT_TRUE(FailsWith(npy_image("<f4", false, "(7,)", data), "needs 28 bytes, the file has 24"));
   // More data than the shape holds.
@@ -643,8 +646,8 @@ TEST(NpyErrors, ShapeDisagreesWithFileSizeBothWays) {
 TEST(NpyErrors, OverflowingShapes) {
   const std::string data = raw_bytes(std::vector<float>(4, 1.0f), false);
   EXPECT_TRUE(FailsWith(npy_image("<f4", false, "(99999999999999999999999,)", data), "too large"));
-  EXPECT_TRUE(
-      FailsWith(npy_image("<f4", false, "(18446744073709551615,)", data), "truncated data"));
+  EXPECT_TRUE(FailsWith(npy_image("<f4", false, "(18446744073709551615,)", data),
+                        "needs more than 18446744073709551615 bytes"));
   EXPECT_TRUE(FailsWith(npy_image("<f4", false, "(4294967296, 4294967296)", data), "overflows"));
   EXPECT_TRUE(FailsWith(npy_image("<f4", false, "(2, 4611686018427387904, 2)", data), "overflows"));
   // count * itemsize overflows although the count does not.
